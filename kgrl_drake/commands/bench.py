@@ -1,0 +1,43 @@
+"""``kgrl bench NAME [ARGS...]``: run ``benchmarks/bench_<NAME>.py`` with ARGS.
+
+Benchmarks are scripts, not tests: they print a table and write JSON, and measure the
+peer (the authors' library, a replayed demonstration, a baseline method) in the same run.
+"""
+from __future__ import annotations
+
+import runpy
+import sys
+from pathlib import Path
+
+BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+def available() -> list[str]:
+    return sorted(p.stem[len("bench_"):].replace("_", "-") for p in BENCH_DIR.glob("bench_*.py"))
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("name", help="benchmark name: " + ", ".join(available()))
+    parser.add_argument("args", nargs="*", help="arguments for the benchmark script")
+
+
+def forward(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: kgrl bench NAME [ARGS...]\navailable: " + ", ".join(available()))
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    script = BENCH_DIR / f"bench_{name.replace('-', '_')}.py"
+    if not script.exists():
+        print(f"kgrl bench: error: unknown benchmark {name!r}; available: {', '.join(available())}",
+              file=sys.stderr)
+        return 2
+    sys.argv = [str(script), *rest]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    return 0
+
+
+def main(args) -> int:
+    return forward([args.name, *args.args])

@@ -1,0 +1,9 @@
+"""`kgrl plot` (scaffold: replaced by the module's owner)."""
+
+
+def add_arguments(parser) -> None:
+    pass
+
+
+def main(args) -> int:
+    raise NotImplementedError("kgrl plot is not implemented yet")

@@ -1,0 +1,9 @@
+"""`kgrl run` (scaffold: replaced by the module's owner)."""
+
+
+def add_arguments(parser) -> None:
+    pass
+
+
+def main(args) -> int:
+    raise NotImplementedError("kgrl run is not implemented yet")

@@ -1,0 +1,1 @@
+"""kgrl_drake.envs"""

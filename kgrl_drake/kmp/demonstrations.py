@@ -1,0 +1,149 @@
+"""Demonstrations: M trajectories of N samples each, input s (time) and output eta (O).
+
+Paper symbols: D = {{s_{n,m}, eta_{n,m}}_{n=1..N}}_{m=1..M}  ->  ``Demonstrations.s`` (M, N)
+and ``Demonstrations.eta`` (M, N, O).
+
+Files:
+- ``.npz``: arrays ``s`` (M, N), ``eta`` (M, N, O), ``names`` (O,).
+- ``.csv``: one row per sample, columns ``demo, <input_name>, <name_1> .. <name_O>``.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+def _check_finite(name: str, arr: np.ndarray) -> None:
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name}: non-finite value at index {tuple(int(i) for i in bad)}")
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """M demonstrations, each N samples of input ``s`` and output ``eta``."""
+
+    s: np.ndarray
+    eta: np.ndarray
+    names: tuple[str, ...] = field(default=())
+    input_name: str = "t"
+
+    def __post_init__(self) -> None:
+        s = np.asarray(self.s, dtype=float)
+        eta = np.asarray(self.eta, dtype=float)
+        if s.ndim == 1:
+            s = s[None, :]
+        if eta.ndim == 2:
+            eta = eta[None, :, :]
+        if s.ndim != 2:
+            raise ValueError(f"s: expected shape (M, N), got {s.shape}")
+        if eta.ndim != 3 or eta.shape[:2] != s.shape:
+            raise ValueError(f"eta: expected shape (M, N, O) = {s.shape + ('O',)}, got {eta.shape}")
+        if s.shape[1] < 2:
+            raise ValueError(f"s: each demonstration needs at least 2 samples, got {s.shape[1]}")
+        _check_finite("s", s)
+        _check_finite("eta", eta)
+        steps = np.diff(s, axis=1)
+        if np.any(steps <= 0):
+            m, n = np.argwhere(steps <= 0)[0]
+            raise ValueError(
+                f"s: input must be strictly increasing; demonstration {m} has s[{n + 1}]="
+                f"{s[m, n + 1]:g} <= s[{n}]={s[m, n]:g}")
+        names = tuple(self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
+        if len(names) != eta.shape[2]:
+            raise ValueError(f"names: expected {eta.shape[2]} output names, got {len(names)}")
+        s.setflags(write=False)
+        eta.setflags(write=False)
+        object.__setattr__(self, "s", s)
+        object.__setattr__(self, "eta", eta)
+        object.__setattr__(self, "names", names)
+
+    @property
+    def n_demos(self) -> int:
+        return self.s.shape[0]
+
+    @property
+    def n_samples(self) -> int:
+        return self.s.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.eta.shape[2]
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """All samples as ``(s (M*N,), eta (M*N, O))``, the GMM's training data."""
+        return self.s.reshape(-1), self.eta.reshape(-1, self.n_outputs)
+
+    def mean(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sample-wise mean over demonstrations: ``(s (N,), eta (N, O))``."""
+        return self.s.mean(axis=0), self.eta.mean(axis=0)
+
+    # ---- files -----------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write to ``.npz`` or ``.csv`` (by suffix). Atomic: an existing file is only
+        replaced once the new one is completely written."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix not in (".npz", ".csv"):
+            raise ValueError(f"path: unsupported suffix {path.suffix!r}; use .npz or .csv")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+        os.close(fd)
+        try:
+            if suffix == ".npz":
+                np.savez(tmp, s=self.s, eta=self.eta, names=np.array(self.names),
+                         input_name=np.array(self.input_name))
+            else:
+                with open(tmp, "w", newline="") as f:
+                    w = csv.writer(f)
+                    w.writerow(["demo", self.input_name, *self.names])
+                    for m in range(self.n_demos):
+                        for n in range(self.n_samples):
+                            w.writerow([m, repr(float(self.s[m, n])),
+                                        *(repr(float(v)) for v in self.eta[m, n])])
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Demonstrations":
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"demonstrations file not found: {path}")
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                for key in ("s", "eta"):
+                    if key not in data:
+                        raise ValueError(f"{path}: missing array {key!r}")
+                names = tuple(str(n) for n in data["names"]) if "names" in data else ()
+                input_name = str(data["input_name"]) if "input_name" in data else "t"
+                return cls(data["s"], data["eta"], names, input_name)
+        if suffix == ".csv":
+            with open(path, newline="") as f:
+                rows = list(csv.reader(f))
+            if not rows or len(rows[0]) < 3 or rows[0][0] != "demo":
+                raise ValueError(f"{path}: header must be 'demo, <input>, <output columns...>'")
+            header, body = rows[0], rows[1:]
+            try:
+                table = np.array([[float(v) for v in r] for r in body], dtype=float)
+            except ValueError as err:
+                raise ValueError(f"{path}: non-numeric cell ({err})") from None
+            if table.ndim != 2 or table.shape[1] != len(header):
+                raise ValueError(f"{path}: every row needs {len(header)} columns")
+            demo_ids = table[:, 0].astype(int)
+            ids = np.unique(demo_ids)
+            counts = [int(np.sum(demo_ids == i)) for i in ids]
+            if len(set(counts)) != 1:
+                raise ValueError(f"{path}: demonstrations have different lengths {counts}")
+            s = np.stack([table[demo_ids == i, 1] for i in ids])
+            eta = np.stack([table[demo_ids == i, 2:] for i in ids])
+            return cls(s, eta, tuple(header[2:]), header[1])
+        raise ValueError(f"path: unsupported suffix {path.suffix!r}; use .npz or .csv")
