@@ -1,9 +1,60 @@
-"""`kgrl run` (scaffold: replaced by the module's owner)."""
+"""``kgrl run``: the pipeline behind ``make run``.
+
+1. Paper Fig. 2 (LC-NS-KMP properties) from synthetic demonstrations.
+2. A short KGRL training on the narrow-passage task, with its Fig. 5/6-style plots.
+3. A scripted BNC insertion with the true jack pose, recorded to a meshcat HTML file.
+
+Every stage writes under ``--out``; the stages run through the same code paths as the
+``kgrl`` subcommands, so what ``make run`` shows is what a user gets.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+STAGES = ("fig2", "train", "bnc")
 
 
 def add_arguments(parser) -> None:
-    pass
+    parser.add_argument("--out", type=Path, default=Path("out"), help="output folder")
+    parser.add_argument("--episodes", type=int, default=5,
+                        help="KGRL training episodes for the narrow-passage stage")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--only", choices=STAGES, action="append",
+                        help="run only these stages (repeatable)")
 
 
 def main(args) -> int:
-    raise NotImplementedError("kgrl run is not implemented yet")
+    from kgrl_drake.cli import main as kgrl
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    stages = args.only or STAGES
+    status = 0
+
+    def stage(name: str, title: str) -> bool:
+        if name in stages:
+            print(f"\n== {title} ==", flush=True)
+            return True
+        return False
+
+    started = time.perf_counter()
+    if stage("fig2", "Fig. 2: LC-NS-KMP properties"):
+        from kgrl_drake.figures.fig2 import make_fig2
+
+        for path in make_fig2(out / "fig2", seed=args.seed):
+            print(f"wrote {path}")
+    if stage("train", f"Narrow passage: KGRL, TQC, {args.episodes} episodes"):
+        run_dir = out / "narrow_passage" / f"kgrl_seed{args.seed}"
+        status |= kgrl(["train", "--task", "narrow-passage", "--method", "kgrl",
+                        "--episodes", str(args.episodes), "--seed", str(args.seed),
+                        "--out", str(run_dir)])
+        status |= kgrl(["plot", str(run_dir), "--out", str(out / "narrow_passage" / "plots")])
+    if stage("bnc", "BNC insertion: scripted, true jack pose, meshcat recording"):
+        status |= kgrl(["sim", "--task", "bnc", "--policy", "scripted", "--nominal",
+                        "--seed", str(args.seed), "--record", str(out / "bnc_scripted.html"),
+                        "--json"])
+    print(f"\nkgrl run: done in {time.perf_counter() - started:.1f} s, outputs in {out}/")
+    return status
