@@ -1,0 +1,285 @@
+"""Cartesian impedance control of a torque-controlled arm (paper §IV-B, the controller that
+tracks the KMP pose command p = [x y z a_z a_y a_x] in the target frame).
+
+Control law (all spatial vectors ordered [rotation; translation], Drake's convention)::
+
+    e   = [log(R_d R^T); p_d - p]                       pose error in T (rotation log, not Euler)
+    F_T = K e + D (V_d - V)                             task-space wrench in T
+    tau = J_W^T R_WT F_T - g(q) + N^T tau_0             N^T: dynamically consistent null space
+    tau_0 = K_n (q_nominal - q) - D_n qdot             posture term
+    tau <- clip(tau, -tau_max, tau_max)
+
+where ``g(q) = plant.CalcGravityGeneralizedForces`` is the generalized force that gravity
+*applies* (hence the minus), ``J_W`` the spatial-velocity Jacobian of the controlled frame C
+(rows [ω; v], about C's origin, in world), and ``N^T = I - J^T Λ J M^{-1}`` with
+``Λ = (J M^{-1} J^T)^{-1}`` (Khatib's dynamically consistent projector).
+
+Symbol map (paper → code): p (Eq. of the BNC experiment, the 6D pose in the target frame)
+→ ``desired_pose``; the compliance centre → ``controlled_frame``; K, D → ``stiffness``,
+``damping`` (diagonal, expressed in the target frame T).
+
+Damping computed here is explicit (it uses the sampled state). At 1 ms with the iiwa's
+wrist inertias (~1e-3 kg·m²) a rotational D of ~10 N·m·s/rad is unstable; keep D small and
+rely on the joint damping in the SDF, which SAP integrates implicitly
+(``shared/design/drake-notes.md``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.tree import JacobianWrtVariable, JointActuatorIndex
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+__all__ = [
+    "CartesianImpedanceController",
+    "pose6_to_rigid_transform",
+    "rigid_transform_to_pose6",
+    "rotation_log",
+]
+
+
+def pose6_to_rigid_transform(p6) -> RigidTransform:
+    """[x y z a_z a_y a_x] (ZYX Euler angles, R = Rz(a_z) Ry(a_y) Rx(a_x)) → RigidTransform."""
+    p6 = np.asarray(p6, dtype=float).reshape(-1)
+    if p6.shape != (6,):
+        raise ValueError(f"pose6 must have 6 numbers [x y z a_z a_y a_x], got shape {p6.shape}")
+    if not np.all(np.isfinite(p6)):
+        raise ValueError(f"pose6 must be finite, got {p6}")
+    # RollPitchYaw(r, p, y) is R = Rz(y) Ry(p) Rx(r).
+    return RigidTransform(RollPitchYaw(p6[5], p6[4], p6[3]), p6[:3])
+
+
+def rigid_transform_to_pose6(X: RigidTransform) -> np.ndarray:
+    """RigidTransform → [x y z a_z a_y a_x] (ZYX Euler angles; a_y in [-π/2, π/2])."""
+    rpy = RollPitchYaw(X.rotation())
+    return np.concatenate([X.translation(), [rpy.yaw_angle(), rpy.pitch_angle(), rpy.roll_angle()]])
+
+
+def rotation_log(R: RotationMatrix) -> np.ndarray:
+    """The rotation vector θ·k (so(3) logarithm) of R, with θ in [0, π]."""
+    aa = R.ToAngleAxis()
+    return aa.angle() * aa.axis()
+
+
+def _as_gain6(value, name: str, allow_zero: bool = True) -> np.ndarray:
+    """A scalar, or a 6-vector ordered (rot_x, rot_y, rot_z, trans_x, trans_y, trans_z)."""
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size == 2:  # (rotational, translational)
+        arr = np.repeat(arr, 3)
+    if arr.size != 6:
+        raise ValueError(
+            f"{name} must be a 6-vector (rot_x, rot_y, rot_z, trans_x, trans_y, trans_z) "
+            f"or a pair (rotational, translational); got {arr.size} numbers"
+        )
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
+        raise ValueError(f"{name} must be finite and {'>= 0' if allow_zero else '> 0'}, got {arr}")
+    return arr
+
+
+class CartesianImpedanceController(LeafSystem):
+    """Cartesian impedance controller with gravity compensation, a null-space posture term
+    and torque clamping (see the module docstring for the law).
+
+    Args:
+        plant: a finalized MultibodyPlant used as the controller's model (the simulation
+            plant itself, or a control plant with the arm and its welded tool). The
+            controller evaluates kinematics, M(q) and g(q) in its own scratch context.
+        controlled_frame: the frame C whose pose is controlled (e.g. the tool's compliance
+            centre).
+        model_instance: the arm's model instance; the state input and the torque output
+            refer to this instance only (its q, v and actuators). Default: the whole plant
+            (then every DoF must be actuated).
+        X_WT: the pose of the target frame T in world; desired poses, twists and the
+            gains are expressed in T.
+        stiffness: K, 6-vector (Kr_x, Kr_y, Kr_z [N·m/rad], Kt_x, Kt_y, Kt_z [N/m]) in T, or
+            a pair (Kr, Kt).
+        damping: D, same layout [N·m·s/rad, N·s/m].
+        nullspace_stiffness, nullspace_damping: K_n [N·m/rad], D_n [N·m·s/rad] of the
+            posture term (scalar or per-joint).
+        q_nominal: the posture the null-space term pulls towards (default: the plant's
+            default positions of the instance).
+        torque_limits: |tau_i| bound per joint (default: the actuators' effort limits).
+
+    Ports:
+        estimated_state (input, nq + nv): [q; v] of the instance.
+        desired_pose (input, 6): [x y z a_z a_y a_x] of C in T, ZYX Euler angles.
+        desired_pose_transform (input, abstract RigidTransform, optional): X_TC desired;
+            used instead of ``desired_pose`` when connected.
+        desired_twist (input, 6, optional): [ω; v] of C in T, expressed in T (zero if
+            unconnected).
+        joint_torques (output, nu): the clamped actuation of the instance, in actuator
+            order (equal to joint order for ``models/iiwa14``).
+        pose_error (output, 6): [log(R_d R^T); p_d − p] expressed in T (for logging).
+    """
+
+    def __init__(
+        self,
+        plant,
+        controlled_frame,
+        *,
+        model_instance=None,
+        X_WT: RigidTransform = RigidTransform(),
+        stiffness=(50.0, 50.0, 50.0, 1000.0, 1000.0, 1000.0),
+        damping=(2.0, 2.0, 2.0, 120.0, 120.0, 120.0),
+        nullspace_stiffness=10.0,
+        nullspace_damping=1.0,
+        q_nominal=None,
+        torque_limits=None,
+    ):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("plant must be finalized before building the controller")
+        self._plant = plant
+        self._frame = controlled_frame
+        self._instance = model_instance
+        self._X_WT = RigidTransform(X_WT)
+        self._R_WT = self._X_WT.rotation().matrix()
+        self._K = _as_gain6(stiffness, "stiffness")
+        self._D = _as_gain6(damping, "damping")
+
+        if model_instance is None:
+            nq, nv = plant.num_positions(), plant.num_velocities()
+            self._v_sel = np.arange(nv)
+        else:
+            nq, nv = plant.num_positions(model_instance), plant.num_velocities(model_instance)
+            self._v_sel = plant.GetVelocitiesFromArray(model_instance, np.arange(plant.num_velocities()))
+            self._v_sel = np.asarray(self._v_sel, dtype=int)
+        if nq != nv:
+            raise ValueError(f"model_instance must have nq == nv (revolute/prismatic joints); got nq={nq}, nv={nv}")
+        self._nq, self._nv = nq, nv
+
+        # Map joint-space torques (the instance's velocities) to actuator order: u = S tau.
+        B = plant.MakeActuationMatrix()  # (nv_plant, nu_plant), entries 0/1 (gear folded in effort)
+        if model_instance is None:
+            act = np.arange(plant.num_actuators())
+        else:
+            act = np.array([int(i) for i in plant.GetJointActuatorIndices(model_instance)], dtype=int)
+        S = B[np.ix_(self._v_sel, act)].T  # (nu, nv)
+        if S.shape[0] != nv or not np.allclose(np.abs(S).sum(axis=1), 1.0) or not np.allclose(np.abs(S).sum(axis=0), 1.0):
+            raise ValueError(
+                f"model_instance: every one of its {nv} DoFs must have exactly one actuator "
+                f"(found {S.shape[0]} actuators)"
+            )
+        self._S = S
+
+        if torque_limits is None:
+            efforts = np.array([plant.get_joint_actuator(JointActuatorIndex(int(i))).effort_limit()
+                                for i in act], dtype=float)
+            self._tau_max = np.abs(S.T) @ efforts  # actuator order -> joint order
+        else:
+            self._tau_max = np.asarray(torque_limits, dtype=float).reshape(-1)
+            if self._tau_max.size == 1:
+                self._tau_max = np.full(nv, float(self._tau_max[0]))
+        if self._tau_max.shape != (nv,) or np.any(~(self._tau_max > 0)):
+            raise ValueError(f"torque_limits must be {nv} positive numbers (or inf), got {self._tau_max}")
+
+        self._Kn = np.broadcast_to(np.asarray(nullspace_stiffness, dtype=float), (nv,)).copy()
+        self._Dn = np.broadcast_to(np.asarray(nullspace_damping, dtype=float), (nv,)).copy()
+        if np.any(self._Kn < 0) or np.any(self._Dn < 0):
+            raise ValueError("nullspace_stiffness and nullspace_damping must be >= 0")
+
+        self._ctx = plant.CreateDefaultContext()  # scratch for kinematics / dynamics only
+        if q_nominal is None:
+            q_all = plant.GetPositions(self._ctx)
+            q_nominal = q_all if model_instance is None else plant.GetPositions(self._ctx, model_instance)
+        self._q_nominal = np.asarray(q_nominal, dtype=float).reshape(-1)
+        if self._q_nominal.shape != (nq,):
+            raise ValueError(f"q_nominal must have {nq} entries, got {self._q_nominal.shape}")
+
+        self._state_port = self.DeclareVectorInputPort("estimated_state", nq + nv)
+        self._pose_port = self.DeclareVectorInputPort("desired_pose", 6)
+        self._pose_X_port = self.DeclareAbstractInputPort(
+            "desired_pose_transform", AbstractValue.Make(RigidTransform()))
+        self._twist_port = self.DeclareVectorInputPort("desired_twist", 6)
+        self.DeclareVectorOutputPort("joint_torques", nv, self._calc_torques)
+        self.DeclareVectorOutputPort("pose_error", 6, self._calc_pose_error)
+
+    # -- accessors ------------------------------------------------------------------------
+    def get_estimated_state_input_port(self):
+        return self._state_port
+
+    def get_desired_pose_input_port(self):
+        return self._pose_port
+
+    def get_desired_pose_transform_input_port(self):
+        return self._pose_X_port
+
+    def get_desired_twist_input_port(self):
+        return self._twist_port
+
+    def get_joint_torques_output_port(self):
+        return self.GetOutputPort("joint_torques")
+
+    @property
+    def X_WT(self) -> RigidTransform:
+        return RigidTransform(self._X_WT)
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        return self._tau_max.copy()
+
+    # -- internals ------------------------------------------------------------------------
+    def _set_state(self, x):
+        q, v = x[: self._nq], x[self._nq:]
+        if self._instance is None:
+            self._plant.SetPositions(self._ctx, q)
+            self._plant.SetVelocities(self._ctx, v)
+        else:
+            self._plant.SetPositions(self._ctx, self._instance, q)
+            self._plant.SetVelocities(self._ctx, self._instance, v)
+        return q, v
+
+    def _desired_X_TC(self, context) -> RigidTransform:
+        if self._pose_X_port.HasValue(context):
+            return self._pose_X_port.Eval(context)
+        if self._pose_port.HasValue(context):
+            return pose6_to_rigid_transform(self._pose_port.Eval(context))
+        raise RuntimeError(
+            "CartesianImpedanceController: connect the 'desired_pose' or the "
+            "'desired_pose_transform' input port (or FixValue one of them)")
+
+    def _pose_error_T(self, context):
+        """Returns (e in T, J_W restricted to the instance, v)."""
+        x = np.asarray(self._state_port.Eval(context))
+        q, v = self._set_state(x)
+        X_WC = self._frame.CalcPoseInWorld(self._ctx)
+        X_WCd = self._X_WT @ self._desired_X_TC(context)
+        e_rot_W = rotation_log(X_WCd.rotation() @ X_WC.rotation().inverse())
+        e_pos_W = X_WCd.translation() - X_WC.translation()
+        R_TW = self._R_WT.T
+        e_T = np.concatenate([R_TW @ e_rot_W, R_TW @ e_pos_W])
+        return e_T, q, v
+
+    def _calc_pose_error(self, context, output: BasicVector):
+        e_T, _, _ = self._pose_error_T(context)
+        output.SetFromVector(e_T)
+
+    def _calc_torques(self, context, output: BasicVector):
+        plant, ctx = self._plant, self._ctx
+        e_T, q, v = self._pose_error_T(context)
+        J_full = plant.CalcJacobianSpatialVelocity(
+            ctx, JacobianWrtVariable.kV, self._frame, np.zeros(3),
+            plant.world_frame(), plant.world_frame())
+        J = J_full[:, self._v_sel]
+        V_W = J @ v
+        R_TW = self._R_WT.T
+        V_T = np.concatenate([R_TW @ V_W[:3], R_TW @ V_W[3:]])
+        V_d_T = self._twist_port.Eval(context) if self._twist_port.HasValue(context) else np.zeros(6)
+        F_T = self._K * e_T + self._D * (np.asarray(V_d_T) - V_T)
+        F_W = np.concatenate([self._R_WT @ F_T[:3], self._R_WT @ F_T[3:]])
+
+        g = plant.CalcGravityGeneralizedForces(ctx)[self._v_sel]
+        tau_task = J.T @ F_W - g
+
+        # Dynamically consistent null-space projection of the posture torque.
+        M = plant.CalcMassMatrix(ctx)[np.ix_(self._v_sel, self._v_sel)]
+        Minv_JT = np.linalg.solve(M, J.T)                 # M^-1 J^T   (nv, 6)
+        Lam_inv = J @ Minv_JT                              # J M^-1 J^T (6, 6)
+        Lam = np.linalg.inv(Lam_inv + 1e-8 * np.eye(6))    # regularized near singularities
+        tau0 = self._Kn * (self._q_nominal - q) - self._Dn * v
+        tau_ns = tau0 - J.T @ (Lam @ (Minv_JT.T @ tau0))   # (I - J^T Λ J M^-1) tau0
+
+        tau = np.clip(tau_task + tau_ns, -self._tau_max, self._tau_max)
+        output.SetFromVector(self._S @ tau)
