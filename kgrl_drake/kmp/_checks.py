@@ -1,0 +1,114 @@
+"""Input validation shared by the KMP modules. Each check names the offending field."""
+from __future__ import annotations
+
+import numpy as np
+
+from kgrl_drake.kmp.errors import (NonFiniteError, NonIncreasingInputError,
+                                   NonPsdCovarianceError, ShapeError)
+
+# Relative tolerance for symmetry / negative eigenvalues of a covariance.
+PSD_RTOL = 1e-9
+
+
+def as_float_array(name: str, value, ndim: int | tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ShapeError(name, f"cannot be converted to a float array ({err})") from None
+    dims = (ndim,) if isinstance(ndim, int) else ndim
+    if arr.ndim not in dims:
+        want = " or ".join(f"{d}-D" for d in dims)
+        raise ShapeError(name, f"expected a {want} array, got shape {arr.shape}")
+    check_finite(name, arr)
+    return arr
+
+
+def check_finite(name: str, arr: np.ndarray) -> None:
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise NonFiniteError(name, f"non-finite value at index {tuple(int(i) for i in bad)}")
+
+
+def check_increasing(name: str, s: np.ndarray) -> None:
+    steps = np.diff(s)
+    if np.any(steps <= 0):
+        n = int(np.argwhere(steps <= 0)[0, 0])
+        raise NonIncreasingInputError(
+            name, f"must be strictly increasing; {name}[{n + 1}]={s[n + 1]:g} <= "
+                  f"{name}[{n}]={s[n]:g}")
+
+
+def check_shape(name: str, arr: np.ndarray, shape: tuple) -> None:
+    """``shape`` may hold None for a free size."""
+    ok = arr.ndim == len(shape) and all(w is None or w == g for w, g in zip(shape, arr.shape))
+    if not ok:
+        want = "(" + ", ".join("?" if w is None else str(w) for w in shape) + ")"
+        raise ShapeError(name, f"expected shape {want}, got {arr.shape}")
+
+
+def check_covariances(name: str, sigma: np.ndarray) -> None:
+    """Each sigma[n] symmetric positive semi-definite (to PSD_RTOL of its scale)."""
+    scale = np.maximum(np.abs(sigma).reshape(len(sigma), -1).max(axis=1), 1e-300)
+    asym = np.abs(sigma - np.swapaxes(sigma, 1, 2)).reshape(len(sigma), -1).max(axis=1)
+    bad = np.flatnonzero(asym > PSD_RTOL * scale + 1e-15)
+    if bad.size:
+        n = int(bad[0])
+        raise NonPsdCovarianceError(
+            name, f"covariance at n={n} is not symmetric (max |S - S^T| = {asym[n]:.3g})", n)
+    eig_min = np.linalg.eigvalsh(sigma).min(axis=1)
+    bad = np.flatnonzero(eig_min < -PSD_RTOL * scale)
+    if bad.size:
+        n = int(bad[0])
+        raise NonPsdCovarianceError(
+            name, f"covariance at n={n} is not positive semi-definite (smallest eigenvalue "
+                  f"{eig_min[n]:.3g}); {bad.size} point(s) affected: {bad[:10].tolist()}", n)
+
+
+def check_reference(s, mu, sigma, *, names=("s", "mu", "sigma")):
+    """Validate a reference trajectory; returns float arrays (s (N,), mu (N,O), sigma (N,O,O))."""
+    ns, nm, nsig = names
+    s = as_float_array(ns, s, 1)
+    mu = as_float_array(nm, mu, 2)
+    sigma = as_float_array(nsig, sigma, 3)
+    n = s.shape[0]
+    if n < 1:
+        raise ShapeError(ns, "needs at least one reference point")
+    check_shape(nm, mu, (n, None))
+    o = mu.shape[1]
+    if o < 1:
+        raise ShapeError(nm, "needs at least one output dimension")
+    check_shape(nsig, sigma, (n, o, o))
+    check_increasing(ns, s)
+    check_covariances(nsig, sigma)
+    return s, mu, sigma
+
+
+def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ShapeError(name, f"expected a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise NonFiniteError(name, f"must be finite, got {v}")
+    if v < 0 or (v == 0 and not allow_zero):
+        raise ShapeError(name, f"must be {'>= 0' if allow_zero else '> 0'}, got {v:g}")
+    return v
+
+
+def check_constraints(G, c, n: int, o: int):
+    """G (N,F,O) or (F,O) shared by all points; c (N,F) or (F,). Returns (N,F,O), (N,F)
+    or (None, None). F may be 0."""
+    if G is None and c is None:
+        return None, None
+    if G is None or c is None:
+        missing = "G" if G is None else "c"
+        raise ShapeError(missing, "G and c must be given together")
+    G = as_float_array("G", G, (2, 3))
+    c = as_float_array("c", c, (1, 2))
+    if G.ndim == 2:
+        G = np.broadcast_to(G, (n,) + G.shape)
+    if c.ndim == 1:
+        c = np.broadcast_to(c, (n,) + c.shape)
+    check_shape("G", G, (n, None, o))
+    check_shape("c", c, (n, G.shape[1]))
+    return np.ascontiguousarray(G), np.ascontiguousarray(c)

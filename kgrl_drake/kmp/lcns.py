@@ -1,0 +1,288 @@
+"""KMP, LC-KMP, NS-KMP and LC-NS-KMP: paper Eq. (15) and (16), corrected as in
+``shared/design/lc-ns-kmp-math.md`` (A = (K + gamma Sigma)^{-1}, gamma = lambda + beta).
+
+Prediction (Eq. 15)::
+
+    E[eta(s*)] = k* A mu + k* A Sigma G alpha + (beta/gamma) (k^* - k* A K^) K_^{-1} xi
+
+alpha >= 0 solves the dual QP (Eq. 16) of :mod:`kgrl_drake.kmp.qp` with
+Q = G^T K A Sigma G and q = G^T m - C, m the unconstrained prediction at the references.
+
+Implementation identities (from (K + gamma Sigma) A = I, so K A = I - gamma Sigma A):
+``K A Sigma = Sigma - gamma Sigma A Sigma`` (symmetric, used for Q), and
+``m = mu - gamma Sigma A mu + beta Sigma A K^ K_^{-1} xi``. The last term shows the
+uncertainty-awareness: xi acts through Sigma, so it moves the output where Sigma is large.
+
+Which problem is solved:
+
+- ``xi is None``: no null-space term, A = (K + lambda Sigma)^{-1} (beta is not used): KMP
+  without constraints, LC-KMP with ``G, c``.
+- ``xi`` given: the full LC-NS-KMP with gamma = lambda + beta. With beta = 0 it reduces to
+  LC-KMP; with xi = 0 it is LC-KMP with regularisation gamma (the primal's beta term
+  pulls w to 0); without constraints it is NS-KMP.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import scipy.linalg as sla
+
+from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
+                                    check_reference, check_shape)
+from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
+                                   XiSizeError)
+from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
+from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
+
+
+class _Factor:
+    """Factorisation of a symmetric matrix (Cholesky; LU if it is not PD)."""
+
+    def __init__(self, M: np.ndarray, field: str = "sigma"):
+        M = 0.5 * (M + M.T)
+        try:
+            self._cho = sla.cho_factor(M, lower=True, check_finite=False)
+            self._lu = None
+        except np.linalg.LinAlgError:
+            self._cho = None
+            self._lu = sla.lu_factor(M, check_finite=False)
+            if np.any(np.abs(np.diag(self._lu[0])) <= 1e-14 * np.abs(M).max()):
+                raise ShapeError(field, "K + gamma*Sigma is singular; give positive definite "
+                                        "covariances or a larger lam") from None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._cho is not None:
+            return sla.cho_solve(self._cho, b, check_finite=False)
+        return sla.lu_solve(self._lu, b, check_finite=False)
+
+
+def blockdiag_apply(blocks: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """blockdiag(blocks) @ x for blocks (N, a, b) and x (N b,) or (N b, k)."""
+    n, a, b = blocks.shape
+    if x.ndim == 1:
+        return np.einsum("nij,nj->ni", blocks, x.reshape(n, b)).reshape(n * a)
+    k = x.shape[1]
+    return np.einsum("nij,njk->nik", blocks, x.reshape(n, b, k)).reshape(n * a, k)
+
+
+def blockdiag(blocks: np.ndarray) -> np.ndarray:
+    return sla.block_diag(*blocks) if len(blocks) else np.zeros((0, 0))
+
+
+def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
+    """Reference points n whose own rows G[n] eta >= c[n] have no solution eta (an LP per
+    distinct (G_n, c_n); most problems share one row set)."""
+    from scipy.optimize import linprog
+
+    bad = []
+    cache: dict[bytes, bool] = {}
+    for n in range(G.shape[0]):
+        if G.shape[1] == 0:
+            continue
+        key = G[n].tobytes() + c[n].tobytes()
+        if key not in cache:
+            o = G.shape[2]
+            # Feasibility LP: min 0 s.t. -G_n eta <= -c_n, eta free.
+            res = linprog(np.zeros(o), A_ub=-G[n], b_ub=-c[n], bounds=[(None, None)] * o,
+                          method="highs")
+            cache[key] = res.status == 2          # 2: infeasible
+        if cache[key]:
+            bad.append(n)
+    return bad
+
+
+def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = None,
+                        offset: int = 0) -> None:
+    bad = point_infeasibility(G, c)
+    if bad:
+        F = G.shape[1]
+        rows = [(n + offset) * F + f for n in bad for f in range(F)]
+        where = ", ".join(f"n={n + offset}" + (f" (s={s[n]:g})" if s is not None else "")
+                          for n in bad[:5])
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        raise InfeasibleConstraintsError(
+            "G", f"constraints are infeasible at reference point(s) {where}{more}: no output "
+                 f"satisfies g_(n,f)^T eta >= c_(n,f) for f = 0..{F - 1} there",
+            points=[n + offset for n in bad], rows=rows)
+
+
+class LcNsKmp:
+    """LC-NS-KMP fitted once to a reference trajectory, predicted many times (Eq. 15/16).
+
+    Parameters
+    ----------
+    s, mu, sigma:
+        Reference inputs (N,) strictly increasing, means (N, D), covariances (N, D, D), with
+        D = O, or D = 2 O when ``with_velocity=True``: then ``mu[n] = [position; velocity]``
+        and ``sigma[n]`` is the joint 2O x 2O covariance of both (e.g. GMR on
+        demonstrations augmented with their time derivatives).
+    l, kernel:
+        Squared-exponential kernel exp(-l (s_i - s_j)^2) unless ``kernel`` is given: any
+        callable ``kernel(a (P,), b (Q,)) -> (P, Q)`` (with ``d_a``, ``d_b``, ``d_ab``
+        methods for velocities, see :mod:`kgrl_drake.kmp.kernels`).
+    lam, beta:
+        lambda (> 0) and the null-space weight beta (>= 0); gamma = lam + beta.
+    G, c:
+        Constraints g_{n,f}^T eta(s_n) >= c_{n,f}: G (N, F, D), c (N, F), or G (F, D), c (F,)
+        shared by every point. Rows act on the full output (position and velocity).
+    solver:
+        ``"osqp"`` (default), ``"clarabel"`` or ``"active-set"``.
+    """
+
+    def __init__(self, s, mu, sigma, *, l: float = 2.0, lam: float = 1.0, beta: float = 0.0,
+                 G=None, c=None, solver: str = "osqp", with_velocity: bool = False,
+                 kernel: Callable | None = None):
+        s, mu, sigma = check_reference(s, mu, sigma)
+        self.lam = check_positive("lam", lam)
+        self.beta = check_positive("beta", beta, allow_zero=True)
+        self.l = check_positive("l", l)
+        self.kernel = SquaredExponential(self.l) if kernel is None else kernel
+        if not callable(self.kernel):
+            raise ShapeError("kernel", f"must be callable, got {type(kernel).__name__}")
+        self.with_velocity = bool(with_velocity)
+        if self.with_velocity and not supports_velocity(self.kernel):
+            raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
+        D = mu.shape[1]
+        if self.with_velocity and D % 2:
+            raise ShapeError("mu", f"with_velocity=True needs [position; velocity] columns "
+                                   f"(an even number), got {D}")
+        self.solver = check_solver(solver)
+        self.s, self.mu, self.sigma = s, mu, sigma
+        self.n_points = len(s)
+        self.output_size = D
+        self.n_outputs = D // 2 if self.with_velocity else D  # O of the block kernel
+        self.G, self.c = check_constraints(G, c, self.n_points, D)
+        self.n_constraints = 0 if self.G is None else self.G.shape[1]
+        self._K = self._kern(s, s)
+        self._mu_flat = mu.reshape(-1)
+        self._Sigma = blockdiag(sigma)
+        if self.n_constraints:
+            # G_bar = blockdiag(G_n), G_n = G[n]^T (D x F); Sigma G_bar (ND x NF).
+            self._Gbar = blockdiag(np.swapaxes(self.G, 1, 2))
+            self._SigmaG = blockdiag(sigma @ np.swapaxes(self.G, 1, 2))
+            self._C = self.c.reshape(-1)
+        self._fits: dict[float, dict] = {}
+        self._qp: NonNegativeQp | None = None
+        self.alpha_: np.ndarray | None = None
+        self.last_status_: str | None = None
+
+    # ---- kernel helpers ---------------------------------------------------------------
+    def _kern(self, a, b) -> np.ndarray:
+        return block_kernel(self.kernel, a, b, self.n_outputs, self.with_velocity)
+
+    def _fit(self, gamma: float) -> dict:
+        """Everything that depends on gamma only: factorisation of K + gamma Sigma, A mu,
+        A Sigma G, Q and the unmodulated q."""
+        if gamma in self._fits:
+            return self._fits[gamma]
+        fac = _Factor(self._K + gamma * self._Sigma)
+        f = {"fac": fac, "gamma": gamma, "A_mu": fac.solve(self._mu_flat)}
+        # m0 = K A mu = mu - gamma Sigma A mu (unconstrained, unmodulated, at references).
+        f["m0"] = self._mu_flat - gamma * (self._Sigma @ f["A_mu"])
+        if self.n_constraints:
+            A_SG = fac.solve(self._SigmaG)
+            f["A_SG"] = A_SG
+            Q = self._Gbar.T @ self._SigmaG - gamma * (self._SigmaG.T @ A_SG)
+            f["Q"] = 0.5 * (Q + Q.T)
+            f["q0"] = self._Gbar.T @ f["m0"] - self._C
+        self._fits[gamma] = f
+        return f
+
+    def _xi_terms(self, xi, s_xi, fit):
+        """z = K_^{-1} xi and A K^ z for the null-space targets."""
+        D = self.output_size
+        if s_xi is None:
+            raise XiSizeError("s_xi", "required when xi is given (inputs of the null-space "
+                                      "targets, shape (M,))")
+        s_xi = as_float_array("s_xi", s_xi, (0, 1)).reshape(-1)
+        xi = as_float_array("xi", xi, (1, 2))
+        if xi.ndim == 1:
+            if xi.size != len(s_xi) * D:
+                raise XiSizeError("xi", f"expected {len(s_xi)} x {D} values for "
+                                        f"{len(s_xi)} null-space point(s), got shape {xi.shape}")
+            xi = xi.reshape(len(s_xi), D)
+        if xi.shape != (len(s_xi), D):
+            raise XiSizeError("xi", f"expected shape ({len(s_xi)}, {D}) to match s_xi "
+                                    f"({len(s_xi)},) and the output size {D}, got {xi.shape}")
+        K_low = self._kern(s_xi, s_xi)
+        try:
+            z = sla.solve(K_low, xi.reshape(-1), assume_a="pos")
+        except (np.linalg.LinAlgError, sla.LinAlgError):
+            raise XiSizeError("s_xi", "the null-space kernel matrix K_ is singular (repeated "
+                                      "s_xi?)") from None
+        Khat = self._kern(self.s, s_xi)
+        A_Kz = fit["fac"].solve(Khat @ z)
+        return s_xi, z, A_Kz
+
+    # ---- the dual QP ------------------------------------------------------------------
+    def _solve_alpha(self, fit, q) -> np.ndarray:
+        if self._qp is None:
+            self._qp = NonNegativeQp(len(q), self.solver)
+        sol = self._qp.solve(fit["Q"], q)
+        self.last_status_ = sol.status
+        if sol.success:
+            return sol.alpha
+        raise_if_infeasible(self.G, self.c, self.s)
+        raise QpSolveError(f"solver: {self.solver} did not reach the constraints "
+                           f"(worst residual {sol.min_residual:.3g}, status {sol.status})")
+
+    def predict(self, s_query, xi=None, s_xi=None) -> np.ndarray:
+        """E[eta(s*)] at ``s_query`` (Q,), Eq. (15): returns (Q, D). ``xi`` (M, D) are the
+        null-space targets at ``s_xi`` (M,); ``xi=None`` predicts without null space (KMP /
+        LC-KMP with lambda). Sets ``alpha_`` (NF,) and raises
+        :class:`InfeasibleConstraintsError` when the constraints cannot hold."""
+        sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
+        gamma = self.lam if xi is None else self.lam + self.beta
+        if xi is None and s_xi is not None:
+            raise XiSizeError("xi", "s_xi given without xi")
+        fit = self._fit(gamma)
+        k_star = self._kern(sq, self.s)
+        w = fit["A_mu"].copy()                       # eta(s*) = k* w + null-space term
+        m_extra = None
+        if xi is not None:
+            s_xi, z, A_Kz = self._xi_terms(xi, s_xi, fit)
+            m_extra = self.beta * (self._Sigma @ A_Kz)     # beta Sigma A K^ K_^-1 xi
+            w -= (self.beta / gamma) * A_Kz
+        if self.n_constraints:
+            q = fit["q0"] if m_extra is None else fit["q0"] + self._Gbar.T @ m_extra
+            alpha = self._solve_alpha(fit, q)
+            w += fit["A_SG"] @ alpha
+            self.alpha_ = alpha
+        else:
+            self.alpha_ = np.zeros(0)
+        out = k_star @ w
+        if xi is not None and self.beta > 0:
+            out += (self.beta / gamma) * (self._kern(sq, s_xi) @ z)
+        return out.reshape(len(sq), self.output_size)
+
+    def predict_cov(self, s_query, lam_cov: float | None = None,
+                    scale: float | None = None) -> np.ndarray:
+        """KMP predictive covariance (Huang et al., IJRR 2019):
+        ``scale * (k(s*,s*) - k* (K + lam_cov Sigma)^{-1} k*^T)`` with default
+        ``lam_cov = lam`` and ``scale = N / lam_cov``. Returns (Q, D, D)."""
+        sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
+        lam_c = self.lam if lam_cov is None else check_positive("lam_cov", lam_cov)
+        scale = self.n_points / lam_c if scale is None else check_positive("scale", scale)
+        fac = self._fit(lam_c)["fac"]
+        D = self.output_size
+        out = np.empty((len(sq), D, D))
+        for i, si in enumerate(sq):
+            ks = self._kern([si], self.s)                     # (D, ND)
+            kss = self._kern([si], [si])
+            cov = scale * (kss - ks @ fac.solve(ks.T))
+            out[i] = 0.5 * (cov + cov.T)
+        return out
+
+
+def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,
+                     beta: float = 0.0, G=None, c=None, xi=None, s_xi=None) -> np.ndarray:
+    """LC-NS-KMP prediction in one call (paper Eq. 15/16, corrected): returns (Q, O).
+
+    ``s`` (N,), ``mu`` (N, O), ``sigma`` (N, O, O), ``s_query`` (Q,); ``G`` (N, F, O) and
+    ``c`` (N, F) for g_{n,f}^T eta(s_n) >= c_{n,f}; ``xi`` (M, O) null-space targets at
+    ``s_xi`` (M,). Kernel exp(-l (s_i - s_j)^2). With G and xi None this is vanilla KMP,
+    k* (K + lam Sigma)^{-1} mu; beta = 0 gives no null space. Solver: OSQP via Drake.
+    """
+    model = LcNsKmp(s, mu, sigma, l=l, lam=lam, beta=beta, G=G, c=c)
+    return model.predict(s_query, xi=xi, s_xi=s_xi)

@@ -1,0 +1,156 @@
+"""The LC-NS-KMP dual QP (paper Eq. 16, in minimisation form; math note):
+
+    minimise 1/2 alpha^T Q alpha + q^T alpha   subject to  alpha >= 0,
+
+with Q = G^T (K A Sigma) G and q = G^T m - C. The gradient Q alpha + q equals the constraint
+residuals G^T eta(s_n) - C at the reference points, so KKT (alpha >= 0, gradient >= 0,
+complementarity) is also the statement "the constraints hold".
+
+:class:`NonNegativeQp` builds one Drake ``MathematicalProgram`` per problem size and updates
+its cost with ``UpdateCoefficients`` (no rebuild per solve). Solvers:
+
+- ``"osqp"`` (default): OSQP with eps 1e-10 and polishing, then a KKT refinement on the
+  detected active set (:func:`refine_active_set`) so constraints hold to ~1e-10, far inside
+  the required 1e-6.
+- ``"clarabel"``: Clarabel (interior point) with tight tolerances, same refinement.
+- ``"active-set"``: ``kgrl_drake.kmp.active_set.solve_nnqp`` (imported lazily).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SOLVERS = ("osqp", "clarabel", "active-set")
+
+# Residual tolerance at which a solution is accepted (constraints must hold to 1e-6).
+ACCEPT_TOL = 1e-7
+
+
+@dataclass
+class QpSolution:
+    alpha: np.ndarray
+    success: bool
+    status: str
+    min_residual: float     # min_i (Q alpha + q)_i, i.e. the worst constraint value (>= 0 ok)
+
+
+def check_solver(name: str) -> str:
+    if name not in SOLVERS:
+        raise ValueError(f"solver: expected one of {SOLVERS}, got {name!r}")
+    return name
+
+
+def _lstsq_sym(Q, b):
+    try:
+        L = np.linalg.cholesky(Q)
+        return np.linalg.solve(L.T, np.linalg.solve(L, b))
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(Q, b, rcond=1e-13)[0]
+
+
+def refine_active_set(Q: np.ndarray, q: np.ndarray, alpha0: np.ndarray, tol: float = 1e-10,
+                      max_iter: int | None = None) -> tuple[np.ndarray, bool]:
+    """Polish an approximate minimiser of 1/2 a^T Q a + q^T a over a >= 0.
+
+    A primal active-set (Lawson-Hanson style) iteration started from the support of
+    ``alpha0``: solve the equality-constrained subproblem on the free set, step back to
+    feasibility when a free variable would turn negative, and free the most violated
+    multiplier. Usually 1 iteration from a good starting point. Returns (alpha, converged).
+    """
+    n = len(q)
+    max_iter = max_iter or 3 * n + 10
+    scale = max(1.0, float(np.abs(alpha0).max(initial=0.0)))
+    alpha = np.where(alpha0 > 1e-9 * scale, alpha0, 0.0)
+    free = alpha > 0
+    qscale = max(1.0, float(np.abs(q).max(initial=0.0)))
+    for _ in range(max_iter):
+        idx = np.flatnonzero(free)
+        x = np.zeros(n)
+        if idx.size:
+            x[idx] = _lstsq_sym(Q[np.ix_(idx, idx)], -q[idx])
+        if np.all(x[idx] > 0):
+            alpha = x
+            grad = Q @ alpha + q
+            grad[idx] = np.inf
+            j = int(np.argmin(grad))
+            if grad[j] >= -tol * qscale:
+                return alpha, True
+            free[j] = True
+            continue
+        # Step from alpha towards x until the first free variable hits zero.
+        neg = idx[x[idx] <= 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.min(alpha[neg] / (alpha[neg] - x[neg]))
+        t = float(np.clip(t, 0.0, 1.0))
+        alpha = alpha + t * (x - alpha)
+        alpha[np.abs(alpha) <= 1e-14 * scale] = 0.0
+        alpha = np.maximum(alpha, 0.0)
+        free = alpha > 0
+    return alpha, False
+
+
+class NonNegativeQp:
+    """min 1/2 a^T Q a + q^T a  s.t. a >= 0, as a Drake MathematicalProgram built once per
+    size ``n`` and updated in place."""
+
+    def __init__(self, n: int, solver: str = "osqp"):
+        from pydrake.solvers import MathematicalProgram, SolverOptions
+
+        self.n = int(n)
+        self.solver_name = check_solver(solver)
+        self._prog = None
+        if self.solver_name == "active-set":
+            return
+        prog = MathematicalProgram()
+        self._alpha = prog.NewContinuousVariables(self.n, "alpha")
+        self._cost = prog.AddQuadraticCost(np.eye(self.n), np.zeros(self.n), self._alpha,
+                                           is_convex=True)
+        prog.AddBoundingBoxConstraint(np.zeros(self.n), np.full(self.n, np.inf), self._alpha)
+        self._prog = prog
+        self._options = SolverOptions()
+        if self.solver_name == "osqp":
+            from pydrake.solvers import OsqpSolver
+            self._solver = OsqpSolver()
+            sid = OsqpSolver.id()
+            for key, val in (("eps_abs", 1e-10), ("eps_rel", 1e-10), ("max_iter", 20000)):
+                self._options.SetOption(sid, key, val)
+            self._options.SetOption(sid, "polishing", 1)
+            self._options.SetOption(sid, "warm_starting", 1)
+        else:
+            from pydrake.solvers import ClarabelSolver
+            self._solver = ClarabelSolver()
+            sid = ClarabelSolver.id()
+            for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+                self._options.SetOption(sid, key, 1e-10)
+            self._options.SetOption(sid, "max_iter", 500)
+        if not self._solver.available():
+            raise RuntimeError(f"solver: {self.solver_name} is not available in this Drake build")
+
+    def solve(self, Q: np.ndarray, q: np.ndarray, initial_guess: np.ndarray | None = None
+              ) -> QpSolution:
+        Q = np.asarray(Q, float)
+        q = np.asarray(q, float)
+        if q.shape != (self.n,) or Q.shape != (self.n, self.n):
+            raise ValueError(f"Q, q: expected shapes ({self.n}, {self.n}) and ({self.n},), got "
+                             f"{Q.shape} and {q.shape}")
+        if self.n == 0:
+            return QpSolution(np.zeros(0), True, "empty", np.inf)
+        if np.all(q >= 0):                    # alpha = 0 satisfies KKT exactly
+            return QpSolution(np.zeros(self.n), True, "unconstrained", float(q.min()))
+        if self.solver_name == "active-set":
+            from kgrl_drake.kmp.active_set import solve_nnqp   # lazy: written separately
+            alpha, _ = solve_nnqp(Q, q, active=None, tol=1e-10)
+            alpha = np.asarray(alpha, float)
+            status = "active-set"
+        else:
+            self._cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
+            result = self._solver.Solve(self._prog, initial_guess, self._options)
+            alpha = np.asarray(result.GetSolution(self._alpha), float)
+            status = str(result.get_solution_result()).split(".")[-1]
+            if not np.all(np.isfinite(alpha)):
+                alpha = np.zeros(self.n)
+        alpha, _ = refine_active_set(Q, q, alpha)
+        alpha = np.maximum(alpha, 0.0)
+        min_res = float((Q @ alpha + q).min())
+        return QpSolution(alpha, min_res >= -ACCEPT_TOL, status, min_res)

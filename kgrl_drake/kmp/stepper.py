@@ -1,0 +1,217 @@
+"""Receding-horizon LC-NS-KMP, paper Algorithm 1 steps 8-12.
+
+At step n the reference window is {mu_i, Sigma_i}, i = n .. n+h-1 (it shrinks at the end
+of the trajectory), with that window's constraints (step 9). The RL action xi is placed
+at s_n (M = 1, so K_ = k(s_n, s_n) I = I for the SE kernel; step 10), alpha solves Eq. (16)
+(step 11) and the command is E[eta(s_n)] of Eq. (17) (step 12).
+
+Everything that does not depend on xi is computed in ``__init__``. Per window::
+
+    Q            fixed                                    (F_w x F_w)
+    q(xi)      = q0 + Q1 xi                               (dual QP linear term)
+    command    = c0 + C1 xi + C2 alpha                    (Eq. 17 at s* = s_n)
+
+with c0 = k* A mu, C1 = (beta/gamma)(k^* - k* A K^) K_^{-1}, C2 = k* A Sigma G,
+q0 = G^T K A mu - C and Q1 = beta G^T Sigma A K^ K_^{-1}. With a uniform grid and a
+stationary kernel (the time-driven case), K, K^ and K_ are the same for every full window
+and are built once.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
+                                    check_reference)
+from kgrl_drake.kmp.errors import ShapeError, XiSizeError
+from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
+from kgrl_drake.kmp.lcns import _Factor, blockdiag, raise_if_infeasible
+from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
+
+
+@dataclass
+class StepResult:
+    """One receding-horizon step.
+
+    ``command``: E[eta(s_n)] (output_size,). ``solved``: False when the QP failed and
+    ``command`` is the window's unmodulated constrained prediction (xi ignored), which was
+    checked against the constraints. ``n_active``: constraints with alpha > 0.
+    ``alpha``: the window's multipliers (F_w,).
+    """
+
+    command: np.ndarray
+    solved: bool
+    n_active: int
+    alpha: np.ndarray
+
+
+@dataclass
+class _Window:
+    start: int
+    stop: int
+    c0: np.ndarray
+    C1: np.ndarray
+    C2: np.ndarray | None = None
+    Q: np.ndarray | None = None
+    q0: np.ndarray | None = None
+    Q1: np.ndarray | None = None
+    fallback: np.ndarray | None = None       # unmodulated constrained command (checked)
+    fallback_alpha: np.ndarray | None = None
+
+
+class RecedingHorizonStepper:
+    """LC-NS-KMP over a sliding window of ``horizon`` reference points (Algorithm 1).
+
+    Parameters are those of :class:`~kgrl_drake.kmp.lcns.LcNsKmp` (``beta`` defaults to 1
+    here), plus ``horizon`` h >= 1 and ``precompute`` (True: build every window in
+    ``__init__``; False: build a window on first use and keep it).
+
+    ``step(n, xi)`` is pure in n: the only state kept between calls is the built windows
+    and the Drake programs, so a LeafSystem can hold n and the last command in its Context.
+
+    Failure behaviour: if the QP fails (or its solution violates a constraint by more than
+    1e-7), ``step`` returns ``solved=False`` with the window's unmodulated constrained
+    prediction (LC-KMP with xi = 0), which was verified against the window's constraints;
+    if that fallback itself cannot be verified, it raises ``QpSolveError``. Infeasible
+    constraints raise :class:`InfeasibleConstraintsError` in ``__init__``.
+    """
+
+    def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
+                 beta: float = 1.0, G=None, c=None, solver: str = "osqp",
+                 with_velocity: bool = False, kernel: Callable | None = None,
+                 precompute: bool = True):
+        s, mu, sigma = check_reference(s, mu, sigma)
+        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+            raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
+        self.horizon = int(horizon)
+        self.lam = check_positive("lam", lam)
+        self.beta = check_positive("beta", beta, allow_zero=True)
+        self.gamma = self.lam + self.beta
+        self.l = check_positive("l", l)
+        self.kernel = SquaredExponential(self.l) if kernel is None else kernel
+        self.with_velocity = bool(with_velocity)
+        if self.with_velocity and not supports_velocity(self.kernel):
+            raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
+        D = mu.shape[1]
+        if self.with_velocity and D % 2:
+            raise ShapeError("mu", f"with_velocity=True needs [position; velocity] columns "
+                                   f"(an even number), got {D}")
+        self.solver = check_solver(solver)
+        self.s, self.mu, self.sigma = s, mu, sigma
+        self._D = D
+        self._O = D // 2 if self.with_velocity else D
+        self.G, self.c = check_constraints(G, c, len(s), D)
+        if self.G is not None:
+            raise_if_infeasible(self.G, self.c, s)
+        self.n_constraints = 0 if self.G is None else self.G.shape[1]
+        steps = np.diff(s)
+        stationary = isinstance(self.kernel, SquaredExponential) or getattr(
+            self.kernel, "stationary", False)
+        self._uniform = bool(stationary and len(s) > 1 and
+                             np.allclose(steps, steps[0], rtol=1e-9, atol=0.0))
+        self._shared: dict[int, tuple] = {}
+        self._qps: dict[int, NonNegativeQp] = {}
+        self._windows: list[_Window | None] = [None] * len(s)
+        if precompute:
+            for n in range(len(s)):
+                self._window(n)
+
+    # ---- sizes ------------------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        return len(self.s)
+
+    @property
+    def output_size(self) -> int:
+        """O, or 2 O with velocity."""
+        return self._D
+
+    @property
+    def xi_size(self) -> int:
+        return self._D
+
+    # ---- precomputation ---------------------------------------------------------------
+    def _kern(self, a, b):
+        return block_kernel(self.kernel, a, b, self._O, self.with_velocity)
+
+    def _kernels(self, start: int, stop: int):
+        """(K_w, K^_w, K_) for the window; shared across full windows on a uniform grid."""
+        h = stop - start
+        if self._uniform and h in self._shared:
+            return self._shared[h]
+        sw = self.s[start:stop]
+        mats = (self._kern(sw, sw), self._kern(sw, sw[:1]), self._kern(sw[:1], sw[:1]))
+        if self._uniform:
+            self._shared[h] = mats
+        return mats
+
+    def _window(self, n: int) -> _Window:
+        win = self._windows[n]
+        if win is not None:
+            return win
+        D, g, b = self._D, self.gamma, self.beta
+        start, stop = n, min(n + self.horizon, self.n_steps)
+        K, Khat, Klow = self._kernels(start, stop)
+        Sig = blockdiag(self.sigma[start:stop])
+        fac = _Factor(K + g * Sig)
+        mu_w = self.mu[start:stop].reshape(-1)
+        A_mu = fac.solve(mu_w)
+        Klow_inv = np.linalg.inv(Klow)
+        A_Kz = fac.solve(Khat @ Klow_inv)                        # A K^ K_^{-1} (hD x D)
+        kstar = K[:D]                                            # k(s_n, window)
+        win = _Window(start, stop, c0=kstar @ A_mu,
+                      C1=(b / g) * (Klow @ Klow_inv - kstar @ A_Kz))
+        if self.n_constraints:
+            Gw = np.swapaxes(self.G[start:stop], 1, 2)          # G_n (D x F)
+            Gbar = blockdiag(Gw)
+            SigG = blockdiag(self.sigma[start:stop] @ Gw)
+            A_SG = fac.solve(SigG)
+            Q = Gbar.T @ SigG - g * (SigG.T @ A_SG)
+            win.Q = 0.5 * (Q + Q.T)
+            m0 = mu_w - g * (Sig @ A_mu)
+            win.q0 = Gbar.T @ m0 - self.c[start:stop].reshape(-1)
+            win.Q1 = b * (Gbar.T @ (Sig @ A_Kz))
+            win.C2 = kstar @ A_SG
+            sol = self._qp(len(win.q0)).solve(win.Q, win.q0)
+            if not sol.success:      # try the interior-point solver before giving up
+                sol = NonNegativeQp(len(win.q0), "clarabel").solve(win.Q, win.q0)
+            if sol.success:
+                win.fallback = win.c0 + win.C2 @ sol.alpha
+                win.fallback_alpha = sol.alpha
+        else:
+            win.fallback = win.c0.copy()
+            win.fallback_alpha = np.zeros(0)
+        self._windows[n] = win
+        return win
+
+    def _qp(self, size: int) -> NonNegativeQp:
+        if size not in self._qps:
+            self._qps[size] = NonNegativeQp(size, self.solver)
+        return self._qps[size]
+
+    # ---- the step ---------------------------------------------------------------------
+    def step(self, n: int, xi, warm_start=None) -> StepResult:
+        """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,)."""
+        if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
+            raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
+        xi = as_float_array("xi", xi, (1, 2)).reshape(-1) if np.ndim(xi) else None
+        if xi is None or xi.shape != (self._D,):
+            raise XiSizeError("xi", f"expected {self._D} values (one null-space action at "
+                                    f"s_n), got shape {np.shape(xi)}")
+        win = self._window(int(n))
+        cmd = win.c0 + win.C1 @ xi
+        if not self.n_constraints:
+            return StepResult(cmd, True, 0, np.zeros(0))
+        q = win.q0 + win.Q1 @ xi
+        sol = self._qp(len(q)).solve(win.Q, q, warm_start)
+        if sol.success:
+            alpha = sol.alpha
+            return StepResult(cmd + win.C2 @ alpha, True, int(np.count_nonzero(alpha)), alpha)
+        if win.fallback is None:
+            from kgrl_drake.kmp.errors import QpSolveError
+            raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
+                               f"prediction could not be verified")
+        return StepResult(win.fallback.copy(), False,
+                          int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy())
