@@ -1,0 +1,189 @@
+"""Collision monitor: the event that gives the terminal reward r_T = −50 in the BNC task
+(paper §IV-B) and the per-episode collision counts.
+
+A collision, at one instant, is either
+  (a) a contact between any "forbidden" body (e.g. every arm link) and any "environment"
+      body (e.g. the task board), read from the plant's contact results (point-pair and
+      hydroelastic), or
+  (b) a force on the tool above ``force_threshold``: the norm of the force part of the
+      ``wrench`` input (a WrenchSensor's tared output) and/or the norm of the net contact
+      force on the ``tool_bodies``.
+
+The latched flag, the event count and the largest force seen live in the discrete state,
+updated periodically, so a Simulator reset (``SetDefaultContext``) clears them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import ContactResults
+from pydrake.multibody.tree import BodyIndex, ModelInstanceIndex
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+__all__ = ["CollisionMonitor", "resolve_bodies"]
+
+_LATCHED, _COUNT, _MAXF, _PREV = 0, 1, 2, 3
+
+
+def resolve_bodies(plant, spec, field: str) -> set[int]:
+    """Body indices from a list of: body names (str), ``(name, model_instance)``,
+    RigidBody objects, BodyIndex, or ModelInstanceIndex (all bodies of that instance)."""
+    if spec is None:
+        return set()
+    if isinstance(spec, (str, ModelInstanceIndex, BodyIndex)) or hasattr(spec, "body_frame"):
+        spec = [spec]
+    out: set[int] = set()
+    for item in spec:
+        try:
+            if isinstance(item, ModelInstanceIndex):
+                out.update(int(b) for b in plant.GetBodyIndices(item))
+            elif isinstance(item, BodyIndex):
+                out.add(int(plant.get_body(item).index()))
+            elif isinstance(item, str):
+                out.add(int(plant.GetBodyByName(item).index()))
+            elif isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str):
+                out.add(int(plant.GetBodyByName(item[0], item[1]).index()))
+            elif hasattr(item, "body_frame"):
+                out.add(int(item.index()))
+            else:
+                raise TypeError(f"unsupported entry type {type(item).__name__}")
+        except (RuntimeError, TypeError) as exc:
+            raise ValueError(f"{field}: cannot resolve {item!r} to plant bodies ({exc})") from exc
+    return out
+
+
+class CollisionMonitor(LeafSystem):
+    """Flags forbidden contacts and excessive tool force; latches them in the Context.
+
+    Args:
+        plant: the finalized MultibodyPlant whose contact results are read.
+        forbidden_bodies: bodies that must not touch the environment (names, RigidBody,
+            BodyIndex, or a ModelInstanceIndex for all of its bodies).
+        environment_bodies: the bodies they must not touch (same forms).
+        force_threshold: a tool force above this [N] counts as a collision (``inf``:
+            disabled).
+        tool_bodies: optional; the net contact force on these bodies is compared with the
+            threshold (besides the ``wrench`` input, if connected).
+        period: update period of the latched state [s] (default: the plant's time step).
+
+    Ports:
+        contact_results (input, abstract ContactResults): connect
+            ``plant.get_contact_results_output_port()``.
+        wrench (input, 6, optional): [torque; force] on the tool, e.g. a WrenchSensor's
+            ``wrench`` output (tared); its force norm is compared with the threshold.
+        collision (output, 1): 1.0 if a collision holds at this instant, else 0.0.
+        force (output, 1): the tool force magnitude at this instant [N].
+        collision_latched (output, 1): 1.0 once any periodic update saw a collision.
+        collision_count (output, 1): number of collision events (rising edges of
+            ``collision`` across updates).
+        max_force (output, 1): the largest tool force seen by the updates [N].
+    """
+
+    def __init__(self, plant, *, forbidden_bodies=None, environment_bodies=None,
+                 force_threshold: float = math.inf, tool_bodies=None, period=None):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("plant must be finalized before building the CollisionMonitor")
+        if period is None:
+            period = plant.time_step()
+        if not (period > 0 and math.isfinite(period)):
+            raise ValueError(f"period must be > 0 (a continuous plant needs an explicit period), got {period}")
+        if not (force_threshold > 0):
+            raise ValueError(f"force_threshold must be > 0 (inf disables it), got {force_threshold}")
+        self._forbidden = resolve_bodies(plant, forbidden_bodies, "forbidden_bodies")
+        self._environment = resolve_bodies(plant, environment_bodies, "environment_bodies")
+        self._tool = resolve_bodies(plant, tool_bodies, "tool_bodies")
+        if bool(self._forbidden) != bool(self._environment):
+            raise ValueError("forbidden_bodies and environment_bodies must be given together")
+        if self._forbidden & self._environment:
+            raise ValueError("forbidden_bodies and environment_bodies overlap: "
+                             f"{sorted(self._forbidden & self._environment)}")
+        self._threshold = float(force_threshold)
+        # Hydroelastic contacts report geometry ids; map them to bodies once.
+        self._geometry_body: dict = {}
+        for b in range(plant.num_bodies()):
+            body = plant.get_body(BodyIndex(b))
+            for gid in plant.GetCollisionGeometriesForBody(body):
+                self._geometry_body[gid] = int(body.index())
+
+        self._contact_port = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults()))
+        self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
+        self._state_index = self.DeclareDiscreteState(np.zeros(4))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("collision", 1, self._calc_collision)
+        self.DeclareVectorOutputPort("force", 1, self._calc_force)
+        xd = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("collision_latched", 1, self._calc_latched, prerequisites_of_calc=xd)
+        self.DeclareVectorOutputPort("collision_count", 1, self._calc_count, prerequisites_of_calc=xd)
+        self.DeclareVectorOutputPort("max_force", 1, self._calc_max_force, prerequisites_of_calc=xd)
+
+    def get_contact_results_input_port(self):
+        return self._contact_port
+
+    def get_wrench_input_port(self):
+        return self._wrench_port
+
+    # -- instantaneous evaluation --------------------------------------------------------
+    def _pairs_and_tool_force(self, context):
+        """Yields ((body_a, body_b), force on b in W) for every contact."""
+        results: ContactResults = self._contact_port.Eval(context)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            yield int(info.bodyA_index()), int(info.bodyB_index()), np.asarray(info.contact_force())
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            a = self._geometry_body.get(surface.id_M(), -1)
+            b = self._geometry_body.get(surface.id_N(), -1)
+            # F_Ac_W is the force on body A (geometry M); B gets its negative.
+            yield a, b, -np.asarray(info.F_Ac_W().translational())
+
+    def _evaluate(self, context) -> tuple[bool, float]:
+        forbidden_contact = False
+        f_tool = np.zeros(3)
+        for a, b, f_on_b in self._pairs_and_tool_force(context):
+            if (a in self._forbidden and b in self._environment) or (
+                    b in self._forbidden and a in self._environment):
+                forbidden_contact = True
+            if self._tool:
+                if b in self._tool and a not in self._tool:
+                    f_tool += f_on_b
+                elif a in self._tool and b not in self._tool:
+                    f_tool -= f_on_b
+        force = float(np.linalg.norm(f_tool)) if self._tool else 0.0
+        if self._wrench_port.HasValue(context):
+            force = max(force, float(np.linalg.norm(np.asarray(self._wrench_port.Eval(context))[3:6])))
+        return forbidden_contact or force > self._threshold, force
+
+    def _calc_collision(self, context, output: BasicVector):
+        output.SetAtIndex(0, 1.0 if self._evaluate(context)[0] else 0.0)
+
+    def _calc_force(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._evaluate(context)[1])
+
+    def _state(self, context):
+        return context.get_discrete_state(self._state_index).get_value()
+
+    def _calc_latched(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_LATCHED])
+
+    def _calc_count(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_COUNT])
+
+    def _calc_max_force(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_MAXF])
+
+    def _update(self, context, discrete_state):
+        x = np.array(self._state(context))
+        hit, force = self._evaluate(context)
+        if hit:
+            x[_LATCHED] = 1.0
+            if x[_PREV] == 0.0:
+                x[_COUNT] += 1.0
+        x[_PREV] = 1.0 if hit else 0.0
+        x[_MAXF] = max(x[_MAXF], force)
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(x)

@@ -1,0 +1,85 @@
+"""Shared test fixture: the iiwa14 SDF with a small cylindrical tool welded to its flange,
+SAP at 1 ms, and (optionally) a box "board" in front of it.
+
+Used by test_impedance.py, test_wrench.py and test_collision.py. Not a product API: the BNC
+world in ``kgrl_drake.tasks.bnc`` builds its own diagram from the scenario YAML.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Box, Cylinder
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.tree import FixedOffsetFrame, SpatialInertia
+from pydrake.systems.framework import DiagramBuilder
+
+REPO = Path(__file__).resolve().parents[2]
+PACKAGE_XML = REPO / "models" / "package.xml"
+IIWA_URL = "package://kgrl_drake_models/iiwa14/iiwa14.sdf"
+
+# Tool points straight down near (0.55, 0, 0.34) (drake-notes).
+Q_NOMINAL = np.array([0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0])
+
+TOOL_MASS = 0.3          # kg
+TOOL_LENGTH = 0.06       # m, along the flange z axis
+TOOL_RADIUS = 0.0075     # m (about a BNC plug's 14.5 mm OD)
+TOOL_COM = np.array([0.0, 0.0, 0.03])   # in the tool frame (= flange frame)
+TCP_OFFSET = np.array([0.0, 0.0, 0.06])  # the controlled frame (tool tip), in the tool frame
+
+
+@dataclass
+class Arm:
+    builder: DiagramBuilder
+    plant: object
+    scene_graph: object
+    arm: object            # ModelInstanceIndex of iiwa14
+    tool: object           # RigidBody of the tool
+    tool_weld: object      # the WeldJoint flange -> tool
+    tcp: object            # Frame at the tool tip (the controlled frame)
+    board: object | None   # RigidBody of the board, if any
+
+
+def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
+              board_pose: RigidTransform | None = None,
+              board_size=(0.3, 0.3, 0.02)) -> Arm:
+    """Builder with plant + scene graph (not yet built into a diagram), plant finalized."""
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
+                                  contact_model="point")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    (arm,) = parser.AddModels(url=IIWA_URL)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", arm))
+
+    tool_instance = plant.AddModelInstance("tool")
+    # About the centre of mass, then shifted to the tool frame origin (the flange).
+    M_TcmTcm = SpatialInertia.SolidCylinderWithMass(tool_mass, TOOL_RADIUS, TOOL_LENGTH, [0, 0, 1])
+    M_TToolcm = M_TcmTcm.Shift(-TOOL_COM)
+    tool = plant.AddRigidBody("tool", tool_instance, M_TToolcm)
+    X_TG = RigidTransform(TOOL_COM)
+    shape = Cylinder(TOOL_RADIUS, TOOL_LENGTH)
+    plant.RegisterCollisionGeometry(tool, X_TG, shape, "tool_collision", CoulombFriction(0.5, 0.4))
+    plant.RegisterVisualGeometry(tool, X_TG, shape, "tool_visual", [0.2, 0.2, 0.8, 1.0])
+    weld = plant.WeldFrames(plant.GetFrameByName("iiwa_flange", arm), tool.body_frame())
+    tcp = plant.AddFrame(FixedOffsetFrame("tool_tcp", tool.body_frame(), RigidTransform(TCP_OFFSET)))
+
+    board = None
+    if board_pose is not None:
+        board_instance = plant.AddModelInstance("board")
+        board = plant.AddRigidBody("board", board_instance,
+                                   SpatialInertia.SolidBoxWithMass(2.0, *board_size))
+        box = Box(*board_size)
+        plant.RegisterCollisionGeometry(board, RigidTransform(), box, "board_collision",
+                                        CoulombFriction(0.5, 0.4))
+        plant.RegisterVisualGeometry(board, RigidTransform(), box, "board_visual", [0.6, 0.5, 0.3, 1.0])
+        plant.WeldFrames(plant.world_frame(), board.body_frame(), board_pose)
+
+    plant.Finalize()
+    plant.SetDefaultPositions(arm, Q_NOMINAL)
+    return Arm(builder, plant, scene_graph, arm, tool, weld, tcp, board)
