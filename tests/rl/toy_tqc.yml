@@ -1,0 +1,17 @@
+# Small TQC settings for the toy env of the RL tests (fast, not the paper's).
+common: &common
+  learning_rate: 1.0e-3
+  tau: 0.02
+  gamma: 0.99
+  train_freq: 8
+  gradient_steps: 8
+  ent_coef: auto
+  learning_starts: 20
+  batch_size: 32
+  buffer_size: 5000
+  policy_kwargs:
+    net_arch: [32, 32]
+    n_quantiles: 5
+kgrl: *common
+residual: *common
+safe-residual: *common
