@@ -83,3 +83,66 @@ def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
     plant.Finalize()
     plant.SetDefaultPositions(arm, Q_NOMINAL)
     return Arm(builder, plant, scene_graph, arm, tool, weld, tcp, board)
+
+
+@dataclass
+class ControlledArm:
+    arm: Arm
+    diagram: object
+    simulator: object
+    controller: object
+    X_WT: RigidTransform   # the target frame: the tool-tip pose at Q_NOMINAL
+
+    @property
+    def context(self):
+        return self.simulator.get_mutable_context()
+
+    def plant_context(self):
+        return self.arm.plant.GetMyContextFromRoot(self.context)
+
+    def controller_context(self):
+        return self.controller.GetMyContextFromRoot(self.context)
+
+    def tcp_pose(self) -> RigidTransform:
+        return self.arm.tcp.CalcPoseInWorld(self.plant_context())
+
+    def set_desired_pose6(self, p6):
+        self.controller.get_desired_pose_input_port().FixValue(self.controller_context(), np.asarray(p6, float))
+
+    def apply_external_wrench_at_tcp(self, torque_W, force_W):
+        """Constant spatial force on the tool, applied at the tool tip, expressed in world."""
+        from pydrake.multibody.math import SpatialForce
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+
+        f = ExternallyAppliedSpatialForce()
+        f.body_index = self.arm.tool.index()
+        f.p_BoBq_B = TCP_OFFSET
+        f.F_Bq_W = SpatialForce(np.asarray(torque_W, float), np.asarray(force_W, float))
+        self.arm.plant.get_applied_spatial_force_input_port().FixValue(self.plant_context(), [f])
+
+
+def build_controlled_arm(*, board_pose=None, board_size=(0.3, 0.3, 0.02), extra=None,
+                         **controller_kwargs) -> ControlledArm:
+    """The arm + tool with a CartesianImpedanceController on the tool tip, target frame T at
+    the initial tool-tip pose, desired pose fixed to 0 (hold) in the context.
+
+    ``extra(arm, builder)`` may add and wire more systems before the diagram is built."""
+    from pydrake.systems.analysis import Simulator
+
+    from kgrl_drake.systems.impedance import CartesianImpedanceController
+
+    arm = build_arm(board_pose=board_pose, board_size=board_size)
+    plant, builder = arm.plant, arm.builder
+    X_WT = arm.tcp.CalcPoseInWorld(plant.CreateDefaultContext())
+    kwargs = dict(model_instance=arm.arm, q_nominal=Q_NOMINAL, X_WT=X_WT)
+    kwargs.update(controller_kwargs)
+    ctrl = builder.AddSystem(CartesianImpedanceController(plant, arm.tcp, **kwargs))
+    builder.Connect(plant.get_state_output_port(arm.arm), ctrl.get_estimated_state_input_port())
+    builder.Connect(ctrl.get_joint_torques_output_port(), plant.get_actuation_input_port(arm.arm))
+    if extra is not None:
+        extra(arm, builder)
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    out = ControlledArm(arm, diagram, sim, ctrl, X_WT)
+    out.set_desired_pose6(np.zeros(6))
+    return out
