@@ -1,0 +1,1 @@
+"""The BNC connector task (paper §IV-B), simulated in Drake."""

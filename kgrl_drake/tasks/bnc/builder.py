@@ -1,0 +1,353 @@
+"""``build_bnc_diagram``: the BNC scenario → a Drake diagram with named handles.
+
+Diagram (driver ``gantry``)::
+
+    policy ──desired_pose, desired_twist──► Mux ──► plant[bnc_gantry].desired_state
+    plant.body_poses ──► LockMonitor ──► locked, lock_time, lock_status
+    plant.body_poses ──► PlugPoseSensor ──► plug_pose (in the NOMINAL target frame)
+    plant.contact_results ──► PlugContactStats ──► contact_stats
+
+With ``policy=None`` the diagram exports the inputs ``desired_pose`` and
+``desired_twist`` instead, for a learner (the gym adapter) to drive.
+
+Driver ``arm`` (iiwa14 + ``kgrl_drake.systems.impedance.CartesianImpedanceController``)
+is wired when those modules exist; see ``_add_arm``.
+
+Frames: J = jack top (z out of the board); T = X_JT, the plug's locked pose (z into the
+jack); T_nom = where T would be if the jack sat at its nominal pose. The robot acts in
+T_nom (paper §IV-B), the lock monitor judges in the true T.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import yaml
+from pydrake.geometry import ProximityProperties, RoleAssign, SceneGraph
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams  # noqa: F401
+from pydrake.multibody.parsing import (LoadModelDirectivesFromString, Parser,
+                                       ProcessModelDirectives)
+from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlant,
+                                     MultibodyPlantConfig)
+from pydrake.multibody.tree import PdControllerGains
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Multiplexer
+
+from kgrl_drake.systems.lock_monitor import LockMonitor
+from kgrl_drake.tasks.bnc.contact_stats import PlugContactStats
+from kgrl_drake.tasks.bnc.policies import transform_to_pose6
+from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML, ScenarioError, validate_scenario
+from kgrl_drake.tasks.bnc.uncertainty import NOMINAL, JackError
+
+# The plug's locked pose in the jack frame: seated (P origin on J origin), P z = −J z,
+# lugs (J ±x) at the closed end of the slots (P ±x). See models/bnc/generate_bnc_models.py.
+X_JT = RigidTransform(RotationMatrix.MakeXRotation(math.pi), [0.0, 0.0, 0.0])
+PLUG_MODEL, JACK_MODEL, GANTRY_MODEL = "bnc_plug", "bnc_jack", "bnc_gantry"
+
+
+# ---- YAML with Drake's tags (!Rpy, !AngleAxis ...) kept intact ----------------------------------
+class _Tagged(dict):
+    def __init__(self, tag: str, value: dict):
+        super().__init__(value)
+        self.tag = tag
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(_Tagged, lambda d, v: d.represent_mapping(v.tag, dict(v)))
+
+
+def _directives_yaml(directives: list) -> str:
+    return yaml.dump({"directives": directives}, Dumper=_Dumper, default_flow_style=None,
+                     sort_keys=False)
+
+
+def _weld(parent: str, child: str, X: RigidTransform) -> dict:
+    rpy = RollPitchYaw(X.rotation()).vector()
+    return {"add_weld": {"parent": parent, "child": child, "X_PC": {
+        "translation": [float(v) for v in X.translation()],
+        "rotation": _Tagged("!Rpy", {"deg": [float(math.degrees(a)) for a in rpy]})}}}
+
+
+class PlugPoseSensor(LeafSystem):
+    """Output ``plug_pose`` (6): [x y z a_z a_y a_x] of P in a fixed frame T (Eq. in
+    §IV-B: the pose in the target frame), from the plant's ``body_poses`` input."""
+
+    def __init__(self, plant: MultibodyPlant, plug_frame, X_WT: RigidTransform):
+        super().__init__()
+        self._body = int(plug_frame.body().index())
+        self._X_BP = plug_frame.GetFixedPoseInBodyFrame()
+        self._X_TW = X_WT.inverse()
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", plant.get_body_poses_output_port().Allocate())
+        self.DeclareVectorOutputPort("plug_pose", 6, self._calc)
+
+    def _calc(self, context, output: BasicVector) -> None:
+        X_WP = self._poses.Eval(context)[self._body] @ self._X_BP
+        output.SetFromVector(transform_to_pose6(self._X_TW @ X_WP))
+
+
+@dataclass
+class BncDiagram:
+    """A built BNC world and its handles."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    scenario: dict
+    jack_error: JackError
+    X_WT_nominal: RigidTransform          # the frame the robot acts in
+    X_WT_true: RigidTransform             # the true locked pose
+    lock_monitor: LockMonitor
+    contact_stats: PlugContactStats
+    pose_sensor: PlugPoseSensor
+    policy: Any = None
+    visualizer: Any = None
+    driver: str = "gantry"
+    handles: dict = field(default_factory=dict)
+
+    @property
+    def X_TnomT(self) -> RigidTransform:
+        """The true target frame seen from the nominal one (the error the robot doesn't know)."""
+        return self.X_WT_nominal.inverse() @ self.X_WT_true
+
+    def start_pose(self) -> np.ndarray:
+        """The plug's initial pose in T_nom (set by ``set_initial_pose``)."""
+        return np.asarray(self.handles["start_pose"], dtype=float)
+
+    def set_initial_pose(self, root_context, pose_nominal) -> None:
+        """Put the plug at ``pose_nominal`` (6, in T_nom), at rest."""
+        pose_nominal = np.asarray(pose_nominal, dtype=float)
+        plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
+        if self.driver == "gantry":
+            gantry = self.plant.GetModelInstanceByName(GANTRY_MODEL)
+            self.plant.SetPositions(plant_context, gantry, pose_nominal)
+            self.plant.SetVelocities(plant_context, gantry, np.zeros(6))
+        else:
+            self.handles["set_arm_pose"](plant_context, pose_nominal)
+
+
+def _jack_frames(plant: MultibodyPlant, scenario: dict):
+    parent = scenario["jack"]["parent_frame"].split("::")
+    child = scenario["jack"]["child_frame"].split("::")
+    try:
+        parent_frame = plant.GetFrameByName(parent[1], plant.GetModelInstanceByName(parent[0]))
+        child_frame = plant.GetFrameByName(child[1], plant.GetModelInstanceByName(child[0]))
+    except RuntimeError as err:
+        raise ScenarioError(f"scenario field 'jack.parent_frame'/'jack.child_frame': {err}") from None
+    jack = plant.GetModelInstanceByName(JACK_MODEL)
+    top = plant.GetFrameByName("jack_top", jack)
+    X_child_top = child_frame.GetFixedPoseInBodyFrame().inverse() @ top.GetFixedPoseInBodyFrame()
+    return parent_frame, child_frame, X_child_top
+
+
+def _set_jack_friction(plant: MultibodyPlant, scene_graph: SceneGraph, mu: float) -> None:
+    inspector = scene_graph.model_inspector()
+    jack = plant.GetModelInstanceByName(JACK_MODEL)
+    for body_index in plant.GetBodyIndices(jack):
+        for gid in plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
+            props = ProximityProperties(inspector.GetProximityProperties(gid))
+            props.UpdateProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
+            scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+
+
+def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, policy=None,
+                      meshcat=None, start_pose=None, publish_period: float = 1 / 32,
+                      contact_visualizer: bool = False) -> BncDiagram:
+    """Build the BNC world of ``scenario`` (see ``diagrams/bnc_insertion.yaml``).
+
+    jack_error: the episode's jack pose error and friction factor (None: nominal).
+    policy: a system with outputs ``desired_pose`` and ``desired_twist`` (6 each, in
+        T_nom), e.g. ``PoseTrajectorySource``; None exports those two inputs.
+    meshcat: a ``Meshcat`` to visualise into (None: no visualiser).
+    start_pose: the plug's initial pose in T_nom (default: 30 mm above, at the
+        slot-entry twist of −90°).
+    """
+    scenario = validate_scenario(scenario)
+    jack_error = NOMINAL if jack_error is None else jack_error
+    if not isinstance(jack_error, JackError):
+        raise TypeError(f"jack_error: expected a JackError, got {type(jack_error).__name__}")
+    pc = scenario["plant"]
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=pc["time_step"],
+                                  discrete_contact_approximation=pc["discrete_contact_approximation"],
+                                  contact_model=pc["contact_model"])
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
+    try:
+        ProcessModelDirectives(LoadModelDirectivesFromString(
+            _directives_yaml(scenario["directives"])), plant, parser)
+    except RuntimeError as err:
+        raise ScenarioError(f"scenario field 'directives': {err}") from None
+    for name in (PLUG_MODEL, JACK_MODEL):
+        if not plant.HasModelInstanceNamed(name):
+            raise ScenarioError(f"scenario field 'directives': no model named {name!r}")
+
+    # The jack: nominal pose on the board composed with the episode's error.
+    parent_frame, child_frame, X_child_top = _jack_frames(plant, scenario)
+    jk = scenario["jack"]
+    yaw_nom = math.radians(jk["nominal_yaw_deg"])
+    X_PC_nom = RigidTransform(RotationMatrix.MakeZRotation(yaw_nom), [*jk["nominal_xy"], 0.0])
+    X_PC_true = RigidTransform(RotationMatrix.MakeZRotation(yaw_nom + jack_error.dyaw),
+                               [jk["nominal_xy"][0] + jack_error.dx,
+                                jk["nominal_xy"][1] + jack_error.dy, 0.0])
+    plant.WeldFrames(parent_frame, child_frame, X_PC_true)
+    # T_nom in the jack's parent frame (the board): where the robot believes T is.
+    X_parent_Tnom = X_PC_nom @ X_child_top @ X_JT
+    _set_jack_friction(plant, scene_graph, jk["mu"] * jack_error.friction_scale)
+
+    handles: dict = {}
+    driver = scenario["driver"]
+    plug = plant.GetModelInstanceByName(PLUG_MODEL)
+    plug_tip = plant.GetFrameByName("plug_tip", plug)
+    if driver == "gantry":
+        _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip)
+    else:
+        _add_arm_models(plant, parser, scenario)
+    plant.Finalize()
+
+    plant_context = plant.CreateDefaultContext()
+    X_WT_nom = parent_frame.CalcPoseInWorld(plant_context) @ X_parent_Tnom
+    jack_top = plant.GetFrameByName("jack_top", plant.GetModelInstanceByName(JACK_MODEL))
+    X_WT_true = jack_top.CalcPoseInWorld(plant_context) @ X_JT
+
+    # Command path.
+    if driver == "gantry":
+        mux = builder.AddNamedSystem("desired_state_mux", Multiplexer([6, 6]))
+        builder.Connect(mux.get_output_port(0), plant.get_desired_state_input_port(
+            plant.GetModelInstanceByName(GANTRY_MODEL)))
+        pose_in, twist_in = mux.get_input_port(0), mux.get_input_port(1)
+    else:
+        pose_in, twist_in = _add_arm_controller(builder, plant, scenario, plug_tip, X_WT_nom,
+                                                handles)
+    if policy is not None:
+        builder.AddNamedSystem("policy", policy)
+        builder.Connect(policy.GetOutputPort("desired_pose"), pose_in)
+        if twist_in is not None:
+            builder.Connect(policy.GetOutputPort("desired_twist"), twist_in)
+    else:
+        builder.ExportInput(pose_in, "desired_pose")
+        if twist_in is not None:
+            builder.ExportInput(twist_in, "desired_twist")
+
+    # Sensing.
+    lk = scenario["lock"]
+    lock = builder.AddNamedSystem("lock_monitor", LockMonitor(
+        plant, plug_tip, jack_top, X_JT, depth_tol=lk["depth_tol"],
+        lateral_tol=lk["lateral_tol"], tilt_tol=math.radians(lk["tilt_tol_deg"]),
+        angle_tol=math.radians(lk["angle_tol_deg"]), period=lk["period"]))
+    builder.Connect(plant.get_body_poses_output_port(), lock.get_input_port(0))
+    sensor = builder.AddNamedSystem("plug_pose_sensor", PlugPoseSensor(plant, plug_tip, X_WT_nom))
+    builder.Connect(plant.get_body_poses_output_port(), sensor.get_input_port(0))
+    stats = builder.AddNamedSystem("plug_contact_stats", PlugContactStats(
+        [plug_tip.body().index()], force_threshold=scenario["monitor"]["force_threshold"],
+        period=pc["time_step"]))
+    builder.Connect(plant.get_contact_results_output_port(), stats.get_input_port(0))
+    builder.ExportOutput(lock.GetOutputPort("locked"), "locked")
+    builder.ExportOutput(lock.GetOutputPort("lock_status"), "lock_status")
+    builder.ExportOutput(sensor.GetOutputPort("plug_pose"), "plug_pose")
+    builder.ExportOutput(stats.GetOutputPort("contact_stats"), "contact_stats")
+    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
+    if "wrench" in handles:
+        builder.ExportOutput(handles["wrench"], "wrench")
+    if "collision" in handles:
+        builder.ExportOutput(handles["collision"], "arm_collision")
+
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(publish_period=publish_period))
+        if contact_visualizer:
+            ContactVisualizer.AddToBuilder(builder, plant, meshcat,
+                                           ContactVisualizerParams(newtons_per_meter=200.0))
+    diagram = builder.Build()
+    diagram.set_name("bnc_insertion")
+    if start_pose is None:
+        start_pose = np.array([0.0, 0.0, -0.030, -math.pi / 2, 0.0, 0.0])
+    handles["start_pose"] = np.asarray(start_pose, dtype=float)
+    return BncDiagram(diagram, plant, scene_graph, scenario, jack_error, X_WT_nom, X_WT_true,
+                      lock, stats, sensor, policy, visualizer, driver, handles)
+
+
+def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) -> None:
+    """The 6-DoF gantry, based at T_nom: its joints are the pose [x y z a_z a_y a_x] of P
+    in T_nom. SAP's PD actuators make it a diagonal impedance K, D (scenario ``gantry``),
+    gravity-compensated (gravity disabled on the gantry and the plug)."""
+    (gantry,) = parser.AddModels(url="package://kgrl_drake_models/bnc/bnc_gantry.sdf")
+    plant.WeldFrames(parent_frame, plant.GetFrameByName("gantry_base", gantry), X_parent_Tnom)
+    plant.WeldFrames(plant.GetFrameByName("gantry_tool", gantry), plug_tip, RigidTransform())
+    g = scenario["gantry"]
+    names = ["x", "y", "z", "rz", "ry", "rx"]
+    for i, name in enumerate(names):
+        act = plant.GetJointActuatorByName(f"gantry_joint_{name}", gantry)
+        act.set_controller_gains(PdControllerGains(p=g["stiffness"][i], d=g["damping"][i]))
+        act.set_effort_limit(g["effort_limits"][i])
+    plant.set_gravity_enabled(gantry, False)
+    plant.set_gravity_enabled(plant.GetModelInstanceByName(PLUG_MODEL), False)
+
+
+def _add_arm_models(plant, parser, scenario) -> None:
+    try:
+        ProcessModelDirectives(LoadModelDirectivesFromString(
+            _directives_yaml(scenario["arm"]["directives"])), plant, parser)
+    except RuntimeError as err:
+        raise ScenarioError(f"scenario field 'arm.directives': {err}") from None
+
+
+def _add_arm_controller(builder, plant, scenario, plug_tip, X_WT_nom, handles):
+    """The iiwa14 with the Cartesian impedance controller on P (the compliance centre)."""
+    try:
+        from kgrl_drake.systems.impedance import CartesianImpedanceController
+    except ImportError as err:
+        raise ScenarioError(f"scenario field 'driver': 'arm' needs "
+                            f"kgrl_drake.systems.impedance ({err})") from None
+    a = scenario["arm"]
+    iiwa = plant.GetModelInstanceByName("iiwa14")
+    ctrl = builder.AddNamedSystem("impedance", CartesianImpedanceController(
+        plant, plug_tip, X_WT=X_WT_nom, stiffness=np.asarray(a["stiffness"]),
+        damping=np.asarray(a["damping"]), nullspace_stiffness=a["nullspace_stiffness"],
+        q_nominal=np.asarray(a["q_nominal"]), torque_limits=np.asarray(a["torque_limits"])))
+    builder.Connect(plant.get_state_output_port(iiwa), ctrl.GetInputPort("estimated_state"))
+    builder.Connect(ctrl.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
+    handles["controller"] = ctrl
+    try:
+        from kgrl_drake.systems.wrench import WrenchSensor
+
+        handles["wrench_sensor"] = WrenchSensor
+    except ImportError:
+        pass
+    q0 = np.asarray(a["q_nominal"], dtype=float)
+
+    def set_arm_pose(plant_context, pose_nominal):
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
+        from pydrake.solvers import Solve
+
+        from kgrl_drake.tasks.bnc.policies import pose6_to_transform
+
+        X_WP = X_WT_nom @ pose6_to_transform(pose_nominal)
+        ik = InverseKinematics(plant, plant_context)
+        ik.AddPositionConstraint(plug_tip, [0, 0, 0], plant.world_frame(),
+                                 X_WP.translation() - 1e-5, X_WP.translation() + 1e-5)
+        ik.AddOrientationConstraint(plug_tip, RotationMatrix(), plant.world_frame(),
+                                    X_WP.rotation(), 1e-4)
+        prog = ik.get_mutable_prog()
+        q = ik.q()
+        prog.AddQuadraticErrorCost(np.eye(len(q0)), q0, q)
+        prog.SetInitialGuess(q, q0)
+        result = Solve(prog)
+        if not result.is_success():
+            raise RuntimeError("set_initial_pose: inverse kinematics failed for the arm")
+        plant.SetPositions(plant_context, iiwa, result.GetSolution(q))
+        plant.SetVelocities(plant_context, iiwa, np.zeros(len(q0)))
+
+    handles["set_arm_pose"] = set_arm_pose
+    return ctrl.GetInputPort("desired_pose"), (
+        ctrl.GetInputPort("desired_twist") if ctrl.HasInputPort("desired_twist") else None)

@@ -1,0 +1,71 @@
+"""Contact statistics of the plug: net contact force, peak force, interpenetration.
+
+Reads the plant's ``contact_results`` (point contact) every ``period`` and keeps, in the
+Context's discrete state, the running maxima that the benchmark and ``kgrl sim`` report:
+
+  state = [force_now, max_force, penetration_now, max_penetration, contact_steps,
+           over_threshold]
+
+* force: |net contact force on the plug| (N), summed over all its contact points;
+* penetration: the largest point-pair depth (m) involving the plug;
+* contact_steps: number of updates with at least one plug contact;
+* over_threshold: latched 1.0 once the force exceeded ``force_threshold`` (the issue's
+  "force on the plug above a set threshold" collision criterion).
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.multibody.plant import ContactResults
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+STATS_NAMES = ("force_now", "max_force", "penetration_now", "max_penetration",
+               "contact_steps", "over_threshold")
+
+
+class PlugContactStats(LeafSystem):
+    """Input ``contact_results`` (the plant's); output ``contact_stats`` (6, see module)."""
+
+    def __init__(self, plug_body_indices, *, force_threshold: float = 30.0,
+                 period: float = 0.001):
+        super().__init__()
+        if not force_threshold > 0:
+            raise ValueError(f"force_threshold: must be > 0, got {force_threshold!r}")
+        self._plug = {int(i) for i in plug_body_indices}
+        self._threshold = float(force_threshold)
+        self._contacts = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults()))
+        self._state = self.DeclareDiscreteState(np.zeros(len(STATS_NAMES)))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareStateOutputPort("contact_stats", self._state)
+
+    def measure(self, results: ContactResults) -> tuple[float, float, int]:
+        """(|net force on the plug|, max depth, number of plug contacts) for one result."""
+        f = np.zeros(3)
+        depth, n = 0.0, 0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            if a in self._plug and b in self._plug:
+                continue
+            if b in self._plug:
+                f += info.contact_force()          # force on B
+            elif a in self._plug:
+                f -= info.contact_force()
+            else:
+                continue
+            n += 1
+            depth = max(depth, info.point_pair().depth)
+        return float(np.linalg.norm(f)), depth, n
+
+    def _update(self, context, discrete_state) -> None:
+        x = context.get_discrete_state(self._state).get_value().copy()
+        force, depth, n = self.measure(self._contacts.Eval(context))
+        x[0] = force
+        x[1] = max(x[1], force)
+        x[2] = depth
+        x[3] = max(x[3], depth)
+        x[4] += 1.0 if n > 0 else 0.0
+        if force > self._threshold:
+            x[5] = 1.0
+        discrete_state.get_mutable_vector(self._state).set_value(x)

@@ -1,0 +1,83 @@
+"""Desired-pose sources for the BNC task and the 6D pose convention.
+
+Pose p = [x y z a_z a_y a_x] of the plug's compliance frame P in a target frame T
+(paper §IV-B), with R_TP = Rz(a_z) Ry(a_y) Rx(a_x) (intrinsic ZYX Euler angles). This is
+Drake's RollPitchYaw(roll=a_x, pitch=a_y, yaw=a_z).
+
+Policies here are open-loop, time-indexed sources (``scripted``, ``replay``, ``hold``).
+A learner drives the builder's exported ``desired_pose`` input instead.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+POSE_NAMES = ("x", "y", "z", "a_z", "a_y", "a_x")
+
+
+def pose6_to_transform(p) -> RigidTransform:
+    """[x y z a_z a_y a_x] → X_TP."""
+    p = np.asarray(p, dtype=float)
+    if p.shape != (6,):
+        raise ValueError(f"pose: expected 6 numbers [x y z a_z a_y a_x], got shape {p.shape}")
+    return RigidTransform(RollPitchYaw(p[5], p[4], p[3]), p[:3])
+
+
+def transform_to_pose6(X: RigidTransform) -> np.ndarray:
+    """X_TP → [x y z a_z a_y a_x]."""
+    rpy = RollPitchYaw(X.rotation()).vector()
+    return np.concatenate([X.translation(), rpy[::-1]])
+
+
+def change_frame(poses: np.ndarray, X_AB: RigidTransform) -> np.ndarray:
+    """Re-express poses of P in frame B as poses in frame A: X_AP = X_AB X_BP.
+    Keeps a_z continuous (no ±π jumps) along the trajectory."""
+    out = np.array([transform_to_pose6(X_AB @ pose6_to_transform(p)) for p in np.atleast_2d(poses)])
+    out[:, 3:] = np.unwrap(out[:, 3:], axis=0)
+    return out
+
+
+class PoseTrajectorySource(LeafSystem):
+    """Plays a pose trajectory p(t) (first-order hold between samples, held after the end).
+
+    Output ports:
+      - ``desired_pose`` (6): p(t) = [x y z a_z a_y a_x] in the target frame.
+      - ``desired_twist`` (6): dp/dt (the same coordinates per second), zero after the end.
+    """
+
+    def __init__(self, times, poses):
+        super().__init__()
+        times = np.asarray(times, dtype=float)
+        poses = np.asarray(poses, dtype=float)
+        if times.ndim != 1 or times.size < 2 or np.any(np.diff(times) <= 0):
+            raise ValueError("times: expected a strictly increasing 1-D array of >= 2 samples")
+        if poses.shape != (times.size, 6) or not np.all(np.isfinite(poses)):
+            raise ValueError(f"poses: expected finite shape ({times.size}, 6), got {poses.shape}")
+        self.times, self.poses = times, poses
+        self._traj = PiecewisePolynomial.FirstOrderHold(times, poses.T)
+        self._dtraj = self._traj.derivative(1)
+        self.DeclareVectorOutputPort("desired_pose", 6, self._calc_pose)
+        self.DeclareVectorOutputPort("desired_twist", 6, self._calc_twist)
+
+    @property
+    def end_time(self) -> float:
+        return float(self.times[-1])
+
+    def _calc_pose(self, context, output: BasicVector) -> None:
+        t = min(context.get_time(), self.times[-1])
+        output.SetFromVector(self._traj.value(t)[:, 0])
+
+    def _calc_twist(self, context, output: BasicVector) -> None:
+        t = context.get_time()
+        if t >= self.times[-1]:
+            output.SetFromVector(np.zeros(6))
+        else:
+            output.SetFromVector(self._dtraj.value(t)[:, 0])
+
+
+def hold_policy(pose, duration: float = 1.0) -> PoseTrajectorySource:
+    """Hold one pose (the ``hold`` baseline: it never inserts, so it must never lock)."""
+    pose = np.asarray(pose, dtype=float)
+    return PoseTrajectorySource([0.0, max(duration, 1e-3)], np.stack([pose, pose]))
