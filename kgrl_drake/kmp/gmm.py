@@ -63,7 +63,7 @@ def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
     best, best_bic = None, np.inf
     for k in candidates:
         gm = GaussianMixture(n_components=k, covariance_type="full", random_state=seed,
-                             reg_covar=1e-6, n_init=1, max_iter=500, tol=1e-6)
+                             reg_covar=1e-6, n_init=1, max_iter=300, tol=1e-4)
         gm.fit(data)
         bic = gm.bic(data)
         if bic < best_bic:

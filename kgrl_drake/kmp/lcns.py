@@ -33,7 +33,7 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_pos
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
+from kgrl_drake.kmp.qp import INFEASIBLE_STATUSES, NonNegativeQp, check_solver
 
 
 class _Factor:
@@ -67,7 +67,13 @@ def blockdiag_apply(blocks: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def blockdiag(blocks: np.ndarray) -> np.ndarray:
-    return sla.block_diag(*blocks) if len(blocks) else np.zeros((0, 0))
+    """Dense blockdiag of equally sized blocks (N, a, b) -> (N a, N b)."""
+    blocks = np.asarray(blocks, float)
+    n, a, b = blocks.shape
+    out = np.zeros((n, a, n, b))
+    idx = np.arange(n)
+    out[idx, :, idx, :] = blocks
+    return out.reshape(n * a, n * b)
 
 
 def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
@@ -224,6 +230,15 @@ class LcNsKmp:
         if sol.success:
             return sol.alpha
         raise_if_infeasible(self.G, self.c, self.s)
+        if any(key in sol.status for key in INFEASIBLE_STATUSES):
+            # Every point is feasible alone, but not jointly (a rank-deficient kernel).
+            rows = np.flatnonzero(q < 0)
+            F = self.n_constraints
+            raise InfeasibleConstraintsError(
+                "G", f"constraints are jointly infeasible through the kernel (each point is "
+                     f"feasible alone); violated rows n*F+f at alpha=0: {rows[:10].tolist()}"
+                     f" (points {sorted(set((rows // F).tolist()))[:10]})",
+                points=(), rows=rows)
         raise QpSolveError(f"solver: {self.solver} did not reach the constraints "
                            f"(worst residual {sol.min_residual:.3g}, status {sol.status})")
 

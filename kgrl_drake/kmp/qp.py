@@ -9,7 +9,7 @@ complementarity) is also the statement "the constraints hold".
 :class:`NonNegativeQp` builds one Drake ``MathematicalProgram`` per problem size and updates
 its cost with ``UpdateCoefficients`` (no rebuild per solve). Solvers:
 
-- ``"osqp"`` (default): OSQP with eps 1e-10 and polishing, then a KKT refinement on the
+- ``"osqp"`` (default): OSQP with eps 1e-9 and polishing, then a KKT refinement on the
   detected active set (:func:`refine_active_set`) so constraints hold to ~1e-10, far inside
   the required 1e-6.
 - ``"clarabel"``: Clarabel (interior point) with tight tolerances, same refinement.
@@ -25,6 +25,8 @@ SOLVERS = ("osqp", "clarabel", "active-set")
 
 # Residual tolerance at which a solution is accepted (constraints must hold to 1e-6).
 ACCEPT_TOL = 1e-7
+# Solver statuses that mean "the dual is unbounded": the constraints are infeasible.
+INFEASIBLE_STATUSES = ("DualInfeasible", "InfeasibleOrUnbounded", "Unbounded")
 
 
 @dataclass
@@ -113,7 +115,7 @@ class NonNegativeQp:
             from pydrake.solvers import OsqpSolver
             self._solver = OsqpSolver()
             sid = OsqpSolver.id()
-            for key, val in (("eps_abs", 1e-10), ("eps_rel", 1e-10), ("max_iter", 20000)):
+            for key, val in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 20000)):
                 self._options.SetOption(sid, key, val)
             self._options.SetOption(sid, "polishing", 1)
             self._options.SetOption(sid, "warm_starting", 1)
@@ -150,7 +152,13 @@ class NonNegativeQp:
             status = str(result.get_solution_result()).split(".")[-1]
             if not np.all(np.isfinite(alpha)):
                 alpha = np.zeros(self.n)
+        if any(key in status for key in INFEASIBLE_STATUSES):
+            return QpSolution(alpha, False, status, float((Q @ alpha + q).min()))
         alpha, _ = refine_active_set(Q, q, alpha)
         alpha = np.maximum(alpha, 0.0)
         min_res = float((Q @ alpha + q).min())
-        return QpSolution(alpha, min_res >= -ACCEPT_TOL, status, min_res)
+        # Rounding in Q alpha grows with |Q| |alpha|: a huge alpha (a near-unbounded dual,
+        # i.e. nearly infeasible constraints) cannot certify the residual.
+        trustworthy = (np.abs(Q).max() * np.abs(alpha).max(initial=0.0)
+                       <= 1e8 * max(1.0, float(np.abs(q).max())))
+        return QpSolution(alpha, bool(min_res >= -ACCEPT_TOL and trustworthy), status, min_res)

@@ -25,10 +25,10 @@ import numpy as np
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
                                     check_reference)
-from kgrl_drake.kmp.errors import ShapeError, XiSizeError
+from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
 from kgrl_drake.kmp.lcns import _Factor, blockdiag, raise_if_infeasible
-from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
+from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, refine_active_set
 
 
 @dataclass
@@ -174,12 +174,18 @@ class RecedingHorizonStepper:
             win.q0 = Gbar.T @ m0 - self.c[start:stop].reshape(-1)
             win.Q1 = b * (Gbar.T @ (Sig @ A_Kz))
             win.C2 = kstar @ A_SG
-            sol = self._qp(len(win.q0)).solve(win.Q, win.q0)
-            if not sol.success:      # try the interior-point solver before giving up
-                sol = NonNegativeQp(len(win.q0), "clarabel").solve(win.Q, win.q0)
-            if sol.success:
-                win.fallback = win.c0 + win.C2 @ sol.alpha
-                win.fallback_alpha = sol.alpha
+            # The fallback (xi = 0) is solved exactly by the active-set iteration from
+            # alpha = 0; OSQP then Clarabel only if that does not converge.
+            alpha, _ = refine_active_set(win.Q, win.q0, np.zeros(len(win.q0)))
+            ok = float((win.Q @ alpha + win.q0).min(initial=np.inf)) >= -ACCEPT_TOL
+            if not ok:
+                sol = self._qp(len(win.q0)).solve(win.Q, win.q0)
+                if not sol.success:
+                    sol = NonNegativeQp(len(win.q0), "clarabel").solve(win.Q, win.q0)
+                alpha, ok = sol.alpha, sol.success
+            if ok:
+                win.fallback = win.c0 + win.C2 @ alpha
+                win.fallback_alpha = alpha
         else:
             win.fallback = win.c0.copy()
             win.fallback_alpha = np.zeros(0)
@@ -210,7 +216,6 @@ class RecedingHorizonStepper:
             alpha = sol.alpha
             return StepResult(cmd + win.C2 @ alpha, True, int(np.count_nonzero(alpha)), alpha)
         if win.fallback is None:
-            from kgrl_drake.kmp.errors import QpSolveError
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
         return StepResult(win.fallback.copy(), False,

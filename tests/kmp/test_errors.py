@@ -1,0 +1,135 @@
+"""Every error of the KMP API, with its message naming the field."""
+import numpy as np
+import pytest
+
+from kgrl_drake.kmp import (InfeasibleConstraintsError, LcNsKmp, NonFiniteError,
+                            NonIncreasingInputError, NonPsdCovarianceError,
+                            RecedingHorizonStepper, ShapeError, XiSizeError, fit_gmm,
+                            lcns_kmp_predict)
+
+N, O = 8, 2
+S = np.linspace(0, 1, N)
+MU = np.column_stack([S, S ** 2])
+SIG = np.tile(0.01 * np.eye(O), (N, 1, 1))
+
+
+def test_all_errors_are_value_errors():
+    for cls in (NonFiniteError, NonIncreasingInputError, NonPsdCovarianceError, ShapeError,
+                XiSizeError, InfeasibleConstraintsError):
+        assert issubclass(cls, ValueError)
+
+
+@pytest.mark.parametrize("field,kwargs", [
+    ("s", dict(s=np.r_[S[:3], np.nan, S[4:]])),
+    ("mu", dict(mu=np.where(np.arange(N)[:, None] == 2, np.inf, MU))),
+    ("sigma", dict(sigma=np.where(np.arange(N)[:, None, None] == 5, np.nan, SIG))),
+    ("s_query", dict(s_query=[0.1, np.nan])),
+])
+def test_non_finite(field, kwargs):
+    args = dict(s=S, mu=MU, sigma=SIG, s_query=S)
+    args.update(kwargs)
+    with pytest.raises(NonFiniteError, match=rf"^{field}: non-finite value at index"):
+        lcns_kmp_predict(**args)
+
+
+@pytest.mark.parametrize("field,kwargs,pattern", [
+    ("mu", dict(mu=MU[:-1]), r"expected shape \(8, \?\), got \(7, 2\)"),
+    ("sigma", dict(sigma=SIG[:, :1, :]), r"expected shape \(8, 2, 2\)"),
+    ("s", dict(s=S[:, None]), r"expected a 1-D array"),
+    ("mu", dict(mu=MU[:, 0]), r"expected a 2-D array"),
+])
+def test_mis_shaped(field, kwargs, pattern):
+    args = dict(s=S, mu=MU, sigma=SIG, s_query=S)
+    args.update(kwargs)
+    with pytest.raises(ShapeError, match=rf"^{field}: {pattern}"):
+        lcns_kmp_predict(**args)
+
+
+def test_constraint_shapes():
+    with pytest.raises(ShapeError, match=r"^G: expected shape \(8, \?, 2\), got \(8, 1, 3\)"):
+        lcns_kmp_predict(S, MU, SIG, S, G=np.ones((N, 1, 3)), c=np.ones((N, 1)))
+    with pytest.raises(ShapeError, match=r"^c: expected shape \(8, 1\)"):
+        lcns_kmp_predict(S, MU, SIG, S, G=np.ones((N, 1, 2)), c=np.ones((N, 2)))
+    with pytest.raises(ShapeError, match=r"^c: G and c must be given together"):
+        lcns_kmp_predict(S, MU, SIG, S, G=np.ones((N, 1, 2)))
+
+
+def test_non_psd_covariance_names_the_point():
+    bad = SIG.copy()
+    bad[3] = np.array([[0.01, 0.0], [0.0, -0.02]])
+    with pytest.raises(NonPsdCovarianceError, match=r"^sigma: covariance at n=3 is not positive "
+                                                   r"semi-definite") as err:
+        lcns_kmp_predict(S, MU, bad, S)
+    assert err.value.index == 3
+    asym = SIG.copy()
+    asym[6, 0, 1] = 0.005
+    with pytest.raises(NonPsdCovarianceError, match=r"^sigma: covariance at n=6 is not symmetric"):
+        LcNsKmp(S, MU, asym)
+
+
+def test_non_increasing_time():
+    s = S.copy()
+    s[4] = s[3]
+    with pytest.raises(NonIncreasingInputError,
+                       match=r"^s: must be strictly increasing; s\[4\]=0.428571 <= s\[3\]"):
+        lcns_kmp_predict(s, MU, SIG, S)
+    with pytest.raises(NonIncreasingInputError, match=r"^s: must be strictly increasing"):
+        RecedingHorizonStepper(S[::-1], MU, SIG, horizon=3)
+
+
+def test_xi_of_the_wrong_size():
+    m = LcNsKmp(S, MU, SIG, beta=1.0)
+    with pytest.raises(XiSizeError, match=r"^xi: expected shape \(1, 2\) to match s_xi"):
+        m.predict(S, xi=np.ones((1, 3)), s_xi=[0.5])
+    with pytest.raises(XiSizeError, match=r"^xi: expected shape \(2, 2\)"):
+        m.predict(S, xi=np.ones((1, 2)), s_xi=[0.2, 0.5])
+    with pytest.raises(XiSizeError, match=r"^s_xi: required when xi is given"):
+        m.predict(S, xi=np.ones((1, 2)))
+    st = RecedingHorizonStepper(S, MU, SIG, horizon=4)
+    with pytest.raises(XiSizeError, match=r"^xi: expected 2 values \(one null-space action at "
+                                          r"s_n\), got shape \(3,\)"):
+        st.step(0, np.ones(3))
+    with pytest.raises(ShapeError, match=r"^n: step index must be an int in \[0, 8\)"):
+        st.step(8, np.ones(2))
+
+
+def test_infeasible_constraints_say_where():
+    G = np.zeros((N, 2, O))
+    c = np.zeros((N, 2))
+    G[:, 0, 0], c[:, 0] = 1.0, 0.0            # eta_0 >= 0 everywhere
+    G[5, 1, 0], c[5, 1] = -1.0, 0.5           # and eta_0 <= -0.5 at n = 5: impossible
+    with pytest.raises(InfeasibleConstraintsError,
+                       match=r"^G: constraints are infeasible at reference point\(s\) n=5 "
+                             r"\(s=0.714286\)") as err:
+        lcns_kmp_predict(S, MU, SIG, S, G=G, c=c)
+    assert err.value.points == (5,) and err.value.rows == (10, 11)
+    with pytest.raises(InfeasibleConstraintsError, match="infeasible.*n=5"):
+        RecedingHorizonStepper(S, MU, SIG, horizon=3, G=G, c=c)
+
+
+def test_scalar_parameters_and_solver():
+    with pytest.raises(ShapeError, match=r"^lam: must be > 0"):
+        LcNsKmp(S, MU, SIG, lam=0.0)
+    with pytest.raises(ShapeError, match=r"^beta: must be >= 0"):
+        LcNsKmp(S, MU, SIG, beta=-1.0)
+    with pytest.raises(ValueError, match=r"^solver: expected one of"):
+        LcNsKmp(S, MU, SIG, solver="gurobi")
+    with pytest.raises(ShapeError, match=r"^horizon: must be an int >= 1"):
+        RecedingHorizonStepper(S, MU, SIG, horizon=0)
+    with pytest.raises(ShapeError, match=r"^mu: with_velocity=True needs \[position; velocity\]"):
+        LcNsKmp(S, np.ones((N, 3)), np.tile(np.eye(3), (N, 1, 1)), with_velocity=True)
+    with pytest.raises(ShapeError, match=r"^n_components: must be a positive int"):
+        fit_gmm(S, MU, n_components=0)
+
+
+@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+def test_jointly_infeasible_through_a_rank_one_kernel(solver):
+    from _kmp_oracle import BumpKernel
+    s = np.array([0.0, 0.5, 1.0])
+    G = np.array([[[1.0]], [[-1.0]], [[0.0]]])       # eta(0) >= 1 and eta(0.5) <= -1, but
+    c = np.array([[1.0], [1.0], [-1.0]])             # eta = w phi(s) with one bump phi > 0
+    model = LcNsKmp(s, np.zeros((3, 1)), np.tile(0.1 * np.eye(1), (3, 1, 1)), G=G, c=c,
+                    kernel=BumpKernel([0.5], 0.5), solver=solver)
+    with pytest.raises(InfeasibleConstraintsError, match=r"^G: constraints are jointly "
+                                                         r"infeasible .*points \[0, 1\]"):
+        model.predict(s)
