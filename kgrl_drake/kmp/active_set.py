@@ -48,7 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotrs
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 
 __all__ = [
     "NnqpError",
@@ -122,8 +122,7 @@ def _factor(M: np.ndarray):
     L, info = dpotrf(M, lower=1, clean=0)
     if info != 0:
         return None
-    piv = np.diag(L)
-    if piv.min() ** 2 <= _SINGULAR_RTOL * np.diag(M).max():
+    if L.diagonal().min() ** 2 <= _SINGULAR_RTOL * M.diagonal().max():
         return None
     return L
 
@@ -206,29 +205,33 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
     scale = max(1.0, float(np.abs(q).max(initial=0.0)))
     gtol = tol * scale
     alpha = np.zeros(n)
-    warm = active is not None and bool(np.any(active))
+    warm = active is not None and bool(active.any())
 
     if not warm and (n == 0 or q.min() >= -gtol):
         # alpha = 0 satisfies KKT: no constraint binds (the common case in a stepper).
-        res = float(np.abs(np.minimum(0.0, q)).max(initial=0.0))
+        res = float(-min(0.0, q.min(initial=0.0)))
         out = (alpha, np.zeros(n, dtype=bool))
         return out + (NnqpInfo(0, res, True, False),) if return_info else out
 
+    diag_max = max(float(Q.diagonal().max()), 0.0)
     iterations = 0
-    P: list[int] = []           # free set (active constraints), alpha[P] > 0
-    L = None                    # Cholesky factor of Q[P][:, P]
+    P: list[int] = []           # free set (active constraints), alpha[P] > 0, in order
+    L = None                    # lower Cholesky factor of Q[P][:, P]
     kept_warm = False
+
+    def sub(idx):
+        return Q.take(idx, 0).take(idx, 1)
 
     if warm:
         P = [int(i) for i in np.flatnonzero(active)]
         while P:
             iterations += 1
-            L = _factor(Q[np.ix_(P, P)])
+            L = _factor(sub(P))
             if L is None:        # dependent warm set: start cold rather than guess
                 P = []
                 break
-            z = _solve(L, -q[P])
-            if np.all(z > 0):
+            z = _solve(L, -q.take(P))
+            if z.min() > 0:
                 alpha[P] = z
                 kept_warm = True
                 break
@@ -244,13 +247,13 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
 
     excluded: set[int] = set()   # entering indices that were rejected at this iterate
     while True:
-        grad = q + Q[:, P] @ alpha[P] if P else q.copy()
+        grad = q + Q.take(P, 1) @ alpha.take(P) if P else q
         w = -grad                     # w_j > 0: freeing alpha_j lowers the objective
         if P:
             w[P] = -np.inf
         if excluded:
             w[list(excluded)] = -np.inf
-        j = int(np.argmax(w))
+        j = int(w.argmax())
         if w[j] <= gtol:
             if not excluded:
                 break
@@ -262,17 +265,30 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
             continue
         if iterations >= max_iter:
             raise not_converged("iteration limit reached")
-
-        Pn = P + [j]
         iterations += 1
-        Ln = _factor(Q[np.ix_(Pn, Pn)])
-        if Ln is None:
+
+        # Block elimination of the entering column: y = L^-1 Q[P, j] and the Schur
+        # complement (the curvature along the direction that frees alpha_j).
+        qjj = float(Q[j, j])
+        if P:
+            y = dtrtrs(L, Q[P, j], lower=1)[0]
+            schur = qjj - float(y @ y)
+            independent = schur > _SINGULAR_RTOL * qjj
+        else:
+            independent = qjj > _SINGULAR_RTOL * diag_max
+            schur = qjj
+        if independent:
+            k = len(P)
+            Ln = np.zeros((k + 1, k + 1))
+            if k:
+                Ln[:k, :k] = L
+                Ln[k, :k] = y
+            Ln[k, k] = np.sqrt(schur)
+            P, L = P + [j], Ln
+        else:
             # Column j depends on the free columns: Q d = 0 for d = e_j - sum_i c_i e_i,
             # and the objective falls at rate w_j along d. Move until some alpha_i hits 0.
-            if P:
-                c = _solve(L, Q[P, j])
-            else:
-                c = np.zeros(0)
+            c = dtrtrs(L, y, lower=1, trans=1)[0] if P else np.zeros(0)
             ctol = 1e-12 * max(1.0, float(np.abs(c).max(initial=0.0)))
             pos = np.flatnonzero(c > ctol)
             if pos.size == 0:
@@ -284,38 +300,35 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
                 raise NnqpInfeasibleError(
                     f"solve_nnqp: dual QP unbounded below, the constraints are infeasible; "
                     f"rows {rows} cannot hold together", rows, ray)
-            aP = alpha[P]
+            aP = alpha.take(P)
             ratios = aP[pos] / c[pos]
-            k = int(pos[np.argmin(ratios)])
-            t = float(ratios.min())
-            aP = aP - t * c
-            leaving = P[k]
-            alpha[P] = np.maximum(aP, 0.0)
+            kk = int(ratios.argmin())
+            t = float(ratios[kk])
+            leaving = P[int(pos[kk])]
+            alpha[P] = np.maximum(aP - t * c, 0.0)
             alpha[leaving] = 0.0
             alpha[j] = t
             P = [i for i in P if i != leaving] + [j]
             iterations += 1
-            L = _factor(Q[np.ix_(P, P)])
+            L = _factor(sub(P))
             if L is None:
                 raise not_converged("degenerate free set after a null-space swap")
             if t == 0.0:
                 excluded.add(leaving)
-        else:
-            P, L = Pn, Ln
 
         # Inner loop: move from the feasible alpha towards the subproblem minimiser z,
         # dropping variables that reach zero, until z is strictly positive.
         entering = j
         while True:
-            z = _solve(L, -q[P])
-            if np.all(z > 0):
+            z = _solve(L, -q.take(P))
+            if z.min() > 0:
                 alpha[P] = z
                 if entering in P:
                     excluded.clear()
                 break
             if iterations >= max_iter:
                 raise not_converged("iteration limit reached in the inner loop")
-            aP = alpha[P]
+            aP = alpha.take(P)
             neg = z <= 0
             with np.errstate(divide="ignore", invalid="ignore"):
                 steps = aP[neg] / (aP[neg] - z[neg])
@@ -331,15 +344,15 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
                 L = None
                 break
             iterations += 1
-            L = _factor(Q[np.ix_(P, P)])
+            L = _factor(sub(P))
             if L is None:
                 raise not_converged("degenerate free set in the inner loop")
 
     if P:
         # One step of iterative refinement: the subproblem gradient to round-off.
-        r = -(q[P] + Q[np.ix_(P, P)] @ alpha[P])
-        zr = alpha[P] + _solve(L, r)
-        if np.all(zr > 0):
+        r = -(q.take(P) + sub(P) @ alpha.take(P))
+        zr = alpha.take(P) + _solve(L, r)
+        if zr.min() > 0:
             alpha[P] = zr
     res = kkt_residual(Q, q, alpha)
     if res > 10.0 * gtol:

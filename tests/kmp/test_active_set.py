@@ -110,6 +110,8 @@ def test_random_psd_matches_osqp_and_clarabel(seed, n, rank_frac, dup):
     rng = np.random.default_rng(seed)
     r = max(1, int(round(rank_frac * n)))
     A = rng.normal(size=(r, n))
+    # Column norms in [0.3, 2]: a near-zero column makes OSQP's unboundedness test fire.
+    A *= rng.uniform(0.3, 2.0, size=n) / np.linalg.norm(A, axis=0)
     if dup and n >= 2:
         A[:, 1] = -A[:, 0]                      # the g, -g structure of a box constraint
     Q = A.T @ A
