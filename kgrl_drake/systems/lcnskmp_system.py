@@ -1,0 +1,155 @@
+"""``LcNsKmpSystem``: the receding-horizon LC-NS-KMP policy (paper Algorithm 1, steps 8-13)
+as a Drake LeafSystem.
+
+Paper → code:
+
+- ξ (null-space action from the RL policy π(ξ|q))  → input port ``xi`` (size O, or 2 O with
+  velocity outputs)
+- E[η(s_n)] of Eq. 17, applied to the robot (step 13) → output port ``command``
+- n (current reference index, s_n = t_n in the time-driven case) → discrete state ``step``
+- α, the dual QP of Eq. 16 → solved inside ``RecedingHorizonStepper.step`` (kgrl_drake.kmp)
+
+Timing. A periodic discrete update at the policy period does one solve per period: at
+t_k = k·period it reads ξ, computes the command for reference index n, stores it and
+n + 1 in the Context. ``command`` and ``status`` read the state only (no direct
+feedthrough), so this system never forms an algebraic loop and costs one QP per period,
+however often its outputs are evaluated.
+
+KMP input. By default the KMP is time-driven (s = t, the paper's choice for both tasks):
+the index advances by one per period and saturates at the last reference point. For a
+KMP whose input is not time, pass ``phase_of_state`` (a function of the measured state
+returning s) and ``measured_state_size``: the system then declares an input port
+``measured_state`` and, at each update, uses the reference index whose s_n is nearest to
+``phase_of_state(measured_state)``.
+
+Failure path. If the QP fails (``StepResult.solved`` False, a solver exception, a
+non-finite command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
+than ``constraint_tol``), the system does *not* output the new command: it holds the last
+safe command and reports it on ``status`` = [qp_solved, qp_failed_holding_last_safe,
+n_active_constraints] = [0, 1, n_active].
+
+The default Context starts at index 0 holding the unmodulated (ξ = 0) command at s_0, so a
+Simulator reset (a fresh or reset Context) restarts the trajectory.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+#: Layout of the ``status`` output.
+STATUS_FIELDS = ("qp_solved", "qp_failed_holding_last_safe", "n_active_constraints")
+
+
+class LcNsKmpSystem(LeafSystem):
+    """Receding-horizon LC-NS-KMP (Eq. 15-17, Algorithm 1) at a fixed policy period.
+
+    Args:
+        stepper: a fitted ``kgrl_drake.kmp.RecedingHorizonStepper`` (reference trajectory,
+            horizon h, constraints G/c, λ, β, kernel). ``step(n, xi)`` must be pure in n.
+        period: policy period in seconds; update k happens at t = k·period.
+        phase_of_state / measured_state_size: see the module docstring (not time-driven).
+        constraint_tol: tolerance of the run-time check of g_nᵀ command ≥ c_n.
+    """
+
+    def __init__(self, stepper, period: float, *, phase_of_state: Callable | None = None,
+                 measured_state_size: int | None = None, constraint_tol: float = 1e-6):
+        super().__init__()
+        if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
+            raise ValueError(f"period: must be a positive number of seconds, got {period!r}")
+        for attr in ("step", "n_steps", "output_size", "xi_size"):
+            if not hasattr(stepper, attr):
+                raise TypeError(f"stepper: needs a RecedingHorizonStepper-like object with "
+                                f"{attr!r}, got {type(stepper).__name__}")
+        if (phase_of_state is None) != (measured_state_size is None):
+            raise ValueError("phase_of_state and measured_state_size: give both or neither")
+        self._stepper = stepper
+        self._period = float(period)
+        self._phase_of_state = phase_of_state
+        self._tol = float(constraint_tol)
+        self._G = getattr(stepper, "G", None)
+        self._c = getattr(stepper, "c", None)
+        self._s_ref = np.asarray(getattr(stepper, "s", np.arange(stepper.n_steps)), float)
+        n_out, n_xi = int(stepper.output_size), int(stepper.xi_size)
+
+        self._xi_port = self.DeclareVectorInputPort("xi", n_xi)
+        self._measured_port = None
+        if phase_of_state is not None:
+            if int(measured_state_size) != measured_state_size or measured_state_size < 1:
+                raise ValueError(f"measured_state_size: must be a positive int, "
+                                 f"got {measured_state_size!r}")
+            self._measured_port = self.DeclareVectorInputPort("measured_state",
+                                                              int(measured_state_size))
+
+        first = stepper.step(0, np.zeros(n_xi))
+        cmd0 = np.asarray(first.command, float)
+        if not first.solved or not self._is_safe(0, cmd0):
+            raise ValueError("stepper: the unmodulated command at s_0 (xi = 0) is not a "
+                             "verified solution; cannot initialise the system")
+        self._step_index = self.DeclareDiscreteState(BasicVector([0.0]))
+        self._command_index = self.DeclareDiscreteState(cmd0)
+        self._status_index = self.DeclareDiscreteState(
+            np.array([1.0, 0.0, float(first.n_active)]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        self.DeclareStateOutputPort("command", self._command_index)
+        self.DeclareStateOutputPort("status", self._status_index)
+
+    # ---- accessors ------------------------------------------------------------------
+    @property
+    def stepper(self):
+        return self._stepper
+
+    @property
+    def period(self) -> float:
+        return self._period
+
+    def get_xi_input_port(self):
+        return self._xi_port
+
+    def get_measured_state_input_port(self):
+        if self._measured_port is None:
+            raise RuntimeError("measured_state: this LcNsKmpSystem is time-driven; build it "
+                               "with phase_of_state and measured_state_size")
+        return self._measured_port
+
+    def get_command_output_port(self):
+        return self.GetOutputPort("command")
+
+    def get_status_output_port(self):
+        return self.GetOutputPort("status")
+
+    # ---- the update -----------------------------------------------------------------
+    def _is_safe(self, n: int, cmd: np.ndarray) -> bool:
+        if not np.all(np.isfinite(cmd)):
+            return False
+        if self._G is None:
+            return True
+        g, c = np.asarray(self._G[n]), np.asarray(self._c[n])
+        return bool(np.all(g @ cmd[: g.shape[1]] >= c - self._tol))
+
+    def _index(self, context, stored: int) -> int:
+        if self._measured_port is None:
+            return min(stored, self._stepper.n_steps - 1)
+        phase = float(self._phase_of_state(self._measured_port.Eval(context)))
+        return int(np.argmin(np.abs(self._s_ref - phase)))
+
+    def _update(self, context, discrete_state):
+        stored = int(round(context.get_discrete_state(self._step_index).GetAtIndex(0)))
+        n = self._index(context, stored)
+        xi = self._xi_port.Eval(context)
+        solved, n_active, cmd = False, 0, None
+        try:
+            result = self._stepper.step(n, xi)
+            cmd = np.asarray(result.command, float)
+            n_active = int(result.n_active)
+            solved = bool(result.solved) and self._is_safe(n, cmd)
+        except (RuntimeError, ValueError, ArithmeticError):
+            solved = False
+        discrete_state.get_mutable_vector(self._step_index).SetAtIndex(0, float(stored + 1))
+        if solved:
+            discrete_state.get_mutable_vector(self._command_index).SetFromVector(cmd)
+            status = (1.0, 0.0, float(n_active))
+        else:  # hold the last safe command (already in the state) and flag it
+            status = (0.0, 1.0, float(n_active))
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(np.array(status))

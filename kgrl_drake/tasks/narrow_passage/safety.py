@@ -1,0 +1,79 @@
+"""Active-constraint safety filter of the safe-residual baseline (paper Sec. IV-A, Fig. 4b).
+
+"ACs stop the robot 0.02 units before the restricted zone and the walls. ACs implement
+projection functions which project an unsafe robot position back to the safe zone before
+sending it to the robot for execution."
+
+The safe set for the robot centre is ``x <= x_restricted - margin`` minus every wall box
+inflated by ``robot_radius + margin``. It is not convex (the gap), so the projection is
+*predictive*: a command inside an inflated wall is pushed out through a face on the side
+where the robot is now (the robot cannot pass through a wall, so the face on the far side
+would only pull it into the wall). Among those faces the nearest one to the command wins.
+Then the straight segment from the robot to the projected command is clipped where it
+first enters an inflated wall, so a command around a corner does not drag the robot
+through the corner (the robot tracks the command on a nearly straight path).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def inflated_boxes(walls, inflate: float) -> np.ndarray:
+    """(W, 4) array of [x_lo, y_lo, x_hi, y_hi] for each wall, grown by ``inflate``."""
+    return np.array([[*(w.lo - inflate), *(w.hi + inflate)] for w in walls], dtype=float)
+
+
+def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float, max_iter: int = 4) -> np.ndarray:
+    """Project the commanded position ``cmd`` into the safe set seen from ``robot``.
+
+    ``boxes`` from :func:`inflated_boxes`; ``x_max`` the active constraint on x.
+    """
+    p = np.array(cmd, dtype=float)
+    r = np.asarray(robot, dtype=float)
+    for _ in range(max_iter):
+        moved = False
+        p[0] = min(p[0], x_max)
+        for x0, y0, x1, y1 in boxes:
+            if not (x0 < p[0] < x1 and y0 < p[1] < y1):
+                continue
+            # Faces: (axis, value, robot is outside through that face?)
+            faces = [(0, x0, r[0] <= x0), (0, x1, r[0] >= x1),
+                     (1, y0, r[1] <= y0), (1, y1, r[1] >= y1)]
+            allowed = [f for f in faces if f[2]] or faces
+            axis, value, _ = min(allowed, key=lambda f: abs(p[f[0]] - f[1]))
+            p[axis] = value
+            moved = True
+        if not moved:
+            break
+    p[0] = min(p[0], x_max)
+    return clip_segment(r, p, boxes)
+
+
+def _inside(p, box) -> bool:
+    return box[0] < p[0] < box[2] and box[1] < p[1] < box[3]
+
+
+def clip_segment(start, end, boxes: np.ndarray) -> np.ndarray:
+    """The point where the segment start→end first enters the interior of a box (slab
+    method), or ``end`` if it enters none. Boxes that already contain ``start`` are
+    ignored (moving out of them is allowed)."""
+    a = np.asarray(start, dtype=float)
+    b = np.asarray(end, dtype=float)
+    d = b - a
+    t_hit = 1.0
+    for box in boxes:
+        if _inside(a, box):
+            continue
+        t0, t1 = 0.0, 1.0
+        for axis in (0, 1):
+            lo, hi = box[axis], box[axis + 2]
+            if abs(d[axis]) < 1e-15:
+                if not lo < a[axis] < hi:
+                    t0, t1 = 1.0, 0.0
+                    break
+                continue
+            ta, tb = (lo - a[axis]) / d[axis], (hi - a[axis]) / d[axis]
+            t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if t0 < t1 and t0 < t_hit:
+            t_hit = t0
+    return a + t_hit * d
