@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Box, Cylinder
+from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial, Box, Cylinder,
+                              ProximityProperties)
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
@@ -44,13 +45,26 @@ class Arm:
     board: object | None   # RigidBody of the board, if any
 
 
+def _proximity(hydroelastic: bool, resolution_hint: float) -> ProximityProperties:
+    props = ProximityProperties()
+    AddContactMaterial(friction=CoulombFriction(0.5, 0.4), properties=props)
+    if hydroelastic:
+        AddCompliantHydroelasticProperties(resolution_hint, 5e7, props)
+        props.AddProperty("hydroelastic", "margin", 1e-4)
+    return props
+
+
 def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
               board_pose: RigidTransform | None = None,
-              board_size=(0.3, 0.3, 0.02)) -> Arm:
-    """Builder with plant + scene graph (not yet built into a diagram), plant finalized."""
+              board_size=(0.3, 0.3, 0.02), contact_model: str = "point") -> Arm:
+    """Builder with plant + scene graph (not yet built into a diagram), plant finalized.
+
+    With a hydroelastic ``contact_model`` the tool and the board get compliant
+    hydroelastic properties (the arm links fall back to point contact)."""
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
-                                  contact_model="point")
+                                  contact_model=contact_model)
+    hydro = contact_model != "point"
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(PACKAGE_XML))
@@ -64,7 +78,7 @@ def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
     tool = plant.AddRigidBody("tool", tool_instance, M_TToolcm)
     X_TG = RigidTransform(TOOL_COM)
     shape = Cylinder(TOOL_RADIUS, TOOL_LENGTH)
-    plant.RegisterCollisionGeometry(tool, X_TG, shape, "tool_collision", CoulombFriction(0.5, 0.4))
+    plant.RegisterCollisionGeometry(tool, X_TG, shape, "tool_collision", _proximity(hydro, 0.004))
     plant.RegisterVisualGeometry(tool, X_TG, shape, "tool_visual", [0.2, 0.2, 0.8, 1.0])
     weld = plant.WeldFrames(plant.GetFrameByName("iiwa_flange", arm), tool.body_frame())
     tcp = plant.AddFrame(FixedOffsetFrame("tool_tcp", tool.body_frame(), RigidTransform(TCP_OFFSET)))
@@ -76,7 +90,7 @@ def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
                                    SpatialInertia.SolidBoxWithMass(2.0, *board_size))
         box = Box(*board_size)
         plant.RegisterCollisionGeometry(board, RigidTransform(), box, "board_collision",
-                                        CoulombFriction(0.5, 0.4))
+                                        _proximity(hydro, 0.02))
         plant.RegisterVisualGeometry(board, RigidTransform(), box, "board_visual", [0.6, 0.5, 0.3, 1.0])
         plant.WeldFrames(plant.world_frame(), board.body_frame(), board_pose)
 
@@ -122,7 +136,7 @@ class ControlledArm:
 
 
 def build_controlled_arm(*, board_pose=None, board_size=(0.3, 0.3, 0.02), extra=None,
-                         **controller_kwargs) -> ControlledArm:
+                         contact_model: str = "point", **controller_kwargs) -> ControlledArm:
     """The arm + tool with a CartesianImpedanceController on the tool tip, target frame T at
     the initial tool-tip pose, desired pose fixed to 0 (hold) in the context.
 
@@ -131,7 +145,7 @@ def build_controlled_arm(*, board_pose=None, board_size=(0.3, 0.3, 0.02), extra=
 
     from kgrl_drake.systems.impedance import CartesianImpedanceController
 
-    arm = build_arm(board_pose=board_pose, board_size=board_size)
+    arm = build_arm(board_pose=board_pose, board_size=board_size, contact_model=contact_model)
     plant, builder = arm.plant, arm.builder
     X_WT = arm.tcp.CalcPoseInWorld(plant.CreateDefaultContext())
     kwargs = dict(model_instance=arm.arm, q_nominal=Q_NOMINAL, X_WT=X_WT)

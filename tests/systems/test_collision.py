@@ -1,0 +1,118 @@
+"""CollisionMonitor: forbidden contacts and tool force, latched in the Context."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from arm_fixture import build_arm, build_controlled_arm  # noqa: E402
+from pydrake.math import RigidTransform  # noqa: E402
+
+from kgrl_drake.systems.collision import CollisionMonitor, resolve_bodies  # noqa: E402
+from kgrl_drake.systems.wrench import WrenchSensor  # noqa: E402
+
+PORTS = ["collision", "force", "collision_latched", "collision_count", "max_force"]
+
+
+def _build(board_pose, board_size, monitor_kwargs, contact_model="point", with_wrench=False):
+    h = {}
+
+    def extra(arm, builder):
+        kwargs = {k: (v(arm) if callable(v) else v) for k, v in monitor_kwargs.items()}
+        cm = builder.AddSystem(CollisionMonitor(arm.plant, **kwargs))
+        builder.Connect(arm.plant.get_contact_results_output_port(), cm.get_contact_results_input_port())
+        if with_wrench:
+            ws = builder.AddSystem(WrenchSensor(arm.plant, arm.tool_weld, tare_time=0.05))
+            builder.Connect(arm.plant.get_reaction_forces_output_port(), ws.get_reaction_forces_input_port())
+            builder.Connect(ws.get_wrench_output_port(), cm.get_wrench_input_port())
+        h["cm"] = cm
+
+    ca = build_controlled_arm(board_pose=board_pose, board_size=board_size, extra=extra,
+                              contact_model=contact_model)
+    return ca, h["cm"]
+
+
+def _read(ca, cm):
+    c = cm.GetMyContextFromRoot(ca.context)
+    return {n: float(cm.GetOutputPort(n).Eval(c)[0]) for n in PORTS}
+
+
+def test_arm_link_contact_latches_and_a_context_reset_clears_it():
+    # A block beside the wrist; moving the tool 8 cm along +y of T (= world +y) drives
+    # link 6 into it.
+    ca, cm = _build(RigidTransform([0.5, 0.17, 0.42]), (0.1, 0.1, 0.1),
+                    dict(forbidden_bodies=lambda arm: arm.arm, environment_bodies=["board"]))
+    ca.simulator.AdvanceTo(0.3)
+    assert _read(ca, cm) == dict.fromkeys(PORTS, 0.0)
+    ca.set_desired_pose6([0, 0.08, 0, 0, 0, 0])
+    ca.simulator.AdvanceTo(1.0)
+    r = _read(ca, cm)
+    assert r["collision"] == 1.0 and r["collision_latched"] == 1.0 and r["collision_count"] >= 1
+    # Back off: the instant flag clears, the latch holds.
+    ca.set_desired_pose6([0, -0.03, 0, 0, 0, 0])
+    ca.simulator.AdvanceTo(2.0)
+    r = _read(ca, cm)
+    assert r["collision"] == 0.0 and r["collision_latched"] == 1.0
+    # Reset the simulator's context: the latched state lives there and is cleared.
+    ca.context.SetTime(0.0)
+    ca.diagram.SetDefaultContext(ca.context)
+    ca.set_desired_pose6(np.zeros(6))
+    ca.simulator.Initialize()
+    assert _read(ca, cm) == dict.fromkeys(PORTS, 0.0)
+    ca.simulator.AdvanceTo(0.3)
+    assert _read(ca, cm)["collision_latched"] == 0.0
+
+
+@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
+def test_tool_force_above_threshold_is_a_collision(contact_model):
+    # Board top at z = 0.30, 4.1 cm below the tool tip; commanding 6 cm down (T's z points
+    # down) presses with about K·1.9 cm = 19 N at rest.
+    ca, cm = _build(RigidTransform([0.55, 0.0, 0.29]), (0.3, 0.3, 0.02),
+                    dict(tool_bodies=lambda arm: [arm.tool], force_threshold=15.0),
+                    contact_model=contact_model)
+    ca.set_desired_pose6([0, 0, 0.06, 0, 0, 0])
+    ca.simulator.AdvanceTo(1.5)
+    r = _read(ca, cm)
+    assert r["force"] == pytest.approx(19.0, rel=0.15)
+    assert r["collision"] == 1.0 and r["collision_latched"] == 1.0
+    assert r["max_force"] >= r["force"]
+    results = ca.arm.plant.get_contact_results_output_port().Eval(ca.plant_context())
+    if contact_model == "point":
+        assert results.num_point_pair_contacts() >= 1
+    else:
+        assert results.num_hydroelastic_contacts() >= 1
+
+
+def test_tool_contact_below_threshold_is_not_a_collision():
+    # The tool rests on the board with ~10 N, read through a tared WrenchSensor; the arm
+    # links are forbidden but do not touch it, and 30 N is not reached.
+    ca, cm = _build(RigidTransform([0.55, 0.0, 0.29]), (0.3, 0.3, 0.02),
+                    dict(forbidden_bodies=lambda arm: arm.arm, environment_bodies=["board"],
+                         force_threshold=30.0),
+                    with_wrench=True)
+    # Approach slowly (2 cm/s, in 0.1 mm steps, from 5 mm above the board): a faster
+    # approach spikes above 30 N at impact (5 cm/s in 1 mm steps gave 41 N).
+    ca.set_desired_pose6([0, 0, 0.036, 0, 0, 0])
+    ca.simulator.AdvanceTo(0.5)
+    for k, z in enumerate(np.arange(0.0361, 0.05105, 0.0001)):
+        ca.set_desired_pose6([0, 0, z, 0, 0, 0])
+        ca.simulator.AdvanceTo(0.5 + 0.005 * (k + 1))
+    ca.simulator.AdvanceTo(2.0)
+    r = _read(ca, cm)
+    assert r["force"] == pytest.approx(10.0, rel=0.2)
+    assert r["collision"] == 0.0 and r["collision_latched"] == 0.0 and r["collision_count"] == 0.0
+
+
+def test_body_specs_are_validated_with_the_field_name():
+    arm = build_arm(board_pose=RigidTransform([1.0, 0, 0]))
+    assert resolve_bodies(arm.plant, arm.arm, "x") == {int(b) for b in arm.plant.GetBodyIndices(arm.arm)}
+    assert resolve_bodies(arm.plant, ["board", arm.tool], "x") == {int(arm.board.index()), int(arm.tool.index())}
+    with pytest.raises(ValueError, match="environment_bodies"):
+        CollisionMonitor(arm.plant, forbidden_bodies=arm.arm, environment_bodies=["no_such_body"])
+    with pytest.raises(ValueError, match="overlap"):
+        CollisionMonitor(arm.plant, forbidden_bodies=arm.arm, environment_bodies=["iiwa_link_3"])
+    with pytest.raises(ValueError, match="force_threshold"):
+        CollisionMonitor(arm.plant, force_threshold=0.0)
