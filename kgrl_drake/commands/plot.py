@@ -1,9 +1,27 @@
-"""`kgrl plot` (scaffold: replaced by the module's owner)."""
+"""``kgrl plot DIR... [--out FILE_OR_DIR]``: Fig. 5/6-style plots of training runs.
+
+Runs are grouped by the method in each DIR's ``config.yaml``; each curve is the mean ±
+std over the seeds (DIRs) of one method.
+"""
+from __future__ import annotations
+
+from pathlib import Path
 
 
 def add_arguments(parser) -> None:
-    pass
+    parser.add_argument("run_dirs", nargs="+", type=Path, metavar="DIR",
+                        help="`kgrl train` run folders (one per method and seed)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder, or a .png path used as a prefix "
+                             "(default: the first DIR's parent / plots)")
+    parser.add_argument("--smooth", type=int, default=1, metavar="W",
+                        help="trailing mean over W episodes per seed before averaging (default 1)")
 
 
 def main(args) -> int:
-    raise NotImplementedError("kgrl plot is not implemented yet")
+    from kgrl_drake.rl.plot import plot_runs
+
+    out = args.out if args.out is not None else args.run_dirs[0].parent / "plots"
+    for path in plot_runs(args.run_dirs, out, smooth=args.smooth):
+        print(f"wrote {path}")
+    return 0
