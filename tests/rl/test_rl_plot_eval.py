@@ -1,0 +1,67 @@
+"""`kgrl plot` and `kgrl eval` on toy runs; the mean ± std arithmetic of the plots."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from kgrl_drake import cli
+from kgrl_drake.rl.episodes import read_episodes
+from kgrl_drake.rl.plot import load_runs, mean_std, plot_runs
+from kgrl_drake.rl.train import train
+from rl_helpers import TOY_TASK, TOY_YAML
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    dirs = []
+    for method, seed, episodes in [("kgrl", 0, 4), ("kgrl", 1, 3), ("residual", 0, 4)]:
+        dirs.append(train(TOY_TASK, method, episodes, seed, root / f"{method}_{seed}",
+                          hyperparams=TOY_YAML, progress=False))
+    return dirs
+
+
+def test_mean_std_over_ragged_seeds():
+    mean, std, count = mean_std([np.array([1.0, 3.0, 5.0]), np.array([3.0, 5.0])])
+    np.testing.assert_allclose(mean, [2.0, 4.0, 5.0])
+    np.testing.assert_allclose(std, [1.0, 1.0, 0.0])
+    np.testing.assert_array_equal(count, [2, 2, 1])
+    smooth, _, _ = mean_std([np.array([0.0, 2.0, 4.0])], window=2)
+    np.testing.assert_allclose(smooth, [0.0, 1.0, 3.0])
+
+
+def test_runs_are_grouped_by_the_method_in_their_config(runs):
+    grouped = load_runs(runs)
+    assert sorted(grouped) == ["kgrl", "residual"]
+    assert [len(r["success"]) for r in grouped["kgrl"]] == [4, 3]
+
+
+def test_plot_writes_fig5_and_fig6_pngs(runs, tmp_path, capsys):
+    paths = plot_runs(runs, tmp_path / "plots")
+    assert [p.name for p in paths] == ["fig5_performance.png", "fig6_safety.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+    prefixed = plot_runs(runs[:1], tmp_path / "one.png")
+    assert [p.name for p in prefixed] == ["one_fig5.png", "one_fig6.png"]
+    assert cli.main(["plot", *map(str, runs), "--out", str(tmp_path / "cli"), "--smooth", "2"]) == 0
+    assert "fig6_safety.png" in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="config.yaml does not exist"):
+        plot_runs([tmp_path], tmp_path / "x")
+
+
+def test_eval_writes_a_summary_of_fresh_episodes(runs, capsys):
+    run = runs[2]
+    assert cli.main(["eval", str(run), "--episodes", "3", "--deterministic"]) == 0
+    printed = capsys.readouterr().out
+    assert "success rate" in printed and "3 deterministic episodes" in printed
+    result = json.loads((run / "eval.json").read_text())
+    assert result["method"] == "residual" and result["episodes"] == 3 and result["deterministic"]
+    assert result["seed"] == 100_000
+    rows = read_episodes(run / "eval_episodes.csv")
+    assert [r["episode"] for r in rows] == [0, 1, 2]
+    assert result["summary"]["success_rate"] == pytest.approx(np.mean([r["success"] for r in rows]))
+    # deterministic policy + seeded env: the evaluation repeats exactly
+    assert cli.main(["eval", str(run), "--episodes", "3", "--deterministic"]) == 0
+    assert read_episodes(run / "eval_episodes.csv") == rows
