@@ -1,0 +1,79 @@
+"""The narrow-passage env (paper Sec. IV-A): one gymnasium env, three action wirings.
+
+Observation (identical for all methods): ``[t / T, x, y]`` (float32), with T = 400 steps ·
+0.01 s the episode horizon and (x, y) the measured robot position. The paper's policies are
+π(ξ|t) and π(Δp|t); the position is added so that a learner can react to where a
+collision or the obstacle has put the robot. Nothing method-specific is observed, so the
+three methods solve the same POMDP with the same network input.
+
+Action: Box(-1, 1, (2,)) for every method, scaled inside the diagram:
+
+- ``kgrl``: ξ = ``xi_scale`` · a into the receding-horizon LC-NS-KMP (Eq. 17) with
+  g = [-1, 0], c = -0.6 at every reference point (x ≤ 0.6). The null-space shift of the
+  command is (β/γ)(k̂* − k*AK̂) ξ, largest where the demonstrations vary. ``xi_scale`` is
+  calibrated (``methods.kgrl.xi_scale: null``) so that the largest shift anywhere along
+  the trajectory at |a| = 1 equals the residual scale, 0.1 per axis. Same action-bound
+  semantics as the residual methods; the difference is *where* the agent can move the
+  robot: about 0.1 in the open space, under 1e-3 across the passage.
+- ``residual``: p̂ = p^kmp + 0.1 · a (p^kmp: the vanilla KMP mean of the same
+  demonstrations, λ = 1). 0.1 is enough to clear the obstacle (it needs ≈ 0.08 of
+  lateral offset to zero the obstacle cost) and no more.
+- ``safe-residual``: the same p̂, projected by active constraints that stop the robot
+  0.02 before the restricted zone and the walls (kgrl_drake.tasks.narrow_passage.safety).
+
+Reward (all methods, Eq. 18-20): r = r_a + r_o + r_T with r_a = −10 δpᵀδp (δp = p − p^kmp,
+realised), r_o = −100 (0.04 − d) for d ≤ 0.04, r_T = 200 on success.
+
+Episode end: goal reached (terminated, ``is_success``); blocked at the passage for 20
+consecutive steps (terminated, failure); 400 steps (truncated).
+
+``info`` at every step: ``is_success``, ``collisions`` (wall contact events so far),
+``constraint_violations`` (steps with x ≥ 0.6 so far), ``r_a``, ``r_o``, ``r_T``,
+``blocked_steps``, ``obstacle_distance``, ``wall_contact``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from .drake_env import DrakeEnv
+
+
+class NarrowPassageEnv(DrakeEnv):
+    """Narrow-passage env for ``method`` in {"kgrl", "residual", "safe-residual"}.
+
+    ``scenario``: a path to a scenario YAML, a loaded ``Scenario``, or None (the default
+    ``diagrams/narrow_passage.yaml``); ``overrides`` replace its fields (see
+    ``load_scenario``), e.g. ``init_noise=0.0`` or ``methods__residual__scale=0.05``.
+    """
+
+    def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
+                 render_mode: str | None = None, **overrides):
+        from kgrl_drake.tasks.narrow_passage.builder import build_diagram, normalise_method
+        from kgrl_drake.tasks.narrow_passage.scenario import Scenario, load_scenario
+        from kgrl_drake.tasks.narrow_passage.systems import INFO_TYPES, OBSERVATION_FIELDS
+
+        if render_mode is not None:
+            raise ValueError(f"render_mode: this env does not render, got {render_mode!r}")
+        method = normalise_method(method)
+        if isinstance(scenario, Scenario):
+            if overrides:
+                raise ValueError("overrides: give a scenario path (or None) to override fields")
+            sc = scenario
+        else:
+            sc = load_scenario(Path(scenario) if scenario is not None else None, **overrides)
+        self.method = method
+        self.scenario = sc
+        self.built = build_diagram(method, sc)
+        self.action_scale = self.built.action_scale
+        low = np.array([0.0, -0.1, -0.1], dtype=np.float32)
+        high = np.array([1.0, 1.1, 1.1], dtype=np.float32)
+        assert len(low) == len(OBSERVATION_FIELDS)
+        super().__init__(
+            self.built.diagram,
+            action_space=gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32),
+            observation_space=gym.spaces.Box(low, high, dtype=np.float32),
+            time_step=sc.policy_period, max_episode_steps=sc.episode_steps,
+            info_types=INFO_TYPES, reset_state=self.built.set_initial_state, seed=seed)
