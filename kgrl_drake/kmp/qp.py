@@ -94,24 +94,31 @@ def refine_active_set(Q: np.ndarray, q: np.ndarray, alpha0: np.ndarray, tol: flo
 
 class NonNegativeQp:
     """min 1/2 a^T Q a + q^T a  s.t. a >= 0, as a Drake MathematicalProgram built once per
-    size ``n`` and updated in place."""
+    size ``n`` and updated in place (``UpdateCoefficients``).
+
+    With ``solver="active-set"`` the exact active-set solver
+    ``kgrl_drake.kmp.active_set.solve_nnqp`` runs first; if it does not converge, the
+    OSQP program (built on first need) is the fallback. An unbounded dual (infeasible
+    constraints) is reported with a status from ``INFEASIBLE_STATUSES``.
+    """
 
     def __init__(self, n: int, solver: str = "osqp"):
-        from pydrake.solvers import MathematicalProgram, SolverOptions
-
         self.n = int(n)
         self.solver_name = check_solver(solver)
         self._prog = None
-        if self.solver_name == "active-set":
-            return
+        if self.solver_name != "active-set":
+            self._build(self.solver_name)
+
+    def _build(self, name: str) -> None:
+        from pydrake.solvers import MathematicalProgram, SolverOptions
+
         prog = MathematicalProgram()
         self._alpha = prog.NewContinuousVariables(self.n, "alpha")
         self._cost = prog.AddQuadraticCost(np.eye(self.n), np.zeros(self.n), self._alpha,
                                            is_convex=True)
         prog.AddBoundingBoxConstraint(np.zeros(self.n), np.full(self.n, np.inf), self._alpha)
-        self._prog = prog
         self._options = SolverOptions()
-        if self.solver_name == "osqp":
+        if name in ("osqp", "active-set"):
             from pydrake.solvers import OsqpSolver
             self._solver = OsqpSolver()
             sid = OsqpSolver.id()
@@ -127,10 +134,22 @@ class NonNegativeQp:
                 self._options.SetOption(sid, key, 1e-10)
             self._options.SetOption(sid, "max_iter", 500)
         if not self._solver.available():
-            raise RuntimeError(f"solver: {self.solver_name} is not available in this Drake build")
+            raise RuntimeError(f"solver: {name} is not available in this Drake build")
+        self._prog = prog
 
-    def solve(self, Q: np.ndarray, q: np.ndarray, initial_guess: np.ndarray | None = None
-              ) -> QpSolution:
+    def _accept(self, Q, q, alpha, status) -> QpSolution:
+        min_res = float((Q @ alpha + q).min())
+        # Rounding in Q alpha grows with |Q| |alpha|: a huge alpha (a near-unbounded dual,
+        # i.e. nearly infeasible constraints) cannot certify the residual.
+        trustworthy = (np.abs(Q).max() * np.abs(alpha).max(initial=0.0)
+                       <= 1e8 * max(1.0, float(np.abs(q).max())))
+        return QpSolution(alpha, bool(min_res >= -ACCEPT_TOL and trustworthy), status, min_res)
+
+    def solve(self, Q: np.ndarray, q: np.ndarray, initial_guess: np.ndarray | None = None,
+              active=None) -> QpSolution:
+        """Solve for alpha. ``initial_guess`` warm-starts OSQP/Clarabel, ``active`` (a mask
+        or indices) the active-set solver. Never raises for a failed solve: check
+        ``success`` (constraints verified to ``ACCEPT_TOL``)."""
         Q = np.asarray(Q, float)
         q = np.asarray(q, float)
         if q.shape != (self.n,) or Q.shape != (self.n, self.n):
@@ -141,24 +160,28 @@ class NonNegativeQp:
         if np.all(q >= 0):                    # alpha = 0 satisfies KKT exactly
             return QpSolution(np.zeros(self.n), True, "unconstrained", float(q.min()))
         if self.solver_name == "active-set":
-            from kgrl_drake.kmp.active_set import solve_nnqp   # lazy: written separately
-            alpha, _ = solve_nnqp(Q, q, active=None, tol=1e-10)
-            alpha = np.asarray(alpha, float)
-            status = "active-set"
-        else:
-            self._cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
-            result = self._solver.Solve(self._prog, initial_guess, self._options)
-            alpha = np.asarray(result.GetSolution(self._alpha), float)
-            status = str(result.get_solution_result()).split(".")[-1]
-            if not np.all(np.isfinite(alpha)):
-                alpha = np.zeros(self.n)
+            from kgrl_drake.kmp import active_set   # lazy: a separate module
+
+            try:
+                alpha, _ = active_set.solve_nnqp(Q, q, active=active, tol=1e-10,
+                                                 validate=False)
+                sol = self._accept(Q, q, np.asarray(alpha, float), "active-set")
+                if sol.success:
+                    return sol
+            except active_set.NnqpInfeasibleError:
+                return QpSolution(np.zeros(self.n), False, "DualInfeasible (active-set)",
+                                  float(q.min()))
+            except active_set.NnqpNotConvergedError:
+                pass
+            if self._prog is None:            # reference path: OSQP
+                self._build("osqp")
+        self._cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
+        result = self._solver.Solve(self._prog, initial_guess, self._options)
+        alpha = np.asarray(result.GetSolution(self._alpha), float)
+        status = str(result.get_solution_result()).split(".")[-1]
+        if not np.all(np.isfinite(alpha)):
+            alpha = np.zeros(self.n)
         if any(key in status for key in INFEASIBLE_STATUSES):
             return QpSolution(alpha, False, status, float((Q @ alpha + q).min()))
         alpha, _ = refine_active_set(Q, q, alpha)
-        alpha = np.maximum(alpha, 0.0)
-        min_res = float((Q @ alpha + q).min())
-        # Rounding in Q alpha grows with |Q| |alpha|: a huge alpha (a near-unbounded dual,
-        # i.e. nearly infeasible constraints) cannot certify the residual.
-        trustworthy = (np.abs(Q).max() * np.abs(alpha).max(initial=0.0)
-                       <= 1e8 * max(1.0, float(np.abs(q).max())))
-        return QpSolution(alpha, bool(min_res >= -ACCEPT_TOL and trustworthy), status, min_res)
+        return self._accept(Q, q, np.maximum(alpha, 0.0), status)

@@ -36,8 +36,8 @@ class StepResult:
     """One receding-horizon step.
 
     ``command``: E[eta(s_n)] (output_size,). ``solved``: False when the QP failed and
-    ``command`` is the window's unmodulated constrained prediction (xi ignored), which was
-    checked against the constraints. ``n_active``: constraints with alpha > 0.
+    ``command`` is the window's unmodulated constrained (LC-KMP) prediction, xi ignored,
+    which was checked against the constraints. ``n_active``: constraints with alpha > 0.
     ``alpha``: the window's multipliers (F_w,).
     """
 
@@ -73,8 +73,9 @@ class RecedingHorizonStepper:
 
     Failure behaviour: if the QP fails (or its solution violates a constraint by more than
     1e-7), ``step`` returns ``solved=False`` with the window's unmodulated constrained
-    prediction (LC-KMP with xi = 0), which was verified against the window's constraints;
-    if that fallback itself cannot be verified, it raises ``QpSolveError``. Infeasible
+    prediction (LC-KMP: no null space, A = (K + lam Sigma)^{-1}; xi is ignored), which was
+    precomputed and verified against the window's constraints; if that fallback could not
+    be verified, it raises ``QpSolveError``. Infeasible
     constraints raise :class:`InfeasibleConstraintsError` in ``__init__``.
     """
 
@@ -155,42 +156,52 @@ class RecedingHorizonStepper:
         start, stop = n, min(n + self.horizon, self.n_steps)
         K, Khat, Klow = self._kernels(start, stop)
         Sig = blockdiag(self.sigma[start:stop])
-        fac = _Factor(K + g * Sig)
         mu_w = self.mu[start:stop].reshape(-1)
-        A_mu = fac.solve(mu_w)
-        Klow_inv = np.linalg.inv(Klow)
-        A_Kz = fac.solve(Khat @ Klow_inv)                        # A K^ K_^{-1} (hD x D)
         kstar = K[:D]                                            # k(s_n, window)
-        win = _Window(start, stop, c0=kstar @ A_mu,
-                      C1=(b / g) * (Klow @ Klow_inv - kstar @ A_Kz))
         if self.n_constraints:
             Gw = np.swapaxes(self.G[start:stop], 1, 2)          # G_n (D x F)
             Gbar = blockdiag(Gw)
             SigG = blockdiag(self.sigma[start:stop] @ Gw)
-            A_SG = fac.solve(SigG)
-            Q = Gbar.T @ SigG - g * (SigG.T @ A_SG)
-            win.Q = 0.5 * (Q + Q.T)
-            m0 = mu_w - g * (Sig @ A_mu)
-            win.q0 = Gbar.T @ m0 - self.c[start:stop].reshape(-1)
-            win.Q1 = b * (Gbar.T @ (Sig @ A_Kz))
-            win.C2 = kstar @ A_SG
-            # The fallback (xi = 0) is solved exactly by the active-set iteration from
-            # alpha = 0; OSQP then Clarabel only if that does not converge.
-            alpha, _ = refine_active_set(win.Q, win.q0, np.zeros(len(win.q0)))
-            ok = float((win.Q @ alpha + win.q0).min(initial=np.inf)) >= -ACCEPT_TOL
-            if not ok:
-                sol = self._qp(len(win.q0)).solve(win.Q, win.q0)
-                if not sol.success:
-                    sol = NonNegativeQp(len(win.q0), "clarabel").solve(win.Q, win.q0)
-                alpha, ok = sol.alpha, sol.success
-            if ok:
-                win.fallback = win.c0 + win.C2 @ alpha
-                win.fallback_alpha = alpha
-        else:
-            win.fallback = win.c0.copy()
+            C = self.c[start:stop].reshape(-1)
+        fac = _Factor(K + g * Sig)
+        A_mu = fac.solve(mu_w)
+        Klow_inv = np.linalg.inv(Klow)
+        A_Kz = fac.solve(Khat @ Klow_inv)                        # A K^ K_^{-1} (hD x D)
+        win = _Window(start, stop, c0=kstar @ A_mu,
+                      C1=(b / g) * (Klow @ Klow_inv - kstar @ A_Kz))
+        if not self.n_constraints:
+            win.fallback = kstar @ _Factor(K + self.lam * Sig).solve(mu_w)
             win.fallback_alpha = np.zeros(0)
+            self._windows[n] = win
+            return win
+        win.Q, win.q0, win.C2 = self._dual(fac, g, A_mu, kstar, Sig, mu_w, Gbar, SigG, C)
+        win.Q1 = b * (Gbar.T @ (Sig @ A_Kz))
+        # Fallback: the unmodulated LC-KMP command (no null space, A = (K + lam Sigma)^-1),
+        # solved exactly by the active-set iteration from alpha = 0 and verified; OSQP,
+        # then Clarabel, only if that does not converge.
+        fac_l = fac if self.beta == 0 else _Factor(K + self.lam * Sig)
+        A_mu_l = A_mu if self.beta == 0 else fac_l.solve(mu_w)
+        Q_l, q_l, C2_l = self._dual(fac_l, self.lam, A_mu_l, kstar, Sig, mu_w, Gbar, SigG, C)
+        alpha, _ = refine_active_set(Q_l, q_l, np.zeros(len(q_l)))
+        ok = float((Q_l @ alpha + q_l).min(initial=np.inf)) >= -ACCEPT_TOL
+        if not ok:
+            sol = NonNegativeQp(len(q_l), "osqp").solve(Q_l, q_l)
+            if not sol.success:
+                sol = NonNegativeQp(len(q_l), "clarabel").solve(Q_l, q_l)
+            alpha, ok = sol.alpha, sol.success
+        if ok:
+            win.fallback = kstar @ A_mu_l + C2_l @ alpha
+            win.fallback_alpha = alpha
         self._windows[n] = win
         return win
+
+    @staticmethod
+    def _dual(fac, gamma, A_mu, kstar, Sig, mu_w, Gbar, SigG, C):
+        """Q = G^T K A Sigma G, q0 = G^T K A mu - C and C2 = k* A Sigma G for one gamma."""
+        A_SG = fac.solve(SigG)
+        Q = Gbar.T @ SigG - gamma * (SigG.T @ A_SG)
+        m0 = mu_w - gamma * (Sig @ A_mu)                         # K A mu
+        return 0.5 * (Q + Q.T), Gbar.T @ m0 - C, kstar @ A_SG
 
     def _qp(self, size: int) -> NonNegativeQp:
         if size not in self._qps:
@@ -199,7 +210,12 @@ class RecedingHorizonStepper:
 
     # ---- the step ---------------------------------------------------------------------
     def step(self, n: int, xi, warm_start=None) -> StepResult:
-        """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,)."""
+        """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,).
+
+        ``xi`` is the desired output at s_n (an absolute target, as in Eq. 13: xi = mu_n
+        leaves the prediction almost unchanged). ``warm_start``: optionally the
+        ``StepResult.alpha`` of step n-1; it is shifted by one point and seeds the solver.
+        """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
         xi = as_float_array("xi", xi, (1, 2)).reshape(-1) if np.ndim(xi) else None
@@ -211,7 +227,14 @@ class RecedingHorizonStepper:
         if not self.n_constraints:
             return StepResult(cmd, True, 0, np.zeros(0))
         q = win.q0 + win.Q1 @ xi
-        sol = self._qp(len(q)).solve(win.Q, q, warm_start)
+        guess = active = None
+        if warm_start is not None:
+            # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
+            prev = np.asarray(warm_start, float).reshape(-1)[self.n_constraints:]
+            guess = np.zeros(len(q))
+            guess[:min(len(prev), len(q))] = prev[:len(q)]
+            active = guess > 0
+        sol = self._qp(len(q)).solve(win.Q, q, guess, active)
         if sol.success:
             alpha = sol.alpha
             return StepResult(cmd + win.C2 @ alpha, True, int(np.count_nonzero(alpha)), alpha)

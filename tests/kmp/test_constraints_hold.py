@@ -1,0 +1,41 @@
+"""For random xi, the LC-NS-KMP constraints hold at every reference point (to 1e-6)."""
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from kgrl_drake.kmp import LcNsKmp, RecedingHorizonStepper
+
+N, O = 40, 2
+S = np.linspace(0, 4, N)
+MU = np.column_stack([np.sin(2 * S), 0.4 * S - 0.5])
+SIGMA = (0.005 + 0.2 * np.exp(-3 * (S - 2) ** 2))[:, None, None] * np.eye(O)[None]
+# A rectangle (paper Fig. 2 A2/A3) and a slanted half-plane that varies along s.
+G = np.zeros((N, 5, O))
+G[:, :4] = np.vstack([np.eye(O), -np.eye(O)])
+C = np.tile([-0.7, -0.6, -0.7, -0.6], (N, 1)).astype(float)
+G[:, 4] = [1.0, 1.0]
+C = np.column_stack([C, -0.9 + 0.1 * np.sin(S)])
+MODEL = LcNsKmp(S, MU, SIGMA, lam=1.0, beta=2.0, G=G, c=C)
+STEPPER = RecedingHorizonStepper(S, MU, SIGMA, horizon=10, beta=2.0, G=G, c=C)
+
+xi_arrays = arrays(float, (2, O), elements=st.floats(-5, 5, allow_nan=False))
+
+
+@settings(max_examples=15)
+@given(xi=xi_arrays, s_xi=st.lists(st.floats(0.0, 4.0), min_size=2, max_size=2, unique=True)
+       .filter(lambda v: abs(v[0] - v[1]) > 0.05))
+def test_constraints_hold_at_every_reference_point(xi, s_xi):
+    eta = MODEL.predict(S, xi=xi, s_xi=np.array(s_xi))
+    residual = np.einsum("nfo,no->nf", G, eta) - C
+    assert residual.min() >= -1e-6, residual.min()
+
+
+@settings(max_examples=10)
+@given(seed=st.integers(0, 2 ** 31 - 1), scale=st.floats(0.1, 10.0))
+def test_stepper_commands_hold_constraints_for_random_xi(seed, scale):
+    rng = np.random.default_rng(seed)
+    for n in range(0, N, 4):
+        res = STEPPER.step(n, MU[n] + scale * rng.normal(size=O))
+        assert res.solved
+        assert (G[n] @ res.command - C[n]).min() >= -1e-6
