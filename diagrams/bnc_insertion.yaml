@@ -48,9 +48,10 @@ uncertainty:
 #   gantry: a 6-DoF Cartesian gantry whose joints are [x y z a_z a_y a_x] in the nominal
 #           target frame, with SAP's implicit PD actuators = a Cartesian impedance.
 #   arm:    the iiwa14 with kgrl_drake.systems.CartesianImpedanceController.
-driver: gantry
+driver: arm
 
 gantry:
+  # Joint order [x y z a_z a_y a_x].
   stiffness: [2000.0, 2000.0, 2000.0, 2.0, 2.0, 2.0]     # N/m, N m/rad
   damping: [60.0, 60.0, 60.0, 0.05, 0.05, 0.05]           # N s/m, N m s/rad
   effort_limits: [40.0, 40.0, 40.0, 1.0, 1.0, 1.0]         # N, N m
@@ -67,8 +68,10 @@ arm:
         parent: iiwa14::iiwa_flange
         child: bnc_plug::plug_mount
   q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
-  stiffness: [2000.0, 2000.0, 2000.0, 30.0, 30.0, 30.0]
-  damping: [90.0, 90.0, 90.0, 1.0, 1.0, 1.0]
+  # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
+  stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
+  damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
+  wrench_cutoff_hz: 30.0
   nullspace_stiffness: 10.0
   torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
 
@@ -83,4 +86,4 @@ monitor:
   force_threshold: 30.0                  # N on the plug: counts as a collision (r_T = -50)
 
 episode:
-  duration: 6.0
+  duration: 7.0

@@ -2,16 +2,17 @@
 
 Diagram (driver ``gantry``)::
 
-    policy ──desired_pose, desired_twist──► Mux ──► plant[bnc_gantry].desired_state
+    policy ──desired_pose, desired_pose_rate──► Mux ──► plant[bnc_gantry].desired_state
     plant.body_poses ──► LockMonitor ──► locked, lock_time, lock_status
     plant.body_poses ──► PlugPoseSensor ──► plug_pose (in the NOMINAL target frame)
     plant.contact_results ──► PlugContactStats ──► contact_stats
 
 With ``policy=None`` the diagram exports the inputs ``desired_pose`` and
-``desired_twist`` instead, for a learner (the gym adapter) to drive.
+``desired_pose_rate`` instead, for a learner (the gym adapter) to drive.
 
 Driver ``arm`` (iiwa14 + ``kgrl_drake.systems.impedance.CartesianImpedanceController``)
-is wired when those modules exist; see ``_add_arm``.
+adds the controller (the rate becomes a twist [ω; v]), the wrench sensor at the plug weld
+and the collision monitor; see ``_add_arm_systems``.
 
 Frames: J = jack top (z out of the board); T = X_JT, the plug's locked pose (z into the
 jack); T_nom = where T would be if the jack sat at its nominal pose. The robot acts in
@@ -162,7 +163,7 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     """Build the BNC world of ``scenario`` (see ``diagrams/bnc_insertion.yaml``).
 
     jack_error: the episode's jack pose error and friction factor (None: nominal).
-    policy: a system with outputs ``desired_pose`` and ``desired_twist`` (6 each, in
+    policy: a system with outputs ``desired_pose`` and ``desired_pose_rate`` (6 each, in
         T_nom), e.g. ``PoseTrajectorySource``; None exports those two inputs.
     meshcat: a ``Meshcat`` to visualise into (None: no visualiser).
     start_pose: the plug's initial pose in T_nom (default: 30 mm above, at the
@@ -180,11 +181,17 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
+    driver = scenario["driver"]
+    directives = list(scenario["directives"])
+    field_name = "directives"
+    if driver == "arm":
+        directives += scenario["arm"]["directives"]
+        field_name = "directives' or 'arm.directives"
     try:
         ProcessModelDirectives(LoadModelDirectivesFromString(
-            _directives_yaml(scenario["directives"])), plant, parser)
+            _directives_yaml(directives)), plant, parser)
     except RuntimeError as err:
-        raise ScenarioError(f"scenario field 'directives': {err}") from None
+        raise ScenarioError(f"scenario field '{field_name}': {err}") from None
     for name in (PLUG_MODEL, JACK_MODEL):
         if not plant.HasModelInstanceNamed(name):
             raise ScenarioError(f"scenario field 'directives': no model named {name!r}")
@@ -203,13 +210,10 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     _set_jack_friction(plant, scene_graph, jk["mu"] * jack_error.friction_scale)
 
     handles: dict = {}
-    driver = scenario["driver"]
     plug = plant.GetModelInstanceByName(PLUG_MODEL)
     plug_tip = plant.GetFrameByName("plug_tip", plug)
     if driver == "gantry":
         _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip)
-    else:
-        _add_arm_models(plant, parser, scenario)
     plant.Finalize()
 
     plant_context = plant.CreateDefaultContext()
@@ -217,24 +221,26 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     jack_top = plant.GetFrameByName("jack_top", plant.GetModelInstanceByName(JACK_MODEL))
     X_WT_true = jack_top.CalcPoseInWorld(plant_context) @ X_JT
 
-    # Command path.
+    # Command path: the policy's pose (and its rate) in T_nom, to the driver.
     if driver == "gantry":
         mux = builder.AddNamedSystem("desired_state_mux", Multiplexer([6, 6]))
         builder.Connect(mux.get_output_port(0), plant.get_desired_state_input_port(
             plant.GetModelInstanceByName(GANTRY_MODEL)))
-        pose_in, twist_in = mux.get_input_port(0), mux.get_input_port(1)
+        pose_sinks, rate_sinks = [mux.get_input_port(0)], [mux.get_input_port(1)]
     else:
-        pose_in, twist_in = _add_arm_controller(builder, plant, scenario, plug_tip, X_WT_nom,
-                                                handles)
+        pose_sinks, rate_sinks = _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom,
+                                                  handles)
     if policy is not None:
         builder.AddNamedSystem("policy", policy)
-        builder.Connect(policy.GetOutputPort("desired_pose"), pose_in)
-        if twist_in is not None:
-            builder.Connect(policy.GetOutputPort("desired_twist"), twist_in)
+        for port in pose_sinks:
+            builder.Connect(policy.GetOutputPort("desired_pose"), port)
+        for port in rate_sinks:
+            builder.Connect(policy.GetOutputPort("desired_pose_rate"), port)
     else:
-        builder.ExportInput(pose_in, "desired_pose")
-        if twist_in is not None:
-            builder.ExportInput(twist_in, "desired_twist")
+        for name, sinks in (("desired_pose", pose_sinks), ("desired_pose_rate", rate_sinks)):
+            builder.ExportInput(sinks[0], name)
+            for port in sinks[1:]:
+                builder.ConnectInput(name, port)
 
     # Sensing.
     lk = scenario["lock"]
@@ -254,10 +260,10 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     builder.ExportOutput(sensor.GetOutputPort("plug_pose"), "plug_pose")
     builder.ExportOutput(stats.GetOutputPort("contact_stats"), "contact_stats")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
-    if "wrench" in handles:
-        builder.ExportOutput(handles["wrench"], "wrench")
-    if "collision" in handles:
-        builder.ExportOutput(handles["collision"], "arm_collision")
+    if "wrench_sensor" in handles:
+        builder.ExportOutput(handles["wrench_sensor"].GetOutputPort("wrench"), "wrench")
+        builder.ExportOutput(handles["collision_monitor"].GetOutputPort("collision_latched"),
+                             "arm_collision")
 
     visualizer = None
     if meshcat is not None:
@@ -294,60 +300,68 @@ def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) 
     plant.set_gravity_enabled(plant.GetModelInstanceByName(PLUG_MODEL), False)
 
 
-def _add_arm_models(plant, parser, scenario) -> None:
-    try:
-        ProcessModelDirectives(LoadModelDirectivesFromString(
-            _directives_yaml(scenario["arm"]["directives"])), plant, parser)
-    except RuntimeError as err:
-        raise ScenarioError(f"scenario field 'arm.directives': {err}") from None
+def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
+    """The iiwa14 with the Cartesian impedance controller on P (the compliance centre),
+    the wrench sensor at the plug weld (f_t in P) and the collision monitor (arm links on
+    the board or jack, or plug force above the threshold)."""
+    from kgrl_drake.systems.collision import CollisionMonitor
+    from kgrl_drake.systems.impedance import CartesianImpedanceController
+    from kgrl_drake.systems.wrench import WrenchSensor
+    from kgrl_drake.tasks.bnc.policies import PoseRateToTwist, pose6_to_transform
 
-
-def _add_arm_controller(builder, plant, scenario, plug_tip, X_WT_nom, handles):
-    """The iiwa14 with the Cartesian impedance controller on P (the compliance centre)."""
-    try:
-        from kgrl_drake.systems.impedance import CartesianImpedanceController
-    except ImportError as err:
-        raise ScenarioError(f"scenario field 'driver': 'arm' needs "
-                            f"kgrl_drake.systems.impedance ({err})") from None
     a = scenario["arm"]
     iiwa = plant.GetModelInstanceByName("iiwa14")
+    q0 = np.asarray(a["q_nominal"], dtype=float)
+    plant.SetDefaultPositions(iiwa, q0)
     ctrl = builder.AddNamedSystem("impedance", CartesianImpedanceController(
-        plant, plug_tip, X_WT=X_WT_nom, stiffness=np.asarray(a["stiffness"]),
-        damping=np.asarray(a["damping"]), nullspace_stiffness=a["nullspace_stiffness"],
-        q_nominal=np.asarray(a["q_nominal"]), torque_limits=np.asarray(a["torque_limits"])))
+        plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nom,
+        stiffness=np.asarray(a["stiffness"]), damping=np.asarray(a["damping"]),
+        nullspace_stiffness=a["nullspace_stiffness"], q_nominal=q0,
+        torque_limits=np.asarray(a["torque_limits"])))
     builder.Connect(plant.get_state_output_port(iiwa), ctrl.GetInputPort("estimated_state"))
     builder.Connect(ctrl.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
-    handles["controller"] = ctrl
-    try:
-        from kgrl_drake.systems.wrench import WrenchSensor
+    to_twist = builder.AddNamedSystem("pose_rate_to_twist", PoseRateToTwist())
+    builder.Connect(to_twist.GetOutputPort("desired_twist"), ctrl.GetInputPort("desired_twist"))
 
-        handles["wrench_sensor"] = WrenchSensor
-    except ImportError:
-        pass
-    q0 = np.asarray(a["q_nominal"], dtype=float)
+    plug_body = plug_tip.body()
+    weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
+                if plant.get_joint(j).child_body().index() == plug_body.index())
+    wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
+        plant, weld, sensor_frame=plug_tip, cutoff_hz=a["wrench_cutoff_hz"],
+        tare_time=0.0))
+    builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
+    environment = [plant.GetModelInstanceByName(n) for n in ("task_board", JACK_MODEL)
+                   if plant.HasModelInstanceNamed(n)]
+    collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
+        plant, forbidden_bodies=[iiwa], environment_bodies=environment,
+        force_threshold=scenario["monitor"]["force_threshold"], tool_bodies=[plug_body]))
+    builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
+    builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
+    handles.update(controller=ctrl, wrench_sensor=wrench, collision_monitor=collision)
 
     def set_arm_pose(plant_context, pose_nominal):
         from pydrake.multibody.inverse_kinematics import InverseKinematics
         from pydrake.solvers import Solve
 
-        from kgrl_drake.tasks.bnc.policies import pose6_to_transform
-
         X_WP = X_WT_nom @ pose6_to_transform(pose_nominal)
         ik = InverseKinematics(plant, plant_context)
         ik.AddPositionConstraint(plug_tip, [0, 0, 0], plant.world_frame(),
-                                 X_WP.translation() - 1e-5, X_WP.translation() + 1e-5)
+                                 X_WP.translation() - 1e-6, X_WP.translation() + 1e-6)
         ik.AddOrientationConstraint(plug_tip, RotationMatrix(), plant.world_frame(),
-                                    X_WP.rotation(), 1e-4)
+                                    X_WP.rotation(), 1e-5)
         prog = ik.get_mutable_prog()
         q = ik.q()
-        prog.AddQuadraticErrorCost(np.eye(len(q0)), q0, q)
-        prog.SetInitialGuess(q, q0)
+        q_guess = plant.GetPositions(plant_context).copy()
+        q_guess[plant.GetPositionsFromArray(iiwa, np.arange(plant.num_positions())).astype(int)] = q0
+        prog.AddQuadraticErrorCost(np.eye(len(q)), q_guess, q)
+        prog.SetInitialGuess(q, q_guess)
         result = Solve(prog)
         if not result.is_success():
-            raise RuntimeError("set_initial_pose: inverse kinematics failed for the arm")
-        plant.SetPositions(plant_context, iiwa, result.GetSolution(q))
-        plant.SetVelocities(plant_context, iiwa, np.zeros(len(q0)))
+            raise RuntimeError("set_initial_pose: inverse kinematics failed for the arm at "
+                               f"pose {np.round(pose_nominal, 4)}")
+        plant.SetPositions(plant_context, result.GetSolution(q))
+        plant.SetVelocities(plant_context, iiwa, np.zeros(plant.num_velocities(iiwa)))
 
     handles["set_arm_pose"] = set_arm_pose
-    return ctrl.GetInputPort("desired_pose"), (
-        ctrl.GetInputPort("desired_twist") if ctrl.HasInputPort("desired_twist") else None)
+    return ([ctrl.GetInputPort("desired_pose"), to_twist.GetInputPort("desired_pose")],
+            [to_twist.GetInputPort("desired_pose_rate")])

@@ -44,7 +44,8 @@ class PoseTrajectorySource(LeafSystem):
 
     Output ports:
       - ``desired_pose`` (6): p(t) = [x y z a_z a_y a_x] in the target frame.
-      - ``desired_twist`` (6): dp/dt (the same coordinates per second), zero after the end.
+      - ``desired_pose_rate`` (6): dp/dt (the same coordinates per second), zero after
+        the end. (The builder turns it into a twist [ω; v] for the arm's controller.)
     """
 
     def __init__(self, times, poses):
@@ -59,7 +60,7 @@ class PoseTrajectorySource(LeafSystem):
         self._traj = PiecewisePolynomial.FirstOrderHold(times, poses.T)
         self._dtraj = self._traj.derivative(1)
         self.DeclareVectorOutputPort("desired_pose", 6, self._calc_pose)
-        self.DeclareVectorOutputPort("desired_twist", 6, self._calc_twist)
+        self.DeclareVectorOutputPort("desired_pose_rate", 6, self._calc_rate)
 
     @property
     def end_time(self) -> float:
@@ -69,12 +70,39 @@ class PoseTrajectorySource(LeafSystem):
         t = min(context.get_time(), self.times[-1])
         output.SetFromVector(self._traj.value(t)[:, 0])
 
-    def _calc_twist(self, context, output: BasicVector) -> None:
+    def _calc_rate(self, context, output: BasicVector) -> None:
         t = context.get_time()
         if t >= self.times[-1]:
             output.SetFromVector(np.zeros(6))
         else:
             output.SetFromVector(self._dtraj.value(t)[:, 0])
+
+
+def pose_rate_to_twist(p, p_dot) -> np.ndarray:
+    """dp/dt of p = [x y z a_z a_y a_x] → the twist [ω; v] in T.
+
+    With R = Rz(a_z) Ry(a_y) Rx(a_x):  ω = ȧ_z e_z + ȧ_y Rz e_y + ȧ_x Rz Ry e_x.
+    """
+    az, ay = p[3], p[4]
+    cz, sz, cy, sy = np.cos(az), np.sin(az), np.cos(ay), np.sin(ay)
+    E = np.array([[0.0, -sz, cz * cy],
+                  [0.0, cz, sz * cy],
+                  [1.0, 0.0, -sy]])
+    return np.concatenate([E @ np.asarray(p_dot[3:6]), np.asarray(p_dot[:3])])
+
+
+class PoseRateToTwist(LeafSystem):
+    """Inputs ``desired_pose`` (6), ``desired_pose_rate`` (6); output ``desired_twist``
+    (6) = [ω; v] in T (the convention of CartesianImpedanceController)."""
+
+    def __init__(self):
+        super().__init__()
+        self._p = self.DeclareVectorInputPort("desired_pose", 6)
+        self._pd = self.DeclareVectorInputPort("desired_pose_rate", 6)
+        self.DeclareVectorOutputPort("desired_twist", 6, self._calc)
+
+    def _calc(self, context, output: BasicVector) -> None:
+        output.SetFromVector(pose_rate_to_twist(self._p.Eval(context), self._pd.Eval(context)))
 
 
 def hold_policy(pose, duration: float = 1.0) -> PoseTrajectorySource:
