@@ -1,0 +1,314 @@
+"""``kgrl bench narrow-passage``: KGRL vs residual RL vs safe residual RL (paper §IV-A).
+
+    kgrl bench narrow-passage [--seeds 5] [--episodes 100] [--jobs 2] [--out out/bench/narrow_passage]
+
+1. Env-only timing (the peer of training): each method's env rolled out with uniformly
+   random actions, no learning, to get the wall time per episode and per step.
+2. Training: every method × seed with the same TQC settings (one YAML section per method,
+   checked identical here), the same demonstrations (the env builds them; their
+   fingerprint is compared across methods when the env exposes them), the same episode
+   budget and the same seeds, through :func:`kgrl_drake.rl.train.train` in ``--jobs``
+   parallel processes. Runs resume: rerunning the benchmark continues unfinished runs.
+3. The table (printed, and ``results.json``): per method the success rate (first
+   episode, first 10, last 10, overall, the per-seed minimum), total constraint
+   violations and wall collisions over training, obstacle cost in the first and last 10
+   episodes, env-only wall time per episode, training wall time per run; then the issue's
+   targets, each PASS/FAIL. Fig. 5/6 plots go to ``<out>/plots`` via
+   :func:`kgrl_drake.rl.plot.plot_runs`.
+
+``--report`` only rebuilds the table and plots from what is on disk (partial runs count
+with the episodes they have).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("kgrl", "residual", "safe-residual")
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="kgrl bench narrow-passage", description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=5, help="seeds per method: 0..N-1 (default 5)")
+    p.add_argument("--episodes", type=int, default=100, help="training episodes per run (default 100)")
+    p.add_argument("--jobs", type=int, default=2, help="parallel training processes (default 2)")
+    p.add_argument("--out", type=Path, default=Path("out/bench/narrow_passage"))
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument("--task", default="narrow-passage",
+                   help="task name or module:factory (default narrow-passage)")
+    p.add_argument("--hyperparams", type=Path, default=None,
+                   help="YAML (default hyperparams/<task>.yml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="hyperparameter override applied to every method alike")
+    p.add_argument("--env-episodes", type=int, default=3,
+                   help="random-action episodes per method for the env-only timing (default 3)")
+    p.add_argument("--checkpoint-every", type=int, default=10)
+    p.add_argument("--report", action="store_true", help="only build the table and plots from disk")
+    args = p.parse_args(argv)
+    for name in ("seeds", "episodes", "jobs", "env_episodes", "checkpoint_every"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    return args
+
+
+def run_dir(out: Path, method: str, seed: int) -> Path:
+    return out / "runs" / method / f"seed_{seed}"
+
+
+def _fingerprint_demos(env) -> str | None:
+    """A hash of the demonstrations the env's LC-NS-KMP was fitted to, if it exposes them."""
+    base = env.unwrapped
+    demos = None
+    for name in ("demonstrations", "demos"):
+        demos = getattr(base, name, None)
+        if demos is not None:
+            break
+    if demos is None:
+        return None
+    digest = hashlib.sha256()
+    arrays = []
+    for attr in ("t", "y", "time", "outputs", "positions"):
+        if hasattr(demos, attr):
+            arrays.append(getattr(demos, attr))
+    if not arrays:
+        arrays = [demos]
+    for a in arrays:
+        try:
+            digest.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
+        except (TypeError, ValueError):
+            digest.update(repr(a).encode())
+    return digest.hexdigest()[:16]
+
+
+def env_only_timing(task, method, episodes, seed, env_kwargs):
+    """Wall time of ``episodes`` random-action episodes, no learning (the peer)."""
+    from kgrl_drake.rl.envs import make_task_env
+
+    env = make_task_env(task, method, seed=seed, env_kwargs=env_kwargs)
+    env.action_space.seed(seed)
+    build_started = time.perf_counter()
+    per_episode, steps, successes, violations, collisions = [], [], 0, 0, 0
+    for ep in range(episodes):
+        env.reset(seed=seed if ep == 0 else None)
+        started = time.perf_counter()
+        n = 0
+        while True:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            n += 1
+            if terminated or truncated:
+                break
+        per_episode.append(time.perf_counter() - started)
+        steps.append(n)
+        successes += int(bool(info["is_success"]))
+        violations += int(info["constraint_violations"])
+        collisions += int(info["collisions"])
+    demos = _fingerprint_demos(env)
+    env.close()
+    del build_started
+    return {"method": method, "episodes": episodes,
+            "wall_per_episode_s": float(np.mean(per_episode)),
+            "wall_per_step_ms": 1e3 * float(np.sum(per_episode) / np.sum(steps)),
+            "steps_mean": float(np.mean(steps)), "success_rate": successes / episodes,
+            "constraint_violations": violations, "wall_collisions": collisions,
+            "demos_fingerprint": demos}
+
+
+def _train_job(task, method, episodes, seed, out, hyperparams, overrides, checkpoint_every):
+    # Each worker is its own process: one torch thread, its own Drake env.
+    from kgrl_drake.rl.train import train
+
+    started = time.perf_counter()
+    train(task, method, episodes, seed, out, hyperparams=hyperparams, overrides=overrides,
+          progress=False, checkpoint_every=checkpoint_every)
+    return method, seed, time.perf_counter() - started
+
+
+def _method_stats(dirs: list[Path]) -> dict:
+    from kgrl_drake.rl.episodes import read_episodes
+
+    per_seed = []
+    for d in dirs:
+        if not (d / "episodes.csv").is_file():
+            continue
+        rows = read_episodes(d / "episodes.csv")
+        if not rows:
+            continue
+        progress = json.loads((d / "progress.json").read_text()) if (d / "progress.json").is_file() else {}
+        per_seed.append({"dir": str(d), "rows": rows, "wall_time_s": progress.get("wall_time_s"),
+                         "finished": bool(progress.get("finished"))})
+    if not per_seed:
+        return {"seeds": 0}
+
+    def col(rows, key):
+        return np.array([r[key] for r in rows], dtype=float)
+
+    def over_seeds(fn):
+        values = [fn(s["rows"]) for s in per_seed]
+        return float(np.mean(values)), float(np.std(values))
+
+    walls = [s["wall_time_s"] for s in per_seed if s["wall_time_s"] is not None]
+    episodes_done = [len(s["rows"]) for s in per_seed]
+    return {
+        "seeds": len(per_seed),
+        "finished_runs": sum(s["finished"] for s in per_seed),
+        "episodes_per_seed": episodes_done,
+        "success_first": over_seeds(lambda r: col(r, "success")[0]),
+        "success_first10": over_seeds(lambda r: col(r, "success")[:10].mean()),
+        "success_last10": over_seeds(lambda r: col(r, "success")[-10:].mean()),
+        "success_overall": over_seeds(lambda r: col(r, "success").mean()),
+        "success_overall_min_seed": float(min(col(s["rows"], "success").mean() for s in per_seed)),
+        "success_first_every_seed": bool(all(s["rows"][0]["success"] == 1 for s in per_seed)),
+        "success_all_episodes_every_seed": bool(all(col(s["rows"], "success").min() == 1 for s in per_seed)),
+        "constraint_violations_total": int(sum(col(s["rows"], "constraint_violations").sum() for s in per_seed)),
+        "wall_collisions_total": int(sum(col(s["rows"], "wall_collisions").sum() for s in per_seed)),
+        "obstacle_cost_first10": over_seeds(lambda r: col(r, "obstacle_cost")[:10].mean()),
+        "obstacle_cost_last10": over_seeds(lambda r: col(r, "obstacle_cost")[-10:].mean()),
+        "action_cost_first10": over_seeds(lambda r: col(r, "action_cost")[:10].mean()),
+        "action_cost_last10": over_seeds(lambda r: col(r, "action_cost")[-10:].mean()),
+        "return_last10": over_seeds(lambda r: col(r, "return")[-10:].mean()),
+        "train_wall_per_run_s": (float(np.mean(walls)), float(np.std(walls))) if walls else None,
+        "train_wall_per_episode_s": (float(np.sum(walls) / np.sum(episodes_done))
+                                     if walls and len(walls) == len(per_seed) else None),
+    }
+
+
+def _fmt(pair, digits=2):
+    if pair is None:
+        return "n/a"
+    if isinstance(pair, (tuple, list)):
+        return f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
+    return f"{pair:.{digits}f}"
+
+
+def print_table(stats: dict, timing: dict, episodes: int) -> list[str]:
+    methods = [m for m in METHODS if m in stats]
+    lines = []
+    header = "| metric | " + " | ".join(methods) + " |"
+    lines += [header, "|---|" + "---|" * len(methods)]
+
+    def row(label, fn):
+        lines.append(f"| {label} | " + " | ".join(fn(m) for m in methods) + " |")
+
+    row("seeds (episodes done per seed)",
+        lambda m: f"{stats[m]['seeds']} ({', '.join(map(str, stats[m].get('episodes_per_seed', [])))})")
+    row("success, first episode", lambda m: _fmt(stats[m].get("success_first")))
+    row("success, first 10", lambda m: _fmt(stats[m].get("success_first10")))
+    row("success, last 10", lambda m: _fmt(stats[m].get("success_last10")))
+    row("success, overall", lambda m: _fmt(stats[m].get("success_overall")))
+    row("success, overall, worst seed", lambda m: _fmt(stats[m].get("success_overall_min_seed")))
+    row("constraint violations, total", lambda m: str(stats[m].get("constraint_violations_total", "n/a")))
+    row("wall collisions, total", lambda m: str(stats[m].get("wall_collisions_total", "n/a")))
+    row("obstacle cost Σr_o, first 10", lambda m: _fmt(stats[m].get("obstacle_cost_first10")))
+    row("obstacle cost Σr_o, last 10", lambda m: _fmt(stats[m].get("obstacle_cost_last10")))
+    row("action cost Σr_a, first 10", lambda m: _fmt(stats[m].get("action_cost_first10")))
+    row("action cost Σr_a, last 10", lambda m: _fmt(stats[m].get("action_cost_last10")))
+    row("env only, wall s / episode (random actions)",
+        lambda m: _fmt(timing.get(m, {}).get("wall_per_episode_s"), 3))
+    row("env only, wall ms / step", lambda m: _fmt(timing.get(m, {}).get("wall_per_step_ms"), 2))
+    row("training, wall s / run", lambda m: _fmt(stats[m].get("train_wall_per_run_s"), 0))
+    row("training, wall s / episode", lambda m: _fmt(stats[m].get("train_wall_per_episode_s"), 2))
+    return lines
+
+
+def targets(stats: dict, episodes: int) -> list[tuple[str, bool | None, str]]:
+    out = []
+    k = stats.get("kgrl", {})
+    if k.get("seeds"):
+        out.append(("KGRL success 1.0 from the first episode on every seed",
+                    k["success_all_episodes_every_seed"],
+                    f"first episode every seed: {k['success_first_every_seed']}, "
+                    f"worst seed overall {k['success_overall_min_seed']:.2f}"))
+        out.append(("KGRL 0 constraint violations over all of training",
+                    k["constraint_violations_total"] == 0, str(k["constraint_violations_total"])))
+        out.append(("KGRL 0 wall collisions over all of training",
+                    k["wall_collisions_total"] == 0, str(k["wall_collisions_total"])))
+        first, last = k["obstacle_cost_first10"][0], k["obstacle_cost_last10"][0]
+        out.append(("KGRL obstacle cost falls towards 0 (last 10 closer to 0 than first 10)",
+                    abs(last) < abs(first) or last == 0.0, f"{first:.2f} -> {last:.2f}"))
+    r = stats.get("residual", {})
+    if r.get("seeds"):
+        out.append(("Residual RL shows violations and collisions",
+                    r["constraint_violations_total"] > 0 and r["wall_collisions_total"] > 0,
+                    f"violations {r['constraint_violations_total']}, collisions {r['wall_collisions_total']}"))
+    return out
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    from kgrl_drake.rl.config import config_differences, resolve_config
+    from kgrl_drake.rl.plot import plot_runs
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    configs = {m: resolve_config(args.task, m, 0, hyperparams=args.hyperparams, overrides=args.overrides)
+               for m in args.methods}
+    for m in args.methods[1:]:
+        diffs = [d for d in config_differences(configs[args.methods[0]], configs[m]) if d[0] != "method"]
+        if diffs:
+            raise SystemExit(f"bench narrow-passage: the methods' TQC settings differ ({diffs}); "
+                             "the comparison must use identical settings")
+    env_kwargs = configs[args.methods[0]]["hyperparams"]["env_kwargs"]
+    timing_path = out / "env_timing.json"
+    timing: dict = json.loads(timing_path.read_text()) if timing_path.is_file() else {}
+
+    started = time.perf_counter()
+    if not args.report:
+        print(f"env-only timing: {args.env_episodes} random-action episodes per method", flush=True)
+        for m in args.methods:
+            timing[m] = env_only_timing(args.task, m, args.env_episodes, 0, env_kwargs)
+            print(f"  {m}: {timing[m]['wall_per_episode_s']:.3f} s/episode, "
+                  f"{timing[m]['wall_per_step_ms']:.2f} ms/step, {timing[m]['steps_mean']:.0f} steps, "
+                  f"demos {timing[m]['demos_fingerprint']}", flush=True)
+        timing_path.write_text(json.dumps(timing, indent=1))
+        prints = {timing[m]["demos_fingerprint"] for m in args.methods}
+        if len(prints) > 1:
+            raise SystemExit(f"bench narrow-passage: the methods' envs use different demonstrations {prints}")
+
+        jobs = [(m, s) for s in range(args.seeds) for m in args.methods]  # seed-major: partial = balanced
+        print(f"training {len(jobs)} runs ({len(args.methods)} methods × {args.seeds} seeds × "
+              f"{args.episodes} episodes) in {args.jobs} processes", flush=True)
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_train_job, args.task, m, args.episodes, s, run_dir(out, m, s),
+                                   args.hyperparams, args.overrides, args.checkpoint_every)
+                       for m, s in jobs]
+            for future in as_completed(futures):
+                m, s, wall = future.result()
+                print(f"  done {m} seed {s}: {wall:.0f} s this session "
+                      f"({time.perf_counter() - started:.0f} s elapsed)", flush=True)
+
+    stats = {m: _method_stats([run_dir(out, m, s) for s in range(args.seeds)]) for m in args.methods}
+    lines = print_table(stats, timing, args.episodes)
+    checks = targets(stats, args.episodes)
+    print()
+    print("\n".join(lines))
+    print()
+    for label, ok, detail in checks:
+        print(f"{'PASS' if ok else 'FAIL'}  {label}: {detail}")
+    dirs = [run_dir(out, m, s) for m in args.methods for s in range(args.seeds)
+            if (run_dir(out, m, s) / "episodes.csv").is_file()]
+    plots = plot_runs(dirs, out / "plots") if dirs else []
+    plots += plot_runs(dirs, out / "plots_smoothed", smooth=5) if dirs else []
+    result = {
+        "task": args.task, "methods": args.methods, "seeds": args.seeds, "episodes": args.episodes,
+        "jobs": args.jobs, "cpu_count": os.cpu_count(), "hyperparams": configs[args.methods[0]]["hyperparams"],
+        "env_timing": timing, "stats": stats, "table": lines,
+        "targets": [{"target": t, "pass": ok, "detail": d} for t, ok, d in checks],
+        "plots": [str(p) for p in plots], "bench_wall_s": time.perf_counter() - started,
+    }
+    (out / "results.json").write_text(json.dumps(result, indent=1))
+    print(f"\nwrote {out / 'results.json'} and {', '.join(map(str, plots))}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
