@@ -27,6 +27,7 @@ rely on the joint damping in the SDF, which SAP integrates implicitly
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable, JointActuatorIndex
@@ -188,6 +189,15 @@ class CartesianImpedanceController(LeafSystem):
         if self._q_nominal.shape != (nq,):
             raise ValueError(f"q_nominal must have {nq} entries, got {self._q_nominal.shape}")
 
+        # Precomputed constants of the hot path.
+        self._X_TW = self._X_WT.inverse()
+        self._R6_TW = np.kron(np.eye(2), self._R_WT.T)
+        self._zero3, self._zero6, self._eps6 = np.zeros(3), np.zeros(6), 1e-8 * np.eye(6)
+        full = model_instance is None or np.array_equal(self._v_sel, np.arange(plant.num_velocities()))
+        self._v_sel_all = True if full else None
+        self._vv = np.ix_(self._v_sel, self._v_sel)
+        self._last_pose6_key, self._last_X_TCd = None, None
+
         self._state_port = self.DeclareVectorInputPort("estimated_state", nq + nv)
         self._pose_port = self.DeclareVectorInputPort("desired_pose", 6)
         self._pose_X_port = self.DeclareAbstractInputPort(
@@ -235,21 +245,25 @@ class CartesianImpedanceController(LeafSystem):
         if self._pose_X_port.HasValue(context):
             return self._pose_X_port.Eval(context)
         if self._pose_port.HasValue(context):
-            return pose6_to_rigid_transform(self._pose_port.Eval(context))
+            p6 = self._pose_port.Eval(context)
+            key = p6.tobytes()
+            if key != self._last_pose6_key:  # the command is often constant for many steps
+                self._last_pose6_key, self._last_X_TCd = key, pose6_to_rigid_transform(p6)
+            return self._last_X_TCd
         raise RuntimeError(
             "CartesianImpedanceController: connect the 'desired_pose' or the "
             "'desired_pose_transform' input port (or FixValue one of them)")
 
     def _pose_error_T(self, context):
-        """Returns (e in T, J_W restricted to the instance, v)."""
-        x = np.asarray(self._state_port.Eval(context))
+        """Sets the scratch context from the state input; returns (e in T, q, v)."""
+        x = self._state_port.Eval(context)
         q, v = self._set_state(x)
         X_WC = self._frame.CalcPoseInWorld(self._ctx)
-        X_WCd = self._X_WT @ self._desired_X_TC(context)
-        e_rot_W = rotation_log(X_WCd.rotation() @ X_WC.rotation().inverse())
-        e_pos_W = X_WCd.translation() - X_WC.translation()
-        R_TW = self._R_WT.T
-        e_T = np.concatenate([R_TW @ e_rot_W, R_TW @ e_pos_W])
+        X_TC = self._X_TW @ X_WC
+        X_TCd = self._desired_X_TC(context)
+        # Rotation log of R_d R^T, expressed in T (R_TW log(R_WCd R_WC^T) = log(R_TCd R_TC^T)).
+        e_rot_T = rotation_log(X_TCd.rotation() @ X_TC.rotation().inverse())
+        e_T = np.concatenate([e_rot_T, X_TCd.translation() - X_TC.translation()])
         return e_T, q, v
 
     def _calc_pose_error(self, context, output: BasicVector):
@@ -259,27 +273,32 @@ class CartesianImpedanceController(LeafSystem):
     def _calc_torques(self, context, output: BasicVector):
         plant, ctx = self._plant, self._ctx
         e_T, q, v = self._pose_error_T(context)
-        J_full = plant.CalcJacobianSpatialVelocity(
-            ctx, JacobianWrtVariable.kV, self._frame, np.zeros(3),
+        J_W = plant.CalcJacobianSpatialVelocity(
+            ctx, JacobianWrtVariable.kV, self._frame, self._zero3,
             plant.world_frame(), plant.world_frame())
-        J = J_full[:, self._v_sel]
-        V_W = J @ v
-        R_TW = self._R_WT.T
-        V_T = np.concatenate([R_TW @ V_W[:3], R_TW @ V_W[3:]])
-        V_d_T = self._twist_port.Eval(context) if self._twist_port.HasValue(context) else np.zeros(6)
-        F_T = self._K * e_T + self._D * (np.asarray(V_d_T) - V_T)
-        F_W = np.concatenate([self._R_WT @ F_T[:3], self._R_WT @ F_T[3:]])
+        if self._v_sel_all is None:
+            J_W = J_W[:, self._v_sel]
+        J = self._R6_TW @ J_W                               # Jacobian with rows expressed in T
+        V_d_T = self._twist_port.Eval(context) if self._twist_port.HasValue(context) else self._zero6
+        F_T = self._K * e_T + self._D * (V_d_T - J @ v)     # task wrench in T, [torque; force]
 
-        g = plant.CalcGravityGeneralizedForces(ctx)[self._v_sel]
-        tau_task = J.T @ F_W - g
+        g = plant.CalcGravityGeneralizedForces(ctx)
+        M = plant.CalcMassMatrix(ctx)
+        if self._v_sel_all is None:
+            g = g[self._v_sel]
+            M = M[self._vv]
+        tau_task = J.T @ F_T - g
 
-        # Dynamically consistent null-space projection of the posture torque.
-        M = plant.CalcMassMatrix(ctx)[np.ix_(self._v_sel, self._v_sel)]
-        Minv_JT = np.linalg.solve(M, J.T)                 # M^-1 J^T   (nv, 6)
-        Lam_inv = J @ Minv_JT                              # J M^-1 J^T (6, 6)
-        Lam = np.linalg.inv(Lam_inv + 1e-8 * np.eye(6))    # regularized near singularities
+        # Dynamically consistent null-space projection of the posture torque:
+        # tau_ns = (I - J^T Λ J M^-1) tau0,  Λ = (J M^-1 J^T)^-1 (invariant to the row frame).
+        # M and J M^-1 J^T (+ε I near singularities) are SPD: LAPACK dposv (Cholesky) solves.
+        _, Minv_JT, info_m = dposv(M, J.T)                  # M^-1 J^T   (nv, 6)
         tau0 = self._Kn * (self._q_nominal - q) - self._Dn * v
-        tau_ns = tau0 - J.T @ (Lam @ (Minv_JT.T @ tau0))   # (I - J^T Λ J M^-1) tau0
+        _, lam_y, info_l = dposv(J @ Minv_JT + self._eps6, Minv_JT.T @ tau0)  # Λ J M^-1 tau0
+        if info_m != 0 or info_l != 0:
+            raise RuntimeError(f"CartesianImpedanceController: mass matrix or task inertia not "
+                               f"positive definite at q = {q} (dposv info {info_m}, {info_l})")
+        tau_ns = tau0 - J.T @ lam_y
 
         tau = np.clip(tau_task + tau_ns, -self._tau_max, self._tau_max)
         output.SetFromVector(self._S @ tau)
