@@ -179,10 +179,13 @@ def test_gravity_compensation_is_needed_for_the_hold():
 
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_translation_step_response(axis):
-    """2 cm step along each axis of T. K = 1000 N/m, D = 120 N·s/m; the effective mass at the
-    tool tip is 2.5-5 kg in these directions, so ζ ≈ 0.85-1.2 and a linear second-order
-    model overshoots < 2%; we allow 10% for the coupling through the null space and the
-    joint damping. Steady state: no external force, so the error must vanish (< 0.2 mm)."""
+    """2 cm step along each axis of T, default gains K = 1000 N/m, D = 120 N·s/m.
+
+    Bound on the overshoot: the task-space inertia Λ at q_nominal has 10.8, 5.1 and 6.9 kg
+    on the diagonal (x, y, z of T), so the controller alone gives ζ = D / (2√(K m)) ≥ 0.576,
+    for which a second-order system overshoots exp(−πζ/√(1−ζ²)) ≤ 10.9%; the SDF joint
+    damping only adds damping, so that is the bound (measured: 4.3%, 1.2%, 3.2%).
+    Steady state: no external force, so the error must vanish (< 0.2 mm)."""
     ca = build_controlled_arm()
     step = np.zeros(6)
     step[axis] = 0.02
@@ -194,7 +197,7 @@ def test_translation_step_response(axis):
         e_log.append(ca.controller.GetOutputPort("pose_error").Eval(ca.controller_context()).copy())
     e = np.array(e_log)
     progress = 0.02 - e[:, 3 + axis]
-    assert progress.max() <= 0.02 * 1.10, f"overshoot {progress.max() / 0.02 - 1:.1%}"
+    assert progress.max() <= 0.02 * 1.109, f"overshoot {progress.max() / 0.02 - 1:.1%}"
     assert np.argmax(progress > 0.018) * 0.01 < 0.6  # 90% rise within 0.6 s
     assert abs(e[-1, 3 + axis]) < 2e-4
     assert np.abs(e[-1, 3:]).max() < 2e-4 and np.linalg.norm(e[-1, :3]) < 1e-3
