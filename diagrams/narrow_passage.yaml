@@ -31,11 +31,13 @@ narrow_passage:
   obstacle:                    # physical cylinder, added after the demonstrations
     center: [0.52, 0.35]
     radius: 0.03
-  restricted_zone:
+  restricted_zone:             # a step with x >= x_min + tolerance is a violation
     x_min: 0.6
+    tolerance: 1.0e-6          # the QP enforces x <= 0.6 to solver precision (1e-6)
   blocked:                     # "blocked in the narrow passage" (paper Sec. IV-A)
     steps: 20                  # consecutive blocked steps that end the episode
-    tracking_error: 0.01       # in contact with a passage wall and |cmd - p| above this
+    tracking_error: 0.01       # touching a passage wall, |cmd - p| above this,
+    min_motion: 0.001          # and moved less than this in the step (nominal: ~0.003)
   reward:                      # Eq. 18-20
     action_weight: 10.0
     obstacle_weight: 100.0

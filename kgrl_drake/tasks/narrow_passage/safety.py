@@ -23,30 +23,42 @@ def inflated_boxes(walls, inflate: float) -> np.ndarray:
     return np.array([[*(w.lo - inflate), *(w.hi + inflate)] for w in walls], dtype=float)
 
 
-def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float, max_iter: int = 4) -> np.ndarray:
+def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float,
+                    hard_boxes: np.ndarray | None = None, max_iter: int = 4) -> np.ndarray:
     """Project the commanded position ``cmd`` into the safe set seen from ``robot``.
 
-    ``boxes`` from :func:`inflated_boxes`; ``x_max`` the active constraint on x.
+    ``boxes``: :func:`inflated_boxes` grown by robot radius + margin (the safe set's
+    holes); ``hard_boxes``: grown by the robot radius only (contact), used to clip the
+    path when the robot is already inside a margin; ``x_max``: the constraint on x.
+    A command inside a hole leaves through a face the robot is outside of (nearest to the
+    command), or, if the robot itself is inside that hole's margin, through the face
+    nearest to the robot (the way out).
     """
     p = np.array(cmd, dtype=float)
     r = np.asarray(robot, dtype=float)
     for _ in range(max_iter):
         moved = False
         p[0] = min(p[0], x_max)
-        for x0, y0, x1, y1 in boxes:
-            if not (x0 < p[0] < x1 and y0 < p[1] < y1):
+        for box in boxes:
+            if not _inside(p, box):
                 continue
-            # Faces: (axis, value, robot is outside through that face?)
+            x0, y0, x1, y1 = box
             faces = [(0, x0, r[0] <= x0), (0, x1, r[0] >= x1),
                      (1, y0, r[1] <= y0), (1, y1, r[1] >= y1)]
-            allowed = [f for f in faces if f[2]] or faces
-            axis, value, _ = min(allowed, key=lambda f: abs(p[f[0]] - f[1]))
+            outside = [f for f in faces if f[2]]
+            if outside:
+                axis, value, _ = min(outside, key=lambda f: abs(p[f[0]] - f[1]))
+            else:
+                axis, value, _ = min(faces, key=lambda f: abs(r[f[0]] - f[1]))
             p[axis] = value
             moved = True
         if not moved:
             break
     p[0] = min(p[0], x_max)
-    return clip_segment(r, p, boxes)
+    p = clip_segment(r, p, boxes)
+    if hard_boxes is not None:
+        p = clip_segment(r, p, hard_boxes)
+    return p
 
 
 def _inside(p, box) -> bool:

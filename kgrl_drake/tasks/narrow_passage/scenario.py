@@ -62,8 +62,10 @@ class Scenario:
     obstacle_center: np.ndarray
     obstacle_radius: float
     restricted_x_min: float
+    restricted_tolerance: float
     blocked_steps: int
     blocked_tracking_error: float
+    blocked_min_motion: float
     action_weight: float
     obstacle_weight: float
     obstacle_margin: float
@@ -184,9 +186,9 @@ def scenario_from_dict(raw: Mapping) -> Scenario:
     o = _take(d, "obstacle", root)
     _no_extra(o, {"center", "radius"}, f"{root}.obstacle")
     rz = _take(d, "restricted_zone", root)
-    _no_extra(rz, {"x_min"}, f"{root}.restricted_zone")
+    _no_extra(rz, {"x_min", "tolerance"}, f"{root}.restricted_zone")
     b = _take(d, "blocked", root)
-    _no_extra(b, {"steps", "tracking_error"}, f"{root}.blocked")
+    _no_extra(b, {"steps", "tracking_error", "min_motion"}, f"{root}.blocked")
     r = _take(d, "reward", root)
     _no_extra(r, {"action_weight", "obstacle_weight", "obstacle_margin", "success_reward"},
               f"{root}.reward")
@@ -228,8 +230,10 @@ def scenario_from_dict(raw: Mapping) -> Scenario:
         obstacle_center=_vec(o, "center", f"{root}.obstacle"),
         obstacle_radius=_num(o, "radius", f"{root}.obstacle", gt=0),
         restricted_x_min=_num(rz, "x_min", f"{root}.restricted_zone"),
+        restricted_tolerance=_num(rz, "tolerance", f"{root}.restricted_zone", ge=0),
         blocked_steps=_num(b, "steps", f"{root}.blocked", ge=1, integer=True),
         blocked_tracking_error=_num(b, "tracking_error", f"{root}.blocked", gt=0),
+        blocked_min_motion=_num(b, "min_motion", f"{root}.blocked", gt=0),
         action_weight=_num(r, "action_weight", f"{root}.reward", ge=0),
         obstacle_weight=_num(r, "obstacle_weight", f"{root}.reward", ge=0),
         obstacle_margin=_num(r, "obstacle_margin", f"{root}.reward", gt=0),

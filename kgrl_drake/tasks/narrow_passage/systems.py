@@ -29,7 +29,7 @@ INFO_TYPES = {"is_success": bool, "terminated": bool, "collisions": int,
 OBSERVATION_FIELDS = ("t_normalised", "x", "y")
 
 # monitor state layout
-_COLL, _VIOL, _BLOCK, _CONTACT, _SUCCESS = range(5)
+_COLL, _VIOL, _BLOCK, _CONTACT, _SUCCESS, _PX, _PY = range(7)
 
 
 class ResidualCommand(LeafSystem):
@@ -51,7 +51,7 @@ class ResidualCommand(LeafSystem):
         self._p = p_kmp
         self._period = float(period)
         self._scale = float(scale)
-        self._safety = safety  # None or (boxes (W,4), x_max)
+        self._safety = safety  # None or (boxes, x_max, hard_boxes)
         self._actions = self.DeclareVectorInputPort("actions", 2)
         self._robot = self.DeclareVectorInputPort("robot_state", 4)
         self._cmd = self.DeclareDiscreteState(p_kmp[0].copy())
@@ -63,16 +63,17 @@ class ResidualCommand(LeafSystem):
         a = np.clip(self._actions.Eval(context), -1.0, 1.0)
         cmd = self._p[k] + self._scale * a
         if self._safety is not None:
-            boxes, x_max = self._safety
-            cmd = project_to_safe(cmd, self._robot.Eval(context)[:2], boxes, x_max)
+            boxes, x_max, hard = self._safety
+            cmd = project_to_safe(cmd, self._robot.Eval(context)[:2], boxes, x_max, hard)
         discrete_state.get_mutable_vector(self._cmd).SetFromVector(cmd)
 
 
 def make_safety_filter(scenario, margin: float):
-    """(boxes, x_max) for :class:`ResidualCommand`: walls grown by robot radius + margin,
-    and x ≤ x_restricted − margin."""
-    boxes = inflated_boxes(scenario.walls, scenario.plant.robot_radius + margin)
-    return boxes, scenario.restricted_x_min - margin
+    """(boxes, x_max, hard_boxes) for :class:`ResidualCommand`: walls grown by robot
+    radius + margin, x ≤ x_restricted − margin, and walls grown by the robot radius."""
+    r = scenario.plant.robot_radius
+    return (inflated_boxes(scenario.walls, r + margin), scenario.restricted_x_min - margin,
+            inflated_boxes(scenario.walls, r))
 
 
 class NarrowPassageMonitor(LeafSystem):
@@ -86,10 +87,13 @@ class NarrowPassageMonitor(LeafSystem):
     Definitions:
     - wall collision: a rising edge of contact between the robot and any wall geometry,
       sampled once per step (the obstacle is not a wall; touching it shows in r_o);
-    - constraint violation: a step that ends with the robot centre at x ≥ x_restricted;
-    - blocked: the robot touches a passage wall while the command is more than
-      ``blocked.tracking_error`` away; ``blocked.steps`` consecutive blocked steps end the
-      episode (terminated, failure);
+    - constraint violation: a step that ends with the robot centre at
+      x ≥ x_restricted + tolerance (``restricted_zone.tolerance``, 1e-6: the precision to
+      which the QP enforces x ≤ 0.6);
+    - blocked: the robot touches a passage wall, has moved less than
+      ``blocked.min_motion`` during the step, and the command is more than
+      ``blocked.tracking_error`` away (pressed against the wall, not sliding along it);
+      ``blocked.steps`` consecutive blocked steps end the episode (terminated, failure);
     - success: |p − goal| ≤ goal tolerance (terminated, r_T = 200).
     """
 
@@ -104,7 +108,7 @@ class NarrowPassageMonitor(LeafSystem):
         self._robot = self.DeclareVectorInputPort("robot_state", 4)
         self._query = self.DeclareAbstractInputPort("geometry_query", Value(QueryObject()))
         self._command = self.DeclareVectorInputPort("command", 2)
-        self._state = self.DeclareDiscreteState(5)
+        self._state = self.DeclareDiscreteState(7)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._commit)
         self.DeclareVectorOutputPort("observations", len(OBSERVATION_FIELDS), self._calc_obs)
         self.DeclareVectorOutputPort("reward", 1, self._calc_reward)
@@ -131,7 +135,9 @@ class NarrowPassageMonitor(LeafSystem):
         k = min(int(round(context.get_time() / self._period)), len(self._p_kmp) - 1)
         wall, passage = self._contact_flags(context)
         cmd = self._command.Eval(context)
-        blocked = passage and float(np.linalg.norm(cmd - p)) > sc.blocked_tracking_error
+        moved = float(np.hypot(p[0] - stored[_PX], p[1] - stored[_PY]))
+        blocked = (passage and moved < sc.blocked_min_motion
+                   and float(np.linalg.norm(cmd - p)) > sc.blocked_tracking_error)
         blocked_steps = stored[_BLOCK] + 1 if blocked else 0.0
         success = float(np.linalg.norm(p - sc.goal)) <= sc.goal_tolerance
         d = obstacle_distance(p, sc.obstacle_center, sc.obstacle_radius, sc.plant.robot_radius)
@@ -142,9 +148,10 @@ class NarrowPassageMonitor(LeafSystem):
             "is_success": success,
             "terminated": success or blocked_steps >= sc.blocked_steps,
             "collisions": stored[_COLL] + (1 if wall and stored[_CONTACT] < 0.5 else 0),
-            "constraint_violations": stored[_VIOL] + (1 if p[0] >= sc.restricted_x_min else 0),
+            "constraint_violations": stored[_VIOL] + (
+                1 if p[0] >= sc.restricted_x_min + sc.restricted_tolerance else 0),
             "r_a": r_a, "r_o": r_o, "r_T": r_t, "blocked_steps": blocked_steps,
-            "obstacle_distance": d, "wall_contact": wall,
+            "obstacle_distance": d, "wall_contact": wall, "position": p,
         }
 
     def _commit(self, context, discrete_state):
@@ -152,12 +159,13 @@ class NarrowPassageMonitor(LeafSystem):
         if context.get_time() < 0.5 * self._period:
             # t = 0: the reset state is not a step; only remember the contact state.
             wall, _ = self._contact_flags(context)
-            out.SetFromVector(np.array([0.0, 0.0, 0.0, float(wall), 0.0]))
+            p = self._robot.Eval(context)[:2]
+            out.SetFromVector(np.array([0.0, 0.0, 0.0, float(wall), 0.0, p[0], p[1]]))
             return
         e = self._evaluate(context)
         out.SetFromVector(np.array([e["collisions"], e["constraint_violations"],
                                     e["blocked_steps"], float(e["wall_contact"]),
-                                    float(e["is_success"])]))
+                                    float(e["is_success"]), *e["position"]]))
 
     # ---- outputs ----------------------------------------------------------------------
     def _calc_obs(self, context, output):

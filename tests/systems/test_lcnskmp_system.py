@@ -1,0 +1,150 @@
+"""LcNsKmpSystem: ports, one solve per period, state in the Context, reset, failure path."""
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from kgrl_drake.kmp import RecedingHorizonStepper, StepResult
+from kgrl_drake.systems.lcnskmp_system import STATUS_FIELDS, LcNsKmpSystem
+
+PERIOD = 0.01
+
+
+def _reference(n=40):
+    s = np.arange(n) * PERIOD * 5
+    mu = np.stack([np.sin(s), 0.5 * s], axis=1)
+    var = 0.01 + 0.05 * np.exp(-((s - s.mean()) ** 2) / 0.1)
+    sigma = np.einsum("n,ij->nij", var, np.eye(2))
+    return s, mu, sigma
+
+
+@pytest.fixture(scope="module")
+def stepper():
+    s, mu, sigma = _reference()
+    n = len(s)
+    G = np.tile(np.array([[[-1.0, 0.0]]]), (n, 1, 1))  # x <= 0.5
+    c = np.full((n, 1), -0.5)
+    return RecedingHorizonStepper(s, mu, sigma, horizon=8, l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+
+
+def _run(system, xi, steps, simulator=None):
+    """Simulate with constant xi; return the command/status after each period."""
+    if simulator is None:
+        b = DiagramBuilder()
+        sys_ = b.AddSystem(system)
+        src = b.AddSystem(ConstantVectorSource(np.asarray(xi, float)))
+        b.Connect(src.get_output_port(), sys_.get_xi_input_port())
+        b.ExportOutput(sys_.get_command_output_port(), "command")
+        b.ExportOutput(sys_.get_status_output_port(), "status")
+        simulator = Simulator(b.Build())
+    d = simulator.get_system()
+    ctx = simulator.get_mutable_context()
+    cmds, stats = [], []
+    k0 = int(round(ctx.get_time() / PERIOD))
+    for k in range(k0, k0 + steps):
+        simulator.AdvanceTo((k + 1) * PERIOD)  # same rounding as Drake's k * period
+        cmds.append(d.GetOutputPort("command").Eval(ctx).copy())
+        stats.append(d.GetOutputPort("status").Eval(ctx).copy())
+    return np.array(cmds), np.array(stats), simulator
+
+
+def test_ports_and_no_feedthrough(stepper):
+    sys_ = LcNsKmpSystem(stepper, PERIOD)
+    assert sys_.get_xi_input_port().size() == stepper.xi_size
+    assert sys_.get_command_output_port().size() == stepper.output_size
+    assert sys_.get_status_output_port().size() == len(STATUS_FIELDS) == 3
+    assert not sys_.HasAnyDirectFeedthrough()
+    with pytest.raises(RuntimeError, match="time-driven"):
+        sys_.get_measured_state_input_port()
+
+
+def test_commands_match_stepper_and_respect_constraint(stepper):
+    xi = np.array([40.0, -3.0])  # pushes x up against x <= 0.5
+    sys_ = LcNsKmpSystem(stepper, PERIOD)
+    cmds, stats, _ = _run(sys_, xi, 30)
+    # update k (at t_k) uses reference index k; after AdvanceTo(t_{k+1}) we see command k
+    for k in range(30):
+        np.testing.assert_allclose(cmds[k], stepper.step(k, xi).command, atol=1e-12)
+    assert np.all(cmds[:, 0] <= 0.5 + 1e-6)
+    assert np.all(stats[:, 0] == 1) and np.all(stats[:, 1] == 0)
+    assert stats[:, 2].max() >= 1, "the constraint should be active somewhere"
+    unconstrained = np.array([stepper.step(k, np.zeros(2)).command[0] for k in range(30)])
+    assert np.any(cmds[:, 0] > unconstrained + 1e-4), "xi must move the command"
+
+
+def test_index_saturates_at_the_end(stepper):
+    sys_ = LcNsKmpSystem(stepper, PERIOD)
+    cmds, _, _ = _run(sys_, np.zeros(2), stepper.n_steps + 5)
+    np.testing.assert_allclose(cmds[-1], stepper.step(stepper.n_steps - 1, np.zeros(2)).command)
+
+
+def test_simulator_reset_restarts(stepper):
+    sys_ = LcNsKmpSystem(stepper, PERIOD)
+    first, _, sim = _run(sys_, np.array([5.0, 1.0]), 12)
+    ctx = sim.get_mutable_context()
+    ctx.SetTimeStateAndParametersFrom(sim.get_system().CreateDefaultContext())
+    sim.Initialize()
+    second, _, _ = _run(sys_, None, 12, simulator=sim)
+    np.testing.assert_allclose(first, second, atol=0)
+    # the default context holds the xi = 0 command at s_0 and index 0
+    fresh = sys_.CreateDefaultContext()
+    np.testing.assert_allclose(sys_.get_command_output_port().Eval(fresh),
+                               stepper.step(0, np.zeros(2)).command)
+
+
+class _FlakyStepper:
+    """Wraps a real stepper; fails (solved=False, raises, or returns an unsafe command)
+    at chosen indices."""
+
+    def __init__(self, inner, fail=(), raise_at=(), unsafe_at=()):
+        self.inner, self.fail, self.raise_at, self.unsafe_at = inner, fail, raise_at, unsafe_at
+        self.n_steps, self.output_size, self.xi_size = inner.n_steps, inner.output_size, inner.xi_size
+        self.G, self.c, self.s = inner.G, inner.c, inner.s
+
+    def step(self, n, xi):
+        r = self.inner.step(n, xi)
+        if n in self.raise_at:
+            raise RuntimeError("solver crashed")
+        if n in self.fail:
+            return StepResult(r.command + 1.0, False, 0, r.alpha)
+        if n in self.unsafe_at:  # claims success but violates x <= 0.5
+            return StepResult(np.array([0.9, r.command[1]]), True, 0, r.alpha)
+        return r
+
+
+def test_failure_holds_last_safe_command(stepper):
+    flaky = _FlakyStepper(stepper, fail={5}, raise_at={6}, unsafe_at={7})
+    sys_ = LcNsKmpSystem(flaky, PERIOD)
+    xi = np.array([2.0, 0.0])
+    cmds, stats, _ = _run(sys_, xi, 10)
+    for k in (5, 6, 7):
+        np.testing.assert_allclose(cmds[k], cmds[4])  # held
+        assert stats[k, 0] == 0 and stats[k, 1] == 1
+    np.testing.assert_allclose(cmds[8], stepper.step(8, xi).command)
+    assert stats[8, 0] == 1 and stats[8, 1] == 0
+    assert np.all(cmds[:, 0] <= 0.5 + 1e-6)
+
+
+def test_measured_state_drives_the_index(stepper):
+    sys_ = LcNsKmpSystem(stepper, PERIOD, phase_of_state=lambda x: x[0], measured_state_size=1)
+    b = DiagramBuilder()
+    s = b.AddSystem(sys_)
+    xi = b.AddSystem(ConstantVectorSource(np.zeros(2)))
+    phase = b.AddSystem(ConstantVectorSource(np.array([stepper.s[17] + 1e-3])))
+    b.Connect(xi.get_output_port(), s.get_xi_input_port())
+    b.Connect(phase.get_output_port(), s.get_measured_state_input_port())
+    b.ExportOutput(s.get_command_output_port(), "command")
+    b.ExportOutput(s.get_status_output_port(), "status")
+    cmds, _, _ = _run(None, None, 3, simulator=Simulator(b.Build()))
+    for c in cmds:  # the index follows the measured phase, not time
+        np.testing.assert_allclose(c, stepper.step(17, np.zeros(2)).command)
+
+
+def test_bad_arguments(stepper):
+    with pytest.raises(ValueError, match="period"):
+        LcNsKmpSystem(stepper, 0.0)
+    with pytest.raises(TypeError, match="stepper"):
+        LcNsKmpSystem(object(), PERIOD)
+    with pytest.raises(ValueError, match="phase_of_state"):
+        LcNsKmpSystem(stepper, PERIOD, phase_of_state=lambda x: 0.0)
