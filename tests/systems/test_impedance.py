@@ -123,6 +123,28 @@ def test_desired_twist_enters_through_the_damping():
     np.testing.assert_allclose(tau1 - tau0, J.T @ F_W, atol=1e-9)
 
 
+def test_nullspace_torque_is_dynamically_consistent():
+    """With K = D = 0 the output is -g + N^T tau_0; N^T tau_0 must not accelerate the tool
+    (J M^-1 N^T tau_0 = 0) while still pulling the posture towards q_nominal."""
+    q = Q_NOMINAL + np.array([0.2, -0.1, 0.3, 0.1, -0.2, 0.1, 0.3])
+    arm, ctrl, ctx, _ = _controller_at(q, stiffness=np.zeros(6), damping=np.zeros(6),
+                                       nullspace_stiffness=20.0, torque_limits=1e4)
+    ctrl.get_desired_pose_input_port().FixValue(ctx, np.zeros(6))
+    tau = ctrl.get_joint_torques_output_port().Eval(ctx)
+    pc = arm.plant.CreateDefaultContext()
+    arm.plant.SetPositions(pc, arm.arm, q)
+    tau_ns = tau + arm.plant.CalcGravityGeneralizedForces(pc)
+    J = arm.plant.CalcJacobianSpatialVelocity(pc, JacobianWrtVariable.kV, arm.tcp, np.zeros(3),
+                                              arm.plant.world_frame(), arm.plant.world_frame())
+    M = arm.plant.CalcMassMatrix(pc)
+    np.testing.assert_allclose(J @ np.linalg.solve(M, tau_ns), np.zeros(6), atol=1e-6)
+    assert np.linalg.norm(tau_ns) > 1.0
+    # M^-1 N^T is M^-1 minus its task-space part (PSD): the joint acceleration the projected
+    # torque causes still points along the posture torque tau_0 = K_n (q_nominal - q).
+    tau0 = 20.0 * (Q_NOMINAL - q)
+    assert np.linalg.solve(M, tau_ns) @ tau0 > 1e-3 * np.linalg.solve(M, tau0) @ tau0
+
+
 def test_torque_limits_clamp():
     limits = np.array([30, 30, 20, 20, 10, 5, 5], dtype=float)
     _, ctrl, ctx, _ = _controller_at(Q_NOMINAL, torque_limits=limits)
