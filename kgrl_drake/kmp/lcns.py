@@ -33,7 +33,13 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_pos
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.qp import INFEASIBLE_STATUSES, NonNegativeQp, check_solver
+from kgrl_drake.kmp.qp import (ACCEPT_TOL, INFEASIBLE_STATUSES, NonNegativeQp, QpSolution,
+                              check_solver)
+
+# With more dual rows than this, LcNsKmp solves the QP on a working set (see
+# LcNsKmp._solve_working_set); rows added per round at most.
+WORKING_SET_MIN_ROWS = 100
+WORKING_SET_BATCH = 100
 
 
 class _Factor:
@@ -133,12 +139,17 @@ class LcNsKmp:
         Constraints g_{n,f}^T eta(s_n) >= c_{n,f}: G (N, F, D), c (N, F), or G (F, D), c (F,)
         shared by every point. Rows act on the full output (position and velocity).
     solver:
-        ``"osqp"`` (default), ``"clarabel"`` or ``"active-set"``.
+        ``"osqp"`` (default), ``"clarabel"`` or ``"active-set"`` for the dual QP (Eq. 16).
+    working_set:
+        Solve the dual QP by constraint generation: a Drake QP over a growing working set of
+        rows (those violated so far), exact at convergence, and only the needed columns of Q
+        are built. ``None`` (default): on when N F > 100. ``False``: the full dense QP, the
+        reference path.
     """
 
     def __init__(self, s, mu, sigma, *, l: float = 2.0, lam: float = 1.0, beta: float = 0.0,
                  G=None, c=None, solver: str = "osqp", with_velocity: bool = False,
-                 kernel: Callable | None = None):
+                 kernel: Callable | None = None, working_set: bool | None = None):
         s, mu, sigma = check_reference(s, mu, sigma)
         self.lam = check_positive("lam", lam)
         self.beta = check_positive("beta", beta, allow_zero=True)
@@ -160,16 +171,17 @@ class LcNsKmp:
         self.n_outputs = D // 2 if self.with_velocity else D  # O of the block kernel
         self.G, self.c = check_constraints(G, c, self.n_points, D)
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
+        nf = self.n_points * self.n_constraints
+        self.working_set = (nf > WORKING_SET_MIN_ROWS) if working_set is None else bool(working_set)
         self._K = self._kern(s, s)
         self._mu_flat = mu.reshape(-1)
         self._Sigma = blockdiag(sigma)
         if self.n_constraints:
-            # G_bar = blockdiag(G_n), G_n = G[n]^T (D x F); Sigma G_bar (ND x NF).
-            self._Gbar = blockdiag(np.swapaxes(self.G, 1, 2))
-            self._SigmaG = blockdiag(sigma @ np.swapaxes(self.G, 1, 2))
             self._C = self.c.reshape(-1)
+            # Sigma_n g_{n,f}: the non-zero block of column n*F+f of Sigma G_bar.
+            self._SGblocks = np.einsum("nde,nfe->nfd", sigma, self.G)
         self._fits: dict[float, dict] = {}
-        self._qp: NonNegativeQp | None = None
+        self._qps: dict[int, NonNegativeQp] = {}
         self.alpha_: np.ndarray | None = None
         self.last_status_: str | None = None
 
@@ -177,23 +189,59 @@ class LcNsKmp:
     def _kern(self, a, b) -> np.ndarray:
         return block_kernel(self.kernel, a, b, self.n_outputs, self.with_velocity)
 
+    # G_bar = blockdiag(G_n) with G_n = [g_n1 .. g_nF] (D x F); rows of alpha are n*F + f.
+    def _Gt(self, x: np.ndarray) -> np.ndarray:
+        """G_bar^T x for x (ND,) or (ND, k)."""
+        N, F, D = self.G.shape
+        if x.ndim == 1:
+            return np.einsum("nfd,nd->nf", self.G, x.reshape(N, D)).reshape(N * F)
+        return np.einsum("nfd,ndk->nfk", self.G, x.reshape(N, D, -1)).reshape(N * F, -1)
+
+    def _SigmaG_alpha(self, alpha: np.ndarray) -> np.ndarray:
+        """Sigma G_bar alpha (ND,)."""
+        N, F, D = self.G.shape
+        return np.einsum("nfd,nf->nd", self._SGblocks, alpha.reshape(N, F)).reshape(N * D)
+
+    def _SigmaG_cols(self, rows: np.ndarray) -> np.ndarray:
+        """Columns ``rows`` of Sigma G_bar, (ND, len(rows))."""
+        N, F, D = self.G.shape
+        out = np.zeros((N, D, len(rows)))
+        n, f = np.divmod(rows, F)
+        out[n, :, np.arange(len(rows))] = self._SGblocks[n, f]
+        return out.reshape(N * D, len(rows))
+
+    def _Q_cols(self, fit: dict, rows: np.ndarray) -> np.ndarray:
+        """Columns of Q = G^T K A Sigma G = G^T (Sigma - gamma Sigma A Sigma) G."""
+        SG = self._SigmaG_cols(rows)
+        return self._Gt(SG - fit["gamma"] * blockdiag_apply(self.sigma, fit["fac"].solve(SG)))
+
     def _fit(self, gamma: float) -> dict:
-        """Everything that depends on gamma only: factorisation of K + gamma Sigma, A mu,
-        A Sigma G, Q and the unmodulated q."""
+        """Everything that depends on gamma only: factorisation of K + gamma Sigma, A mu and
+        the unmodulated q; Q (or its columns, with a working set) is built on demand."""
         if gamma in self._fits:
             return self._fits[gamma]
         fac = _Factor(self._K + gamma * self._Sigma)
-        f = {"fac": fac, "gamma": gamma, "A_mu": fac.solve(self._mu_flat)}
+        f = {"fac": fac, "gamma": gamma, "A_mu": fac.solve(self._mu_flat), "Qcols": {}}
         # m0 = K A mu = mu - gamma Sigma A mu (unconstrained, unmodulated, at references).
-        f["m0"] = self._mu_flat - gamma * (self._Sigma @ f["A_mu"])
+        f["m0"] = self._mu_flat - gamma * blockdiag_apply(self.sigma, f["A_mu"])
         if self.n_constraints:
-            A_SG = fac.solve(self._SigmaG)
-            f["A_SG"] = A_SG
-            Q = self._Gbar.T @ self._SigmaG - gamma * (self._SigmaG.T @ A_SG)
-            f["Q"] = 0.5 * (Q + Q.T)
-            f["q0"] = self._Gbar.T @ f["m0"] - self._C
+            f["q0"] = self._Gt(f["m0"]) - self._C
         self._fits[gamma] = f
         return f
+
+    def dual_qp(self, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The full dual QP (Q (NF, NF), q0 (NF,)) of Eq. (16) for xi = 0 (gamma defaults
+        to lam + beta)."""
+        if not self.n_constraints:
+            return np.zeros((0, 0)), np.zeros(0)
+        fit = self._fit(self.lam + self.beta if gamma is None else float(gamma))
+        return self._full_Q(fit), fit["q0"].copy()
+
+    def _full_Q(self, fit: dict) -> np.ndarray:
+        if "Q" not in fit:
+            Q = self._Q_cols(fit, np.arange(self.n_points * self.n_constraints))
+            fit["Q"] = 0.5 * (Q + Q.T)
+        return fit["Q"]
 
     def _xi_terms(self, xi, s_xi, fit):
         """z = K_^{-1} xi and A K^ z for the null-space targets."""
@@ -222,10 +270,49 @@ class LcNsKmp:
         return s_xi, z, A_Kz
 
     # ---- the dual QP ------------------------------------------------------------------
+    def _qp(self, size: int) -> NonNegativeQp:
+        if size not in self._qps:
+            self._qps[size] = NonNegativeQp(size, self.solver)
+        return self._qps[size]
+
+    def _solve_working_set(self, fit: dict, q: np.ndarray) -> QpSolution:
+        """Constraint generation: solve the dual QP restricted to a working set W of rows
+        (alpha = 0 elsewhere) and add the rows whose constraint is still violated, until
+        none is. At the end alpha solves the full QP exactly (the restricted KKT plus
+        "every other constraint holds" is the full KKT). Only the columns Q[:, W] are
+        built, so the cost is one factorisation plus |W| solves instead of NF."""
+        cache = fit["Qcols"]
+        W = np.zeros(0, dtype=int)
+        r = q.copy()
+        sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
+        for _ in range(len(q) + 1):
+            cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
+            cand = cand[~np.isin(cand, W)]
+            if cand.size == 0:
+                break
+            cand = cand[np.argsort(r[cand], kind="stable")[:WORKING_SET_BATCH]]
+            missing = [i for i in cand.tolist() if i not in cache]
+            if missing:
+                for i, col in zip(missing, self._Q_cols(fit, np.array(missing)).T):
+                    cache[i] = col
+            W = np.concatenate([W, cand])
+            QW = np.column_stack([cache[i] for i in W.tolist()])
+            QWW = 0.5 * (QW[W] + QW[W].T)
+            sol = self._qp(len(W)).solve(QWW, q[W])
+            if not sol.success:
+                break
+            r = q + QW @ sol.alpha
+        alpha = np.zeros(len(q))
+        alpha[W] = sol.alpha if len(W) else 0.0
+        min_res = float(r.min(initial=np.inf))
+        return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), sol.status,
+                          min_res)
+
     def _solve_alpha(self, fit, q) -> np.ndarray:
-        if self._qp is None:
-            self._qp = NonNegativeQp(len(q), self.solver)
-        sol = self._qp.solve(fit["Q"], q)
+        if self.working_set:
+            sol = self._solve_working_set(fit, q)
+        else:
+            sol = self._qp(len(q)).solve(self._full_Q(fit), q)
         self.last_status_ = sol.status
         if sol.success:
             return sol.alpha
@@ -257,12 +344,13 @@ class LcNsKmp:
         m_extra = None
         if xi is not None:
             s_xi, z, A_Kz = self._xi_terms(xi, s_xi, fit)
-            m_extra = self.beta * (self._Sigma @ A_Kz)     # beta Sigma A K^ K_^-1 xi
+            m_extra = self.beta * blockdiag_apply(self.sigma, A_Kz)   # beta Sigma A K^ z
             w -= (self.beta / gamma) * A_Kz
         if self.n_constraints:
-            q = fit["q0"] if m_extra is None else fit["q0"] + self._Gbar.T @ m_extra
+            q = fit["q0"] if m_extra is None else fit["q0"] + self._Gt(m_extra)
             alpha = self._solve_alpha(fit, q)
-            w += fit["A_SG"] @ alpha
+            if np.any(alpha):
+                w += fit["fac"].solve(self._SigmaG_alpha(alpha))        # A Sigma G alpha
             self.alpha_ = alpha
         else:
             self.alpha_ = np.zeros(0)

@@ -27,9 +27,12 @@ def _box(N, D, lo, hi):
     return np.broadcast_to(g, (N, 2, D)).copy(), np.broadcast_to([lo, -hi], (N, 2)).copy()
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("solver,working_set", [("osqp", False), ("clarabel", False),
+                                               ("osqp", True), ("active-set", True)])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_kernelised_equals_primal_oracle(seed, solver):
+def test_kernelised_equals_primal_oracle(seed, solver, working_set):
+    if solver == "active-set":
+        pytest.importorskip("kgrl_drake.kmp.active_set")
     s, mu, sigma, kernel = _problem(seed)
     N, D = mu.shape
     G, c = _box(N, D, -0.6, 0.6)
@@ -38,7 +41,8 @@ def test_kernelised_equals_primal_oracle(seed, solver):
     xi = np.array([[1.5, -0.4], [-1.2, 0.9]])
     s_xi = np.array([0.9, 2.2])
     sq = np.concatenate([s, np.linspace(-0.2, 3.2, 23)])
-    model = LcNsKmp(s, mu, sigma, lam=0.7, beta=1.3, G=G, c=c, kernel=kernel, solver=solver)
+    model = LcNsKmp(s, mu, sigma, lam=0.7, beta=1.3, G=G, c=c, kernel=kernel, solver=solver,
+                    working_set=working_set)
     got = model.predict(sq, xi=xi, s_xi=s_xi)
     assert np.count_nonzero(model.alpha_) >= 2, "the test needs active constraints"
     want = primal_predict(kernel, s, mu, sigma, sq, lam=0.7, beta=1.3, G=G, c=c, xi=xi,
