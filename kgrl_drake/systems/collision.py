@@ -154,9 +154,10 @@ class CollisionMonitor(LeafSystem):
                     f_tool += f_on_b
                 elif a in self._tool and b not in self._tool:
                     f_tool -= f_on_b
-        force = float(np.linalg.norm(f_tool)) if self._tool else 0.0
+        force = math.sqrt(f_tool @ f_tool) if self._tool else 0.0
         if self._wrench_port.HasValue(context):
-            force = max(force, float(np.linalg.norm(np.asarray(self._wrench_port.Eval(context))[3:6])))
+            f_w = self._wrench_port.Eval(context)[3:6]
+            force = max(force, math.sqrt(f_w @ f_w))
         return forbidden_contact or force > self._threshold, force
 
     def _calc_collision(self, context, output: BasicVector):

@@ -77,8 +77,10 @@ class WrenchSensor(LeafSystem):
                 f"'{child.name()}', not on '{S.body().name()}'")
         ctx = plant.CreateDefaultContext()
         X_SJc = S.CalcPose(ctx, Jc)  # both fixed on the child body, so constant
-        self._R_SJc = X_SJc.rotation().matrix()
-        self._p_SJc_S = X_SJc.translation()
+        R, p = X_SJc.rotation().matrix(), X_SJc.translation()
+        p_skew = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+        # [τ_So; f]_S = A [τ_Jc; f]_Jc with τ_So = R τ_Jc + p_SoJc × (R f)  (shift + re-express).
+        self._A = np.block([[R, p_skew @ R], [np.zeros((3, 3)), R]])
         self._period = float(period)
         self._alpha = 1.0 if cutoff_hz is None else 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * period)
         self._tare_time = tare_time
@@ -105,11 +107,7 @@ class WrenchSensor(LeafSystem):
     def _raw(self, context) -> np.ndarray:
         """−F_CJc shifted to So and expressed in S: [τ; f]."""
         F = self._reaction_port.Eval(context)[self._joint_index]
-        tau_Jc, f_Jc = -np.asarray(F.rotational()), -np.asarray(F.translational())
-        f_S = self._R_SJc @ f_Jc
-        # Torque about So: τ_So = τ_Jc + p_SoJc × f.
-        tau_S = self._R_SJc @ tau_Jc + np.cross(self._p_SJc_S, f_S)
-        return np.concatenate([tau_S, f_S])
+        return self._A @ -F.get_coeffs()
 
     def _calc_raw(self, context, output: BasicVector):
         output.SetFromVector(self._raw(context))
