@@ -64,27 +64,20 @@ def run_dir(out: Path, method: str, seed: int) -> Path:
 
 
 def _fingerprint_demos(env) -> str | None:
-    """A hash of the demonstrations the env's LC-NS-KMP was fitted to, if it exposes them."""
+    """A hash of the demonstrations the env's LfD models were fitted to, if it exposes them.
+
+    Looked up as ``env.unwrapped.built.models.demonstrations`` (the narrow-passage env),
+    or ``env.unwrapped.demonstrations``; a Demonstrations container's ``s`` and ``eta``.
+    """
     base = env.unwrapped
-    demos = None
-    for name in ("demonstrations", "demos"):
-        demos = getattr(base, name, None)
-        if demos is not None:
-            break
+    demos = getattr(getattr(getattr(base, "built", None), "models", None), "demonstrations", None)
+    if demos is None:
+        demos = getattr(base, "demonstrations", None)
     if demos is None:
         return None
     digest = hashlib.sha256()
-    arrays = []
-    for attr in ("t", "y", "time", "outputs", "positions"):
-        if hasattr(demos, attr):
-            arrays.append(getattr(demos, attr))
-    if not arrays:
-        arrays = [demos]
-    for a in arrays:
-        try:
-            digest.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
-        except (TypeError, ValueError):
-            digest.update(repr(a).encode())
+    for attr in ("s", "eta"):
+        digest.update(np.ascontiguousarray(np.asarray(getattr(demos, attr), dtype=float)).tobytes())
     return digest.hexdigest()[:16]
 
 
@@ -94,7 +87,6 @@ def env_only_timing(task, method, episodes, seed, env_kwargs):
 
     env = make_task_env(task, method, seed=seed, env_kwargs=env_kwargs)
     env.action_space.seed(seed)
-    build_started = time.perf_counter()
     per_episode, steps, successes, violations, collisions = [], [], 0, 0, 0
     for ep in range(episodes):
         env.reset(seed=seed if ep == 0 else None)
@@ -112,13 +104,38 @@ def env_only_timing(task, method, episodes, seed, env_kwargs):
         collisions += int(info["collisions"])
     demos = _fingerprint_demos(env)
     env.close()
-    del build_started
     return {"method": method, "episodes": episodes,
             "wall_per_episode_s": float(np.mean(per_episode)),
             "wall_per_step_ms": 1e3 * float(np.sum(per_episode) / np.sum(steps)),
             "steps_mean": float(np.mean(steps)), "success_rate": successes / episodes,
             "constraint_violations": violations, "wall_collisions": collisions,
             "demos_fingerprint": demos}
+
+
+def gradient_step_ms(task, method, hyperparams, env_kwargs, steps=16) -> float:
+    """Wall time of one TQC gradient step with the run's settings (for the estimate)."""
+    import torch
+    from sb3_contrib import TQC
+
+    from kgrl_drake.rl.envs import make_task_env
+    from kgrl_drake.rl.train import tqc_kwargs
+
+    torch.set_num_threads(1)
+    env = make_task_env(task, method, seed=0, env_kwargs=env_kwargs)
+    from stable_baselines3.common.logger import configure
+
+    model = TQC(hyperparams["policy"], env, seed=0, **tqc_kwargs(hyperparams))
+    model.set_logger(configure(None, []))
+    obs, _ = env.reset(seed=0)
+    batch = model.batch_size
+    for _ in range(batch + 1):
+        action = env.action_space.sample()
+        model.replay_buffer.add(obs[None], obs[None], action[None], np.zeros(1), np.zeros(1), [{}])
+    model.train(gradient_steps=2, batch_size=batch)  # warm-up
+    started = time.perf_counter()
+    model.train(gradient_steps=steps, batch_size=batch)
+    env.close()
+    return 1e3 * (time.perf_counter() - started) / steps
 
 
 def _train_job(task, method, episodes, seed, out, hyperparams, overrides, checkpoint_every):
@@ -190,6 +207,7 @@ def _fmt(pair, digits=2):
 
 def print_table(stats: dict, timing: dict, episodes: int) -> list[str]:
     methods = [m for m in METHODS if m in stats]
+    del episodes
     lines = []
     header = "| metric | " + " | ".join(methods) + " |"
     lines += [header, "|---|" + "---|" * len(methods)]
@@ -212,6 +230,8 @@ def print_table(stats: dict, timing: dict, episodes: int) -> list[str]:
     row("action cost Σr_a, last 10", lambda m: _fmt(stats[m].get("action_cost_last10")))
     row("env only, wall s / episode (random actions)",
         lambda m: _fmt(timing.get(m, {}).get("wall_per_episode_s"), 3))
+    row("env only, steps / episode (random actions)",
+        lambda m: _fmt(timing.get(m, {}).get("steps_mean"), 0))
     row("env only, wall ms / step", lambda m: _fmt(timing.get(m, {}).get("wall_per_step_ms"), 2))
     row("training, wall s / run", lambda m: _fmt(stats[m].get("train_wall_per_run_s"), 0))
     row("training, wall s / episode", lambda m: _fmt(stats[m].get("train_wall_per_episode_s"), 2))
@@ -273,6 +293,21 @@ def main(argv=None) -> int:
             raise SystemExit(f"bench narrow-passage: the methods' envs use different demonstrations {prints}")
 
         jobs = [(m, s) for s in range(args.seeds) for m in args.methods]  # seed-major: partial = balanced
+        hp0 = configs[args.methods[0]]["hyperparams"]
+        grad_ms = gradient_step_ms(args.task, args.methods[0], hp0, env_kwargs)
+        steps = float(np.mean([timing[m]["steps_mean"] for m in args.methods]))
+        updates_per_step = hp0["gradient_steps"] / (hp0["train_freq"] if isinstance(hp0["train_freq"], int)
+                                                     else hp0["train_freq"][0])
+        step_ms = float(np.mean([timing[m]["wall_per_step_ms"] for m in args.methods]))
+        per_run = args.episodes * steps * (updates_per_step * grad_ms + step_ms) / 1e3
+        parallel = max(1, min(args.jobs, os.cpu_count() or 1, len(jobs)))
+        estimate = {"gradient_step_ms": grad_ms, "steps_per_episode": steps, "per_run_s": per_run,
+                    "total_s": per_run * len(jobs) / parallel}
+        timing["estimate"] = estimate
+        timing_path.write_text(json.dumps(timing, indent=1))
+        print(f"estimate: {grad_ms:.1f} ms per gradient step, ~{steps:.0f} steps per episode -> "
+              f"~{per_run / 60:.0f} min per run, ~{estimate['total_s'] / 60:.0f} min for {len(jobs)} runs "
+              f"on {parallel} processes (if the cores are free)", flush=True)
         print(f"training {len(jobs)} runs ({len(args.methods)} methods × {args.seeds} seeds × "
               f"{args.episodes} episodes) in {args.jobs} processes", flush=True)
         import multiprocessing as mp

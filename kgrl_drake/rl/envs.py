@@ -103,5 +103,10 @@ class ResumableResets(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
     def restore_pre_reset_state(self, state: Any) -> None:
-        """Set the RNG so that the next unseeded reset repeats the recorded one."""
+        """Set the RNG so that the next unseeded reset repeats the recorded one.
+
+        One reset comes first, so that a seed the env still holds for its first reset
+        (e.g. one given to its constructor) is spent and cannot override ``state``.
+        """
+        self.env.reset()
         self._set_state(state)
