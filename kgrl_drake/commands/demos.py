@@ -1,9 +1,50 @@
-"""`kgrl demos` (scaffold: replaced by the module's owner)."""
+"""``kgrl demos``: generate demonstrations for a task and write them to a file.
+
+    kgrl demos --task {bnc,narrow-passage} [--n N] [--seed S] [--samples 400] --out FILE
+
+``FILE`` ends in ``.npz`` or ``.csv`` (the ``kgrl_drake.kmp.Demonstrations`` formats).
+Defaults: 5 demonstrations for bnc (the paper's BNC experiment), 9 for narrow-passage.
+"""
+from __future__ import annotations
+
+DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
 
 
 def add_arguments(parser) -> None:
-    pass
+    parser.add_argument("--task", choices=tuple(DEFAULT_N), required=True)
+    parser.add_argument("--n", type=int, help="number of demonstrations (default: 5 bnc, 9 "
+                                              "narrow-passage)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--samples", type=int, default=400, help="samples per demonstration")
+    parser.add_argument("--out", required=True, help="output file (.npz or .csv)")
+    parser.add_argument("--driver", choices=("arm", "gantry"),
+                        help="bnc only: override the scenario's driver (default: the scenario's)")
 
 
 def main(args) -> int:
-    raise NotImplementedError("kgrl demos is not implemented yet")
+    from pathlib import Path
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".npz", ".csv"):
+        raise ValueError(f"--out: unsupported suffix {out.suffix!r}; use .npz or .csv")
+    n = DEFAULT_N[args.task] if args.n is None else args.n
+    if n < 1:
+        raise ValueError(f"--n: must be >= 1, got {n}")
+    if args.samples < 2:
+        raise ValueError(f"--samples: must be >= 2, got {args.samples}")
+    if args.task == "bnc":
+        from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario
+
+        scenario = load_scenario(**({"driver": args.driver} if args.driver else {}))
+        demos = generate_demonstrations(n=n, seed=args.seed, n_samples=args.samples,
+                                        scenario=scenario)
+    else:
+        if args.driver:
+            raise ValueError("--driver: only used with --task bnc")
+        from kgrl_drake.tasks.narrow_passage import generate_demonstrations
+
+        demos = generate_demonstrations(n=n, seed=args.seed, n_samples=args.samples)
+    demos.save(out)
+    print(f"wrote {demos.n_demos} demonstrations x {demos.n_samples} samples x "
+          f"{demos.n_outputs} outputs ({', '.join(demos.names)}) to {out}")
+    return 0

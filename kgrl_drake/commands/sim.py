@@ -1,9 +1,68 @@
-"""`kgrl sim` (scaffold: replaced by the module's owner)."""
+"""``kgrl sim``: simulate a task's diagram with a policy, optionally recording meshcat HTML.
+
+    kgrl sim --task bnc --policy {scripted,replay,hold} --seed S [--demos FILE] [--nominal]
+             [--record FILE.html] [--json] [--driver {arm,gantry}] [--duration T]
+
+By default each seed draws the jack pose error and friction of the scenario's
+``uncertainty``; ``--nominal`` uses the true pose. ``replay`` plays the mean of the
+demonstrations in ``--demos FILE`` (default: generated with seed 0) in the nominal frame.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+TASKS = ("bnc",)
+JSON_KEYS = ("success", "locked", "max_force", "collision", "sim_time", "wall_time",
+             "real_time_factor")
 
 
 def add_arguments(parser) -> None:
-    pass
+    parser.add_argument("--task", choices=TASKS, default="bnc", help="the world (default: bnc)")
+    parser.add_argument("--policy", choices=("scripted", "replay", "hold"), default="scripted")
+    parser.add_argument("--seed", type=int, default=0, help="draws the jack pose error")
+    parser.add_argument("--demos", help="demonstrations file (.npz/.csv) for --policy replay")
+    parser.add_argument("--nominal", action="store_true", help="no jack pose error")
+    parser.add_argument("--record", metavar="FILE.html", help="save a meshcat HTML recording")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--scenario", help="scenario YAML (default diagrams/bnc_insertion.yaml)")
+    parser.add_argument("--driver", choices=("arm", "gantry"),
+                        help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario)")
 
 
 def main(args) -> int:
-    raise NotImplementedError("kgrl sim is not implemented yet")
+    from kgrl_drake.kmp import Demonstrations
+    from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
+
+    overrides = {"driver": args.driver} if args.driver else {}
+    scenario = load_scenario(args.scenario, **overrides)
+    demos = None
+    if args.policy == "replay":
+        if args.demos:
+            demos = Demonstrations.load(args.demos)
+            if demos.n_outputs != 6:
+                raise ValueError(f"--demos: expected 6 outputs [x y z a_z a_y a_x], "
+                                 f"got {demos.n_outputs}")
+        else:
+            print("kgrl sim: generating 5 demonstrations (seed 0) for replay ...", file=sys.stderr)
+            demos = generate_demonstrations(n=5, seed=0, scenario=scenario)
+    elif args.demos:
+        raise ValueError("--demos: only used with --policy replay")
+    result = run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
+                         demos=demos, duration=args.duration, record_html=args.record)
+    if args.json:
+        print(json.dumps({k: result[k] for k in JSON_KEYS}))
+    else:
+        err = result["jack_error"]
+        print(f"bnc  policy={args.policy}  seed={args.seed}  driver={result['driver']}  "
+              f"jack error dx={err['dx'] * 1e3:+.2f} mm dy={err['dy'] * 1e3:+.2f} mm "
+              f"dyaw={err['dyaw_deg']:+.2f} deg friction x{err['friction_scale']:.2f}")
+        print(f"  locked={result['locked']}  success={result['success']}  "
+              f"collision={result['collision']}  max_force={result['max_force']:.2f} N  "
+              f"max_penetration={result['max_penetration'] * 1e3:.3f} mm")
+        print(f"  sim {result['sim_time']:.2f} s in {result['wall_time']:.2f} s wall "
+              f"(real-time factor {result['real_time_factor']:.2f})")
+        if args.record:
+            print(f"  recording: {result['record_html']}")
+    return 0

@@ -9,8 +9,8 @@ lugs enter the axial slots at a_z = −90° and reach the slots' closed end at a
 3. lock: turn a_z from −90° to just past 0° along the circumferential slot;
 4. hold.
 
-Human-like variation between runs (seeded): each phase's speed (×0.8…1.25), pauses
-(0–0.3 s), the start pose, small lateral deviations while aligning and inserting (well
+Human-like variation between runs (seeded): each phase's speed (×0.9…1.12), pauses
+(0–0.15 s), the start pose, small lateral deviations while aligning and inserting (well
 inside the 0.2 mm clearance), and the final overshoot of the turn.
 
 Demonstrations (paper §IV-B, D = {{t_n,m, p_n,m}_{n=1..400}}_{m=1..5}) are recorded by
@@ -43,10 +43,10 @@ def scripted_waypoints(seed: int | np.random.Generator = 0, *, variation: bool =
     v = 1.0 if variation else 0.0
 
     def speed():  # duration factor of a phase
-        return float(rng.uniform(0.8, 1.25)) if variation else 1.0
+        return float(rng.uniform(0.9, 1.12)) if variation else 1.0
 
-    def pause(hi=0.3):
-        return float(rng.uniform(0.0, hi)) if variation else 0.1
+    def pause(hi=0.15):
+        return float(rng.uniform(0.0, hi)) if variation else 0.075
 
     def lateral(sigma):
         return rng.normal(0.0, sigma, size=2) * v
@@ -75,7 +75,7 @@ def scripted_waypoints(seed: int | np.random.Generator = 0, *, variation: bool =
     overshoot = float(rng.uniform(0.2, 1.0)) * DEG if variation else 0.5 * DEG
     go(1.8 * speed(), [0.0, 0.0, PUSH_Z, overshoot, 0.0, 0.0])
     # 4. hold.
-    go(0.3 + pause(0.2), poses[-1])
+    go(0.3 + pause(), poses[-1])
     return np.array(times), np.array(poses)
 
 
