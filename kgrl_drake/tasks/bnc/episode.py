@@ -45,8 +45,9 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
                 log_period: float | None = None, chunk: float = 0.05) -> dict:
     """Simulate one episode and return its summary.
 
-    policy: "scripted", "replay", "hold", or a system with outputs ``desired_pose`` and
-        ``desired_pose_rate`` (in T_nom).
+    policy: "scripted", "replay", "hold", a system with outputs ``desired_pose`` and
+        ``desired_pose_rate`` (in T_nom), or a callable ``f(bnc: BncDiagram) -> system``
+        (e.g. to plan in the true target frame via ``bnc.X_TnomT``).
     seed: draws the jack pose error and friction (unless ``nominal`` or ``jack_error``).
     record_html: write a self-contained meshcat HTML of the episode there.
     log_period: also return the plug's pose in T_nom sampled at this period
@@ -82,6 +83,8 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
     if isinstance(policy, str):
         policy_system = make_policy(policy, bnc.X_TnomT, seed=seed, demos=demos,
                                     duration=duration)
+    elif callable(policy) and not hasattr(policy, "GetOutputPort"):
+        policy_system = policy(bnc)
     else:
         policy_system = policy
     if start_pose is None:
@@ -141,7 +144,7 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
         "contact_real_time_factor": (float(contact_sim / contact_wall) if contact_wall > 0
                                      else None),
         "driver": bnc.driver,
-        "policy": policy if isinstance(policy, str) else type(policy).__name__,
+        "policy": policy if isinstance(policy, str) else type(policy_system).__name__,
         "seed": int(seed),
         "jack_error": jack_error.as_dict(),
         "final_pose": [float(v) for v in world.GetOutputPort("plug_pose").Eval(world_ctx)],
