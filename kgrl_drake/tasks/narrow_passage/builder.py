@@ -75,6 +75,11 @@ def add_world(builder: DiagramBuilder, scenario: Scenario) -> World:
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=p.time_step)
     plant.set_name("plant")
     plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
+    # Unsampled ports: the plant then steps in a periodic *discrete* update, simultaneous
+    # with the monitor's and the command systems' updates (with sampled ports it steps in
+    # an unrestricted update, which Drake runs first, so a discrete-update monitor would
+    # see the state one plant step later than the env does).
+    plant.SetUseSampledOutputPorts(False)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])  # top-down plane
     robot = plant.AddModelInstance("robot")
     # x carriage (light) then the robot sphere on a y joint: a planar point robot.

@@ -116,8 +116,7 @@ class NarrowPassageMonitor(LeafSystem):
 
     # ---- the step evaluation (shared by outputs and the commit) -----------------------
     def _contact_flags(self, context) -> tuple[bool, bool]:
-        # Penetration from the *current* positions. (The plant's contact_results port is
-        # sampled in Drake 1.51: it reports the last discrete step's contacts, a step late.)
+        # Penetration at the current positions, straight from SceneGraph.
         wall = passage = False
         for pair in self._query.Eval(context).ComputePointPairPenetration():
             for gid in (pair.id_A, pair.id_B):
