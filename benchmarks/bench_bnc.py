@@ -96,7 +96,10 @@ def main(argv=None) -> int:
         ("peak force, replay (max, median)",
          f"{R['peak_force_max']:.2f} N, {R['peak_force_median']:.2f} N", ""),
     ]
-    print(f"\nBNC benchmark, driver={scenario['driver']}, {n} seeds, "
+    import os
+
+    load = os.getloadavg()
+    print(f"\nBNC benchmark, driver={scenario['driver']}, {n} seeds, load average {load[0]:.1f}, "
           f"{platform.node()} ({demo_wall:.1f} s to record 5 demonstrations)")
     w = max(len(a) for a, _, _ in table)
     print(f"{'figure'.ljust(w)}  {'measured':>22}  target")
@@ -109,7 +112,7 @@ def main(argv=None) -> int:
                                      for r in scripted],
                         "replay": [{k: v for k, v in r.items() if k != "final_pose"}
                                    for r in replay]},
-           "demo_record_wall_s": demo_wall}
+           "demo_record_wall_s": demo_wall, "load_average_at_end": os.getloadavg()}
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

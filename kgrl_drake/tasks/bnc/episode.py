@@ -108,6 +108,9 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
     world_ctx = world.GetMyContextFromRoot(root)
     stats_port = world.GetOutputPort("contact_stats")
     if bnc.visualizer is not None and record_html is not None:
+        # Look at the jack from the front-right, close enough to see the bayonet.
+        p_WT = bnc.X_WT_nominal.translation()
+        meshcat.SetCameraPose(p_WT + np.array([0.09, -0.07, 0.045]), p_WT - np.array([0, 0, 0.01]))
         bnc.visualizer.StartRecording(set_transforms_while_recording=False)
 
     wall_total = contact_wall = contact_sim = 0.0
