@@ -72,6 +72,7 @@ arm:
   stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
   damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
   wrench_cutoff_hz: 30.0
+  sensor_period: 0.002                   # wrench sensor and collision monitor update period
   nullspace_stiffness: 10.0
   torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
 
@@ -80,7 +81,7 @@ lock:
   lateral_tol: 0.001
   tilt_tol_deg: 5.0
   angle_tol_deg: 8.0                     # within 8 deg of the slot's closed end
-  period: 0.001
+  period: 0.01                           # the latch needs no more than 100 Hz
 
 monitor:
   force_threshold: 30.0                  # N on the plug: counts as a collision (r_T = -50)

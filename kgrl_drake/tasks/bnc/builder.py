@@ -328,13 +328,14 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
                 if plant.get_joint(j).child_body().index() == plug_body.index())
     wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
         plant, weld, sensor_frame=plug_tip, cutoff_hz=a["wrench_cutoff_hz"],
-        tare_time=0.0))
+        period=a["sensor_period"], tare_time=0.0))
     builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
     environment = [plant.GetModelInstanceByName(n) for n in ("task_board", JACK_MODEL)
                    if plant.HasModelInstanceNamed(n)]
     collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
         plant, forbidden_bodies=[iiwa], environment_bodies=environment,
-        force_threshold=scenario["monitor"]["force_threshold"], tool_bodies=[plug_body]))
+        force_threshold=scenario["monitor"]["force_threshold"], tool_bodies=[plug_body],
+        period=a["sensor_period"]))
     builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
     builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
     handles.update(controller=ctrl, wrench_sensor=wrench, collision_monitor=collision)

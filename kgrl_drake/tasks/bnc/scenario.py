@@ -116,6 +116,7 @@ def validate_scenario(scenario: dict) -> dict:
         _number(s, "arm.nullspace_stiffness", nonneg=True)
         _vector(s, "arm.torque_limits", 7, positive=True)
         _number(s, "arm.wrench_cutoff_hz", positive=True)
+        _number(s, "arm.sensor_period", positive=True)
     _number(s, "lock.depth_tol", positive=True)
     _number(s, "lock.lateral_tol", positive=True)
     _number(s, "lock.tilt_tol_deg", positive=True)
