@@ -66,47 +66,36 @@ def make_task_env(task: str, method: str, *, seed: int | None = None,
 
 
 class ResumableResets(gym.Wrapper):
-    """Remembers the env's RNG state just before each unseeded reset.
+    """Seeds every episode's reset from its own generator, so resets can be resumed.
+
+    The first reset's seed (SB3 passes the run's seed) starts a generator; every reset
+    then calls ``env.reset(seed=k)`` with the next ``k`` it draws. Each episode's initial
+    state is therefore a function of the run's seed and the episode's position alone,
+    whatever the env does with its RNG between resets (a constructor seed it still holds,
+    extra generators, draws during ``step``): gymnasium's contract that ``reset(seed=k)``
+    is reproducible is all that is needed.
 
     SB3's vectorized env resets an episode inside the ``step`` that ends the previous one,
-    so by the time a checkpoint is written at that episode boundary the next episode has
-    already drawn its initial state. Saving the RNG state from *before* that reset and
-    restoring it on resume makes the resumed run draw the same next episode.
-
-    The env's randomness is ``env.unwrapped.np_random`` (gymnasium's convention) unless
-    the unwrapped env provides ``get_rng_state()`` / ``set_rng_state(state)``, which then
-    take precedence (for envs that keep further generators).
+    so when a checkpoint is written at that episode boundary the next episode has already
+    been drawn. :attr:`pre_reset_rng_state` is the generator's state from *before* that
+    draw; restoring it on resume makes the resumed run reset into the same episode.
     """
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
+        self._episodes = np.random.default_rng()
         self.pre_reset_rng_state: Any = None
-
-    def _get_state(self) -> Any:
-        base = self.env.unwrapped
-        if hasattr(base, "get_rng_state") and hasattr(base, "set_rng_state"):
-            return copy.deepcopy(base.get_rng_state())
-        return copy.deepcopy(base.np_random.bit_generator.state)
-
-    def _set_state(self, state: Any) -> None:
-        base = self.env.unwrapped
-        if hasattr(base, "get_rng_state") and hasattr(base, "set_rng_state"):
-            base.set_rng_state(copy.deepcopy(state))
-            return
-        name = state["bit_generator"]
-        bit_generator = getattr(np.random, name)()
-        bit_generator.state = copy.deepcopy(state)
-        base.np_random = np.random.Generator(bit_generator)
+        self.last_reset_seed: int | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self.pre_reset_rng_state = None if seed is not None else self._get_state()
-        return self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._episodes = np.random.default_rng(seed)
+        self.pre_reset_rng_state = copy.deepcopy(self._episodes.bit_generator.state)
+        self.last_reset_seed = int(self._episodes.integers(0, 2**31 - 1))
+        return self.env.reset(seed=self.last_reset_seed, options=options)
 
     def restore_pre_reset_state(self, state: Any) -> None:
-        """Set the RNG so that the next unseeded reset repeats the recorded one.
-
-        One reset comes first, so that a seed the env still holds for its first reset
-        (e.g. one given to its constructor) is spent and cannot override ``state``.
-        """
-        self.env.reset()
-        self._set_state(state)
+        """Set the generator so that the next unseeded reset repeats the recorded one."""
+        bit_generator = getattr(np.random, state["bit_generator"])()
+        bit_generator.state = copy.deepcopy(state)
+        self._episodes = np.random.Generator(bit_generator)

@@ -1,0 +1,33 @@
+"""`kgrl train` on the real narrow-passage env (Drake): a couple of short episodes."""
+from __future__ import annotations
+
+import pytest
+
+from kgrl_drake.rl.episodes import read_episodes
+from kgrl_drake.rl.train import train
+
+pytest.importorskip("pydrake")
+SMALL = ["batch_size=16", "policy_kwargs.net_arch=[16,16]", "policy_kwargs.n_quantiles=5",
+         "learning_starts=10", "env_kwargs.episode_steps=25"]
+
+
+def test_resume_on_the_real_env_reproduces_the_uninterrupted_run(tmp_path):
+    """Seeded resets of the Drake env survive a checkpoint/resume (pending-seed case)."""
+    kw = dict(overrides=SMALL, progress=False, checkpoint_every=1)
+    ref = train("narrow-passage", "residual", 2, 0, tmp_path / "ref", **kw)
+    part = train("narrow-passage", "residual", 1, 0, tmp_path / "part", **kw)
+    train("narrow-passage", "residual", 2, 0, part, **kw)
+    assert (part / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
+    rows = read_episodes(ref / "episodes.csv")
+    assert [r["length"] for r in rows] == [25, 25]  # env_kwargs reached the scenario
+    assert all(r["obstacle_cost"] <= 0 and r["action_cost"] <= 0 for r in rows)
+
+
+def test_kgrl_random_exploration_is_successful_and_safe(tmp_path):
+    """Two full KGRL episodes of TQC's random warm-up actions: the paper's Fig. 5/6 start."""
+    out = train("narrow-passage", "kgrl", 2, 0, tmp_path / "kgrl", progress=False,
+                overrides=["learning_starts=100000", "buffer_size=2000"])
+    rows = read_episodes(out / "episodes.csv")
+    assert [r["success"] for r in rows] == [1, 1]
+    assert sum(r["constraint_violations"] + r["wall_collisions"] for r in rows) == 0
+    assert all(r["return"] > 0 and r["length"] < 400 for r in rows)
