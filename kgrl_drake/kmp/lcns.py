@@ -33,8 +33,8 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_pos
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.qp import (ACCEPT_TOL, INFEASIBLE_STATUSES, NonNegativeQp, QpSolution,
-                              check_solver)
+from kgrl_drake.kmp.qp import (INFEASIBLE_STATUSES, NonNegativeQp, QpSolution, check_solver,
+                              solve_working_set)
 
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
 # LcNsKmp._solve_working_set); rows added per round at most.
@@ -276,37 +276,20 @@ class LcNsKmp:
         return self._qps[size]
 
     def _solve_working_set(self, fit: dict, q: np.ndarray) -> QpSolution:
-        """Constraint generation: solve the dual QP restricted to a working set W of rows
-        (alpha = 0 elsewhere) and add the rows whose constraint is still violated, until
-        none is. At the end alpha solves the full QP exactly (the restricted KKT plus
-        "every other constraint holds" is the full KKT). Only the columns Q[:, W] are
-        built, so the cost is one factorisation plus |W| solves instead of NF."""
+        """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): only the
+        columns Q[:, W] of the rows that ever bind are built (one solve each), and they are
+        cached per gamma across predictions."""
         cache = fit["Qcols"]
-        W = np.zeros(0, dtype=int)
-        r = q.copy()
-        sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
-        for _ in range(len(q) + 1):
-            cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
-            cand = cand[~np.isin(cand, W)]
-            if cand.size == 0:
-                break
-            cand = cand[np.argsort(r[cand], kind="stable")[:WORKING_SET_BATCH]]
-            missing = [i for i in cand.tolist() if i not in cache]
-            if missing:
-                for i, col in zip(missing, self._Q_cols(fit, np.array(missing)).T):
+
+        def columns(rows):
+            missing = np.array([i for i in rows.tolist() if i not in cache], dtype=int)
+            if missing.size:
+                for i, col in zip(missing.tolist(), self._Q_cols(fit, missing).T):
                     cache[i] = col
-            W = np.concatenate([W, cand])
-            QW = np.column_stack([cache[i] for i in W.tolist()])
-            QWW = 0.5 * (QW[W] + QW[W].T)
-            sol = self._qp(len(W)).solve(QWW, q[W])
-            if not sol.success:
-                break
-            r = q + QW @ sol.alpha
-        alpha = np.zeros(len(q))
-        alpha[W] = sol.alpha if len(W) else 0.0
-        min_res = float(r.min(initial=np.inf))
-        return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), sol.status,
-                          min_res)
+            return np.column_stack([cache[i] for i in rows.tolist()])
+
+        return solve_working_set(q, columns, lambda Q, qw: self._qp(len(qw)).solve(Q, qw),
+                                 WORKING_SET_BATCH)
 
     def _solve_alpha(self, fit, q) -> np.ndarray:
         if self.working_set:

@@ -92,6 +92,41 @@ def refine_active_set(Q: np.ndarray, q: np.ndarray, alpha0: np.ndarray, tol: flo
     return alpha, False
 
 
+def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpSolution:
+    """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
+
+    ``columns(rows) -> Q[:, rows]`` (n, len(rows)); ``subsolve(Q_WW, q_W) -> QpSolution``
+    solves the QP restricted to a working set W (alpha = 0 elsewhere). Rows whose gradient
+    (= constraint residual) is still negative are added, at most ``batch`` per round, the
+    most violated first. At the end the restricted KKT conditions plus "every other
+    residual >= 0" are the full KKT conditions, so the answer is exact. W only grows, so
+    it stops after at most n rounds. Columns are requested once each.
+    """
+    n = len(q)
+    W = np.zeros(0, dtype=int)
+    QW = np.zeros((n, 0))
+    r = q.copy()
+    sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
+    for _ in range(n + 1):
+        cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
+        cand = cand[~np.isin(cand, W)]
+        if cand.size == 0:
+            break
+        cand = cand[np.argsort(r[cand], kind="stable")[:batch]]
+        W = np.concatenate([W, cand])
+        QW = np.hstack([QW, columns(cand)])
+        QWW = QW[W]
+        sol = subsolve(0.5 * (QWW + QWW.T), q[W])
+        if not sol.success:
+            break
+        r = q + QW @ sol.alpha
+    alpha = np.zeros(n)
+    if len(W):
+        alpha[W] = sol.alpha
+    min_res = float(r.min(initial=np.inf))
+    return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), sol.status, min_res)
+
+
 class NonNegativeQp:
     """min 1/2 a^T Q a + q^T a  s.t. a >= 0, as a Drake MathematicalProgram built once per
     size ``n`` and updated in place (``UpdateCoefficients``).

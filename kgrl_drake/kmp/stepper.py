@@ -22,13 +22,38 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+import scipy.linalg as sla
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
                                     check_reference)
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.lcns import _Factor, blockdiag, raise_if_infeasible
-from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, refine_active_set
+from kgrl_drake.kmp.lcns import blockdiag, raise_if_infeasible
+from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
+                              refine_active_set, solve_working_set)
+
+
+def SG_blocks(sig_w: np.ndarray, G_w: np.ndarray) -> np.ndarray:
+    """Sigma_n g_{n,f} for every point and row: (h, F, D)."""
+    return np.einsum("nde,nfe->nfd", sig_w, G_w)
+
+
+def _cholesky(M: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.cholesky(0.5 * (M + M.T))
+    except np.linalg.LinAlgError:
+        raise ShapeError("sigma", "K + gamma*Sigma is not positive definite in a window; give "
+                                  "positive definite covariances or a larger lam") from None
+
+
+def _robust_subsolve(Q: np.ndarray, q: np.ndarray) -> QpSolution:
+    """Exact active-set iteration from alpha = 0, verified; OSQP then Clarabel otherwise."""
+    alpha, _ = refine_active_set(Q, q, np.zeros(len(q)))
+    min_res = float((Q @ alpha + q).min(initial=np.inf))
+    if min_res >= -ACCEPT_TOL:
+        return QpSolution(alpha, True, "active-set refinement", min_res)
+    sol = NonNegativeQp(len(q), "osqp").solve(Q, q)
+    return sol if sol.success else NonNegativeQp(len(q), "clarabel").solve(Q, q)
 
 
 @dataclass
@@ -149,59 +174,77 @@ class RecedingHorizonStepper:
         return mats
 
     def _window(self, n: int) -> _Window:
+        """Build window n with one Cholesky factorisation L L^T = K + gamma Sigma and one
+        triangular solve Y = L^{-1} [Sigma G, K^, mu]: then k* A X = (L^{-1} K^)^T (L^{-1} X)
+        because k* = K^^T (s_n is the window's first point and K is symmetric)."""
         win = self._windows[n]
         if win is not None:
             return win
         D, g, b = self._D, self.gamma, self.beta
         start, stop = n, min(n + self.horizon, self.n_steps)
+        h = stop - start
         K, Khat, Klow = self._kernels(start, stop)
-        Sig = blockdiag(self.sigma[start:stop])
+        sig_w = self.sigma[start:stop]
+        Sig = blockdiag(sig_w)
         mu_w = self.mu[start:stop].reshape(-1)
-        kstar = K[:D]                                            # k(s_n, window)
-        if self.n_constraints:
-            Gw = np.swapaxes(self.G[start:stop], 1, 2)          # G_n (D x F)
-            Gbar = blockdiag(Gw)
-            SigG = blockdiag(self.sigma[start:stop] @ Gw)
-            C = self.c[start:stop].reshape(-1)
-        fac = _Factor(K + g * Sig)
-        A_mu = fac.solve(mu_w)
         Klow_inv = np.linalg.inv(Klow)
-        A_Kz = fac.solve(Khat @ Klow_inv)                        # A K^ K_^{-1} (hD x D)
-        win = _Window(start, stop, c0=kstar @ A_mu,
-                      C1=(b / g) * (Klow @ Klow_inv - kstar @ A_Kz))
-        if not self.n_constraints:
-            win.fallback = kstar @ _Factor(K + self.lam * Sig).solve(mu_w)
-            win.fallback_alpha = np.zeros(0)
-            self._windows[n] = win
-            return win
-        win.Q, win.q0, win.C2 = self._dual(fac, g, A_mu, kstar, Sig, mu_w, Gbar, SigG, C)
-        win.Q1 = b * (Gbar.T @ (Sig @ A_Kz))
-        # Fallback: the unmodulated LC-KMP command (no null space, A = (K + lam Sigma)^-1),
-        # solved exactly by the active-set iteration from alpha = 0 and verified; OSQP,
-        # then Clarabel, only if that does not converge.
-        fac_l = fac if self.beta == 0 else _Factor(K + self.lam * Sig)
-        A_mu_l = A_mu if self.beta == 0 else fac_l.solve(mu_w)
-        Q_l, q_l, C2_l = self._dual(fac_l, self.lam, A_mu_l, kstar, Sig, mu_w, Gbar, SigG, C)
-        alpha, _ = refine_active_set(Q_l, q_l, np.zeros(len(q_l)))
-        ok = float((Q_l @ alpha + q_l).min(initial=np.inf)) >= -ACCEPT_TOL
-        if not ok:
-            sol = NonNegativeQp(len(q_l), "osqp").solve(Q_l, q_l)
-            if not sol.success:
-                sol = NonNegativeQp(len(q_l), "clarabel").solve(Q_l, q_l)
-            alpha, ok = sol.alpha, sol.success
-        if ok:
-            win.fallback = kstar @ A_mu_l + C2_l @ alpha
-            win.fallback_alpha = alpha
+        L = _cholesky(K + g * Sig)
+        F = self.n_constraints
+        if F:
+            G_w = self.G[start:stop]                                     # (h, F, D)
+            SG = self._sigma_g(sig_w, G_w)                               # (hD, hF)
+            rhs = np.hstack([SG, Khat, mu_w[:, None]])
+        else:
+            rhs = np.hstack([Khat, mu_w[:, None]])
+        Y = sla.solve_triangular(L, rhs, lower=True, check_finite=False)
+        XG, XK, Xm = Y[:, :h * F], Y[:, h * F:h * F + D], Y[:, -1]
+        win = _Window(start, stop, c0=XK.T @ Xm,
+                      C1=(b / g) * (np.eye(D) - (XK.T @ XK) @ Klow_inv))
+        if F:
+            GSG = blockdiag(np.einsum("nfd,ned->nfe", G_w, SG_blocks(sig_w, G_w)))
+            Q = GSG - g * (XG.T @ XG)
+            win.Q = 0.5 * (Q + Q.T)
+            Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[start:stop]).reshape(-1)
+            C = self.c[start:stop].reshape(-1)
+            win.q0 = Gt_mu - C - g * (XG.T @ Xm)
+            win.Q1 = b * ((XG.T @ XK) @ Klow_inv)
+            win.C2 = XK.T @ XG
+        self._fallback(win, K, Khat, Sig, sig_w, mu_w, L)
         self._windows[n] = win
         return win
 
     @staticmethod
-    def _dual(fac, gamma, A_mu, kstar, Sig, mu_w, Gbar, SigG, C):
-        """Q = G^T K A Sigma G, q0 = G^T K A mu - C and C2 = k* A Sigma G for one gamma."""
-        A_SG = fac.solve(SigG)
-        Q = Gbar.T @ SigG - gamma * (SigG.T @ A_SG)
-        m0 = mu_w - gamma * (Sig @ A_mu)                         # K A mu
-        return 0.5 * (Q + Q.T), Gbar.T @ m0 - C, kstar @ A_SG
+    def _sigma_g(sig_w, G_w) -> np.ndarray:
+        return blockdiag(np.swapaxes(SG_blocks(sig_w, G_w), 1, 2))
+
+    def _fallback(self, win, K, Khat, Sig, sig_w, mu_w, L_gamma) -> None:
+        """The unmodulated LC-KMP command (no null space, A = (K + lam Sigma)^{-1}),
+        solved exactly by constraint generation with the active-set iteration, verified,
+        and stored; OSQP, then Clarabel, if that iteration does not converge."""
+        L = L_gamma if self.beta == 0 else _cholesky(K + self.lam * Sig)
+        A_mu = sla.cho_solve((L, True), mu_w, check_finite=False)
+        base = Khat.T @ A_mu
+        if not self.n_constraints:
+            win.fallback, win.fallback_alpha = base, np.zeros(0)
+            return
+        G_w = self.G[win.start:win.stop]
+        h, F, D = G_w.shape
+        SG = self._sigma_g(sig_w, G_w)
+
+        def Gt(x):
+            return np.einsum("nfd,ndk->nfk", G_w, x.reshape(h, D, -1)).reshape(h * F, -1)
+
+        q = (Gt(mu_w - self.lam * (Sig @ A_mu)) - self.c[win.start:win.stop].reshape(-1, 1))[:, 0]
+
+        def columns(rows):
+            S = SG[:, rows]
+            return Gt(S - self.lam * (Sig @ sla.cho_solve((L, True), S, check_finite=False)))
+
+        sol = solve_working_set(q, columns, _robust_subsolve)
+        if sol.success:
+            win.fallback_alpha = sol.alpha
+            win.fallback = base + Khat.T @ sla.cho_solve((L, True), SG @ sol.alpha,
+                                                         check_finite=False)
 
     def _qp(self, size: int) -> NonNegativeQp:
         if size not in self._qps:
