@@ -54,14 +54,21 @@ class Demonstrations:
             raise ValueError(
                 f"s: input must be strictly increasing; demonstration {m} has s[{n + 1}]="
                 f"{s[m, n + 1]:g} <= s[{n}]={s[m, n]:g}")
-        names = tuple(self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
+        names = tuple(str(n) for n in self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
         if len(names) != eta.shape[2]:
             raise ValueError(f"names: expected {eta.shape[2]} output names, got {len(names)}")
+        if len(set(names)) != len(names) or str(self.input_name) in names:
+            raise ValueError(f"names: output names must be unique and differ from the input "
+                             f"name {self.input_name!r}, got {names}")
+        if not str(self.input_name) or str(self.input_name) == "demo":
+            raise ValueError(f"input_name: must be a non-empty name other than 'demo', got "
+                             f"{self.input_name!r}")
         s.setflags(write=False)
         eta.setflags(write=False)
         object.__setattr__(self, "s", s)
         object.__setattr__(self, "eta", eta)
         object.__setattr__(self, "names", names)
+        object.__setattr__(self, "input_name", str(self.input_name))
 
     @property
     def n_demos(self) -> int:
@@ -82,6 +89,15 @@ class Demonstrations:
     def mean(self) -> tuple[np.ndarray, np.ndarray]:
         """Sample-wise mean over demonstrations: ``(s (N,), eta (N, O))``."""
         return self.s.mean(axis=0), self.eta.mean(axis=0)
+
+    def with_derivatives(self) -> "Demonstrations":
+        """The same demonstrations with outputs ``[eta, d eta/ds]`` (2 O columns named
+        ``<name>`` and ``d_<name>``), derivatives by second-order finite differences along
+        each demonstration (``numpy.gradient``). A GMM/GMR on these gives the mu/sigma that
+        ``LcNsKmp(..., with_velocity=True)`` expects."""
+        d = np.stack([np.gradient(self.eta[m], self.s[m], axis=0) for m in range(self.n_demos)])
+        return Demonstrations(self.s, np.concatenate([self.eta, d], axis=2),
+                              self.names + tuple(f"d_{n}" for n in self.names), self.input_name)
 
     # ---- files -----------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
@@ -131,13 +147,19 @@ class Demonstrations:
                 rows = list(csv.reader(f))
             if not rows or len(rows[0]) < 3 or rows[0][0] != "demo":
                 raise ValueError(f"{path}: header must be 'demo, <input>, <output columns...>'")
-            header, body = rows[0], rows[1:]
+            header, body = rows[0], [r for r in rows[1:] if r]
+            if not body:
+                raise ValueError(f"{path}: no data rows after the header")
+            for i, r in enumerate(body):
+                if len(r) != len(header):
+                    raise ValueError(f"{path}: row {i + 2} has {len(r)} columns, the header "
+                                     f"has {len(header)}")
             try:
                 table = np.array([[float(v) for v in r] for r in body], dtype=float)
             except ValueError as err:
                 raise ValueError(f"{path}: non-numeric cell ({err})") from None
-            if table.ndim != 2 or table.shape[1] != len(header):
-                raise ValueError(f"{path}: every row needs {len(header)} columns")
+            if not np.all(np.isfinite(table[:, 0])) or np.any(table[:, 0] != np.round(table[:, 0])):
+                raise ValueError(f"{path}: column 'demo' must hold integer demonstration ids")
             demo_ids = table[:, 0].astype(int)
             ids = np.unique(demo_ids)
             counts = [int(np.sum(demo_ids == i)) for i in ids]
