@@ -185,6 +185,11 @@ class LcNsKmp:
         self.alpha_: np.ndarray | None = None
         self.last_status_: str | None = None
 
+    @classmethod
+    def from_reference(cls, ref, **kwargs) -> "LcNsKmp":
+        """Fit to a :class:`~kgrl_drake.kmp.gmm.ReferenceTrajectory` (keywords as ``__init__``)."""
+        return cls(ref.s, ref.mu, ref.sigma, **kwargs)
+
     # ---- kernel helpers ---------------------------------------------------------------
     def _kern(self, a, b) -> np.ndarray:
         return block_kernel(self.kernel, a, b, self.n_outputs, self.with_velocity)

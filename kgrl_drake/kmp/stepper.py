@@ -144,6 +144,11 @@ class RecedingHorizonStepper:
             for n in range(len(s)):
                 self._window(n)
 
+    @classmethod
+    def from_reference(cls, ref, *, horizon: int, **kwargs) -> "RecedingHorizonStepper":
+        """Build from a :class:`~kgrl_drake.kmp.gmm.ReferenceTrajectory`."""
+        return cls(ref.s, ref.mu, ref.sigma, horizon=horizon, **kwargs)
+
     # ---- sizes ------------------------------------------------------------------------
     @property
     def n_steps(self) -> int:

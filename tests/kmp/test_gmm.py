@@ -87,7 +87,11 @@ def test_reference_from_demonstrations_default_grid():
     assert ref.mu.shape == (50, 2) and ref.sigma.shape == (50, 2, 2)
     assert np.abs(ref.mu[:, 0] - np.sin(t)).max() < 0.1
     assert np.all(np.linalg.eigvalsh(ref.sigma) > 0)
-    with pytest.raises(ValueError, match="s"):
+    from kgrl_drake.kmp import LcNsKmp, RecedingHorizonStepper
+    model = LcNsKmp.from_reference(ref, lam=0.5)
+    np.testing.assert_allclose(model.predict(t), LcNsKmp(t, ref.mu, ref.sigma, lam=0.5).predict(t))
+    assert RecedingHorizonStepper.from_reference(ref, horizon=5).n_steps == 50
+    with pytest.raises(ValueError, match=r"^s: must be strictly increasing"):
         ReferenceTrajectory(ref.s[::-1], ref.mu, ref.sigma)
     with pytest.raises(AttributeError):
         ref.s = t        # frozen

@@ -107,3 +107,23 @@ def test_predict_cov_is_kmp_covariance():
     # far from the data the covariance returns to the prior N/lam * k(s*, s*)
     np.testing.assert_allclose(cov[2], (30 / 0.3) * np.eye(2), rtol=1e-6)
     assert np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_working_set_equals_the_full_dual_qp():
+    """Constraint generation (default for N F > 100) vs the full QP (Clarabel), N F = 240."""
+    N = 120
+    s = np.linspace(0, 6, N)
+    mu = np.column_stack([np.sin(s), np.cos(2 * s)])
+    sigma = (0.01 + 0.05 * np.sin(s) ** 2)[:, None, None] * np.eye(2)[None]
+    G = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-0.7, -0.6])
+    xi = np.array([[2.0, -2.0]])
+    ws = LcNsKmp(s, mu, sigma, beta=1.0, G=G, c=c)
+    full = LcNsKmp(s, mu, sigma, beta=1.0, G=G, c=c, solver="clarabel", working_set=False)
+    assert ws.working_set and not full.working_set
+    got = ws.predict(s, xi=xi, s_xi=[2.0])
+    np.testing.assert_allclose(got, full.predict(s, xi=xi, s_xi=[2.0]), atol=1e-7)
+    assert np.count_nonzero(ws.alpha_) > 5
+    assert got[:, 0].max() <= 0.7 + 1e-7 and got[:, 1].min() >= -0.6 - 1e-7
+    Q, q0 = full.dual_qp()
+    assert Q.shape == (240, 240) and np.linalg.eigvalsh(Q).min() > -1e-10
