@@ -126,6 +126,11 @@ def test_clip_segment():
     np.testing.assert_allclose(clip_segment([-1.0, 0.5], [2.0, 0.5], box), [0.0, 0.5])
     np.testing.assert_allclose(clip_segment([-1.0, 2.0], [2.0, 2.0], box), [2.0, 2.0])
     np.testing.assert_allclose(clip_segment([0.5, 0.5], [2.0, 0.5], box), [2.0, 0.5])
+    # a diagonal move slides along the face it hits (virtual fixture) ...
+    np.testing.assert_allclose(clip_segment([-1.0, 0.2], [1.0, 0.6], box), [0.0, 0.6])
+    # ... or stops there
+    np.testing.assert_allclose(clip_segment([-1.0, 0.2], [1.0, 0.6], box, slide=False),
+                               [0.0, 0.4])
 
 
 # ---- diagram --------------------------------------------------------------------------

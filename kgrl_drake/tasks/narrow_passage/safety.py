@@ -24,7 +24,8 @@ def inflated_boxes(walls, inflate: float) -> np.ndarray:
 
 
 def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float,
-                    hard_boxes: np.ndarray | None = None, max_iter: int = 4) -> np.ndarray:
+                    hard_boxes: np.ndarray | None = None, max_iter: int = 4,
+                    lead=None) -> np.ndarray:
     """Project the commanded position ``cmd`` into the safe set seen from ``robot``.
 
     ``boxes``: :func:`inflated_boxes` grown by robot radius + margin (the safe set's
@@ -32,7 +33,8 @@ def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float,
     path when the robot is already inside a margin; ``x_max``: the constraint on x.
     A command inside a hole leaves through a face the robot is outside of (nearest to the
     command), or, if the robot itself is inside that hole's margin, through the face
-    nearest to the robot (the way out).
+    nearest to the robot (the way out). ``lead``: the displacement the robot's momentum
+    will add (v · lead time); the path from ``robot + lead`` is clipped too.
     """
     p = np.array(cmd, dtype=float)
     r = np.asarray(robot, dtype=float)
@@ -55,28 +57,45 @@ def project_to_safe(cmd, robot, boxes: np.ndarray, x_max: float,
         if not moved:
             break
     p[0] = min(p[0], x_max)
-    p = clip_segment(r, p, boxes)
-    if hard_boxes is not None:
-        p = clip_segment(r, p, hard_boxes)
+    starts = [r] if lead is None else [r, r + np.asarray(lead, dtype=float)]
+    for start in starts:
+        p = clip_segment(start, p, boxes)
+        if hard_boxes is not None:
+            # from inside a contact zone, the path starts at its nearest face, so a
+            # command across the wall is clipped there instead of being let through
+            p = clip_segment(_snap_out(start, hard_boxes), p, hard_boxes)
+    if hard_boxes is not None:  # last line: never command into a wall's contact zone
+        for box in hard_boxes:
+            if _inside(p, box):
+                x0, y0, x1, y1 = box
+                faces = [(0, x0), (0, x1), (1, y0), (1, y1)]
+                axis, value = min(faces, key=lambda f: abs(r[f[0]] - f[1]))
+                p[axis] = value
     return p
+
+
+def _snap_out(point, boxes) -> np.ndarray:
+    q = np.array(point, dtype=float)
+    for x0, y0, x1, y1 in boxes:
+        if x0 < q[0] < x1 and y0 < q[1] < y1:
+            faces = [(0, x0), (0, x1), (1, y0), (1, y1)]
+            axis, value = min(faces, key=lambda f: abs(q[f[0]] - f[1]))
+            q[axis] = value
+    return q
 
 
 def _inside(p, box) -> bool:
     return box[0] < p[0] < box[2] and box[1] < p[1] < box[3]
 
 
-def clip_segment(start, end, boxes: np.ndarray) -> np.ndarray:
-    """The point where the segment start→end first enters the interior of a box (slab
-    method), or ``end`` if it enters none. Boxes that already contain ``start`` are
-    ignored (moving out of them is allowed)."""
-    a = np.asarray(start, dtype=float)
-    b = np.asarray(end, dtype=float)
-    d = b - a
-    t_hit = 1.0
+def _first_hit(a: np.ndarray, d: np.ndarray, boxes: np.ndarray):
+    """(t, axis) of the first entry of a + t d, t in [0, 1], into a box interior, or
+    (1.0, None). Boxes containing ``a`` are ignored."""
+    t_hit, axis_hit = 1.0, None
     for box in boxes:
         if _inside(a, box):
             continue
-        t0, t1 = 0.0, 1.0
+        t0, t1, ax0 = 0.0, 1.0, None
         for axis in (0, 1):
             lo, hi = box[axis], box[axis + 2]
             if abs(d[axis]) < 1e-15:
@@ -85,7 +104,33 @@ def clip_segment(start, end, boxes: np.ndarray) -> np.ndarray:
                     break
                 continue
             ta, tb = (lo - a[axis]) / d[axis], (hi - a[axis]) / d[axis]
-            t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
-        if t0 < t1 and t0 < t_hit:
-            t_hit = t0
-    return a + t_hit * d
+            if min(ta, tb) >= t0:
+                t0, ax0 = min(ta, tb), axis
+            t1 = min(t1, max(ta, tb))
+        if t0 < t1 and t0 < t_hit and ax0 is not None:
+            t_hit, axis_hit = t0, ax0
+    return t_hit, axis_hit
+
+
+def clip_segment(start, end, boxes: np.ndarray, slide: bool = True,
+                 max_iter: int = 3) -> np.ndarray:
+    """Move from ``start`` towards ``end`` without entering a box interior (slab method).
+
+    At the first face hit the rest of the motion slides along that face (its normal
+    component is dropped), as a virtual fixture does; ``slide=False`` stops at the hit.
+    Boxes that contain the current start are ignored (moving out of them is allowed).
+    """
+    a = np.asarray(start, dtype=float).copy()
+    b = np.asarray(end, dtype=float).copy()
+    for _ in range(max_iter):
+        d = b - a
+        t, axis = _first_hit(a, d, boxes)
+        if axis is None:
+            return b
+        hit = a + t * d
+        if not slide:
+            return hit
+        rest = (1.0 - t) * d
+        rest[axis] = 0.0
+        a, b = hit, hit + rest
+    return a

@@ -63,17 +63,24 @@ class ResidualCommand(LeafSystem):
         a = np.clip(self._actions.Eval(context), -1.0, 1.0)
         cmd = self._p[k] + self._scale * a
         if self._safety is not None:
-            boxes, x_max, hard = self._safety
-            cmd = project_to_safe(cmd, self._robot.Eval(context)[:2], boxes, x_max, hard)
+            boxes, x_max, hard, lead = self._safety
+            x = self._robot.Eval(context)
+            # Predictive: also protect the point the robot's momentum carries it to
+            # (the peak coasting displacement of the critically damped PD, v / (e ω)).
+            cmd = project_to_safe(cmd, x[:2], boxes, x_max, hard, lead=lead * x[2:])
         discrete_state.get_mutable_vector(self._cmd).SetFromVector(cmd)
 
 
 def make_safety_filter(scenario, margin: float):
-    """(boxes, x_max, hard_boxes) for :class:`ResidualCommand`: walls grown by robot
-    radius + margin, x ≤ x_restricted − margin, and walls grown by the robot radius."""
-    r = scenario.plant.robot_radius
+    """(boxes, x_max, hard_boxes, lead) for :class:`ResidualCommand`: walls grown by robot
+    radius + margin, x ≤ x_restricted − margin, walls grown by the robot radius + margin/2
+    (never crossed, even from inside the margin), and the momentum lead time 1/(e ω),
+    ω = sqrt(kp / m)."""
+    p = scenario.plant
+    r = p.robot_radius
+    lead = 1.0 / (np.e * np.sqrt(p.kp / p.robot_mass))
     return (inflated_boxes(scenario.walls, r + margin), scenario.restricted_x_min - margin,
-            inflated_boxes(scenario.walls, r))
+            inflated_boxes(scenario.walls, r + 0.5 * margin), lead)
 
 
 class NarrowPassageMonitor(LeafSystem):
