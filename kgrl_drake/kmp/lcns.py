@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
-                                    check_reference, check_shape)
+                                    check_reference)
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
@@ -323,6 +323,7 @@ class LcNsKmp:
         LC-KMP with lambda). Sets ``alpha_`` (NF,) and raises
         :class:`InfeasibleConstraintsError` when the constraints cannot hold."""
         sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
+        self.alpha_ = None
         gamma = self.lam if xi is None else self.lam + self.beta
         if xi is None and s_xi is not None:
             raise XiSizeError("xi", "s_xi given without xi")
@@ -356,14 +357,13 @@ class LcNsKmp:
         lam_c = self.lam if lam_cov is None else check_positive("lam_cov", lam_cov)
         scale = self.n_points / lam_c if scale is None else check_positive("scale", scale)
         fac = self._fit(lam_c)["fac"]
-        D = self.output_size
-        out = np.empty((len(sq), D, D))
-        for i, si in enumerate(sq):
-            ks = self._kern([si], self.s)                     # (D, ND)
-            kss = self._kern([si], [si])
-            cov = scale * (kss - ks @ fac.solve(ks.T))
-            out[i] = 0.5 * (cov + cov.T)
-        return out
+        D, Q = self.output_size, len(sq)
+        ks = self._kern(sq, self.s)                                   # (Q D, N D)
+        X = fac.solve(ks.T)                                           # (N D, Q D)
+        red = np.einsum("qdk,kqe->qde", ks.reshape(Q, D, -1), X.reshape(-1, Q, D))
+        kss = np.stack([self._kern([x], [x]) for x in sq]) if Q else np.zeros((0, D, D))
+        cov = scale * (kss - red)
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
 def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,

@@ -1,6 +1,5 @@
 """Reductions of LC-NS-KMP (Eq. 15) to KMP, LC-KMP and NS-KMP, against closed forms."""
 import numpy as np
-import pytest
 
 from kgrl_drake.kmp import LcNsKmp, lcns_kmp_predict
 
