@@ -51,9 +51,12 @@ def parse_args(argv=None):
     p.add_argument("--env-episodes", type=int, default=3,
                    help="random-action episodes per method for the env-only timing (default 3)")
     p.add_argument("--checkpoint-every", type=int, default=10)
+    p.add_argument("--round-episodes", type=int, default=10, metavar="R",
+                   help="train all runs to R episodes, then all to 2R, ... so that a partial "
+                        "benchmark covers every method and seed equally (default 10)")
     p.add_argument("--report", action="store_true", help="only build the table and plots from disk")
     args = p.parse_args(argv)
-    for name in ("seeds", "episodes", "jobs", "env_episodes", "checkpoint_every"):
+    for name in ("seeds", "episodes", "jobs", "env_episodes", "checkpoint_every", "round_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     return args
@@ -264,7 +267,6 @@ def targets(stats: dict, episodes: int) -> list[tuple[str, bool | None, str]]:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from kgrl_drake.rl.config import config_differences, resolve_config
-    from kgrl_drake.rl.plot import plot_runs
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -312,23 +314,32 @@ def main(argv=None) -> int:
               f"{args.episodes} episodes) in {args.jobs} processes", flush=True)
         import multiprocessing as mp
 
+        stages = list(range(args.round_episodes, args.episodes, args.round_episodes)) + [args.episodes]
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(_train_job, args.task, m, args.episodes, s, run_dir(out, m, s),
-                                   args.hyperparams, args.overrides, args.checkpoint_every)
-                       for m, s in jobs]
-            for future in as_completed(futures):
-                m, s, wall = future.result()
-                print(f"  done {m} seed {s}: {wall:.0f} s this session "
-                      f"({time.perf_counter() - started:.0f} s elapsed)", flush=True)
+            for stage in stages:
+                futures = [pool.submit(_train_job, args.task, m, stage, s, run_dir(out, m, s),
+                                       args.hyperparams, args.overrides, args.checkpoint_every)
+                           for m, s in jobs]
+                for future in as_completed(futures):
+                    m, s, wall = future.result()
+                    print(f"  {m} seed {s} at {stage} episodes ({wall:.0f} s this round, "
+                          f"{time.perf_counter() - started:.0f} s elapsed)", flush=True)
+                if stage != args.episodes:
+                    print(f"round done: every run has {stage} episodes; interim table in "
+                          f"{out / 'results.json'}", flush=True)
+                    report(args, configs, timing, started, quiet=True)
+    report(args, configs, timing, started, quiet=False)
+    return 0
 
+
+def report(args, configs, timing, started, quiet: bool) -> None:
+    """Table, targets, JSON and plots from the runs on disk (partial runs included)."""
+    from kgrl_drake.rl.plot import plot_runs
+
+    out = args.out
     stats = {m: _method_stats([run_dir(out, m, s) for s in range(args.seeds)]) for m in args.methods}
     lines = print_table(stats, timing, args.episodes)
     checks = targets(stats, args.episodes)
-    print()
-    print("\n".join(lines))
-    print()
-    for label, ok, detail in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {label}: {detail}")
     dirs = [run_dir(out, m, s) for m in args.methods for s in range(args.seeds)
             if (run_dir(out, m, s) / "episodes.csv").is_file()]
     plots = plot_runs(dirs, out / "plots") if dirs else []
@@ -339,10 +350,19 @@ def main(argv=None) -> int:
         "env_timing": timing, "stats": stats, "table": lines,
         "targets": [{"target": t, "pass": ok, "detail": d} for t, ok, d in checks],
         "plots": [str(p) for p in plots], "bench_wall_s": time.perf_counter() - started,
+        "complete": all(stats[m].get("finished_runs") == args.seeds for m in args.methods),
     }
     (out / "results.json").write_text(json.dumps(result, indent=1))
-    print(f"\nwrote {out / 'results.json'} and {', '.join(map(str, plots))}")
-    return 0
+    (out / "table.md").write_text("\n".join(lines) + "\n\n" + "\n".join(
+        f"{'PASS' if ok else 'FAIL'}  {t}: {d}" for t, ok, d in checks) + "\n")
+    if quiet:
+        return
+    print()
+    print("\n".join(lines))
+    print()
+    for label, ok, detail in checks:
+        print(f"{'PASS' if ok else 'FAIL'}  {label}: {detail}")
+    print(f"\nwrote {out / 'results.json'}, {out / 'table.md'} and {', '.join(map(str, plots))}")
 
 
 if __name__ == "__main__":
