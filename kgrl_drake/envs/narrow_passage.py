@@ -8,8 +8,9 @@ three methods solve the same POMDP with the same network input.
 
 Action: Box(-1, 1, (2,)) for every method, scaled inside the diagram:
 
-- ``kgrl``: ξ = ``xi_scale`` · a into the receding-horizon LC-NS-KMP (Eq. 17) with
-  g = [-1, 0], c = -0.6 at every reference point (x ≤ 0.6). The null-space shift of the
+- ``kgrl``: ξ_n = μ_n + ``xi_scale`` · a into the receding-horizon LC-NS-KMP (Eq. 17)
+  with g = [-1, 0], c = -0.6 at every reference point (x ≤ 0.6); a = 0 reproduces the
+  LfD mean, as a = 0 does for the residual methods. The null-space shift of the
   command is (β/γ)(k̂* − k*AK̂) ξ, largest where the demonstrations vary. ``xi_scale`` is
   calibrated (``methods.kgrl.xi_scale: null``) so that the largest shift anywhere along
   the trajectory at |a| = 1 equals the residual scale, 0.1 per axis. Same action-bound

@@ -22,13 +22,18 @@ returning s) and ``measured_state_size``: the system then declares an input port
 ``measured_state`` and, at each update, uses the reference index whose s_n is nearest to
 ``phase_of_state(measured_state)``.
 
+Null-space target. ξ is a desired output at s_n (Eq. 15's ξ = Φ̂ᵀμ̂_w). With
+``xi_offset`` (N, xi_size), the input is read relative to it: ξ_n = xi_offset[n] + input.
+Passing the reference means (``xi_offset=mu``) makes a zero input reproduce the LfD mean
+(the "LfD alone" policy) instead of pulling the prediction towards ξ = 0.
+
 Failure path. If the QP fails (``StepResult.solved`` False, a solver exception, a
 non-finite command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
 than ``constraint_tol``), the system does *not* output the new command: it holds the last
 safe command and reports it on ``status`` = [qp_solved, qp_failed_holding_last_safe,
 n_active_constraints] = [0, 1, n_active].
 
-The default Context starts at index 0 holding the unmodulated (ξ = 0) command at s_0, so a
+The default Context starts at index 0 holding the zero-input command at s_0, so a
 Simulator reset (a fresh or reset Context) restarts the trajectory.
 """
 from __future__ import annotations
@@ -54,7 +59,8 @@ class LcNsKmpSystem(LeafSystem):
     """
 
     def __init__(self, stepper, period: float, *, phase_of_state: Callable | None = None,
-                 measured_state_size: int | None = None, constraint_tol: float = 1e-6):
+                 measured_state_size: int | None = None, constraint_tol: float = 1e-6,
+                 xi_offset=None):
         super().__init__()
         if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
             raise ValueError(f"period: must be a positive number of seconds, got {period!r}")
@@ -72,6 +78,15 @@ class LcNsKmpSystem(LeafSystem):
         self._c = getattr(stepper, "c", None)
         self._s_ref = np.asarray(getattr(stepper, "s", np.arange(stepper.n_steps)), float)
         n_out, n_xi = int(stepper.output_size), int(stepper.xi_size)
+        if xi_offset is None:
+            self._xi_offset = np.zeros((stepper.n_steps, n_xi))
+        else:
+            self._xi_offset = np.asarray(xi_offset, dtype=float)
+            if self._xi_offset.shape != (stepper.n_steps, n_xi):
+                raise ValueError(f"xi_offset: expected shape {(stepper.n_steps, n_xi)}, got "
+                                 f"{self._xi_offset.shape}")
+            if not np.all(np.isfinite(self._xi_offset)):
+                raise ValueError("xi_offset: must be finite")
 
         self._xi_port = self.DeclareVectorInputPort("xi", n_xi)
         self._measured_port = None
@@ -82,10 +97,10 @@ class LcNsKmpSystem(LeafSystem):
             self._measured_port = self.DeclareVectorInputPort("measured_state",
                                                               int(measured_state_size))
 
-        first = stepper.step(0, np.zeros(n_xi))
+        first = stepper.step(0, self._xi_offset[0])
         cmd0 = np.asarray(first.command, float)
         if not first.solved or not self._is_safe(0, cmd0):
-            raise ValueError("stepper: the unmodulated command at s_0 (xi = 0) is not a "
+            raise ValueError("stepper: the command at s_0 for a zero input is not a "
                              "verified solution; cannot initialise the system")
         self._step_index = self.DeclareDiscreteState(BasicVector([0.0]))
         self._command_index = self.DeclareDiscreteState(cmd0)
@@ -137,7 +152,7 @@ class LcNsKmpSystem(LeafSystem):
     def _update(self, context, discrete_state):
         stored = int(round(context.get_discrete_state(self._step_index).GetAtIndex(0)))
         n = self._index(context, stored)
-        xi = self._xi_port.Eval(context)
+        xi = self._xi_offset[n] + self._xi_port.Eval(context)
         solved, n_active, cmd = False, 0, None
         try:
             result = self._stepper.step(n, xi)

@@ -148,3 +148,13 @@ def test_bad_arguments(stepper):
         LcNsKmpSystem(object(), PERIOD)
     with pytest.raises(ValueError, match="phase_of_state"):
         LcNsKmpSystem(stepper, PERIOD, phase_of_state=lambda x: 0.0)
+
+
+def test_xi_offset_shifts_the_target(stepper):
+    offset = stepper.mu.copy()
+    sys_ = LcNsKmpSystem(stepper, PERIOD, xi_offset=offset)
+    cmds, _, _ = _run(sys_, np.array([1.5, 0.0]), 10)
+    for k in range(10):
+        np.testing.assert_allclose(cmds[k], stepper.step(k, offset[k] + [1.5, 0.0]).command)
+    with pytest.raises(ValueError, match="xi_offset"):
+        LcNsKmpSystem(stepper, PERIOD, xi_offset=offset[:3])

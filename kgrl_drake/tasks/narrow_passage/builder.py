@@ -17,8 +17,9 @@ Diagram (all three methods; exported ports follow pydrake.gym's naming)::
                      └── robot_state ◄── plant/scene_graph ── geometry_query ─┘
 
 Command systems, per method:
-- ``kgrl``: actions → Gain(ξ scale) → :class:`LcNsKmpSystem` (Eq. 17, g = [-1, 0],
-  c = -0.6 at every reference point);
+- ``kgrl``: actions → Gain(ξ scale) → :class:`LcNsKmpSystem` with ξ_n = μ_n + scaled
+  action (Eq. 17, g = [-1, 0], c = -0.6 at every reference point): a zero action is the
+  LfD mean;
 - ``residual``: :class:`ResidualCommand`, p̂ = p^kmp + scale·a;
 - ``safe-residual``: the same, through the active-constraint projection.
 """
@@ -126,7 +127,7 @@ class NarrowPassageModels:
     reference: object  # ReferenceTrajectory (GMR: s, mu, sigma)
     p_kmp: np.ndarray  # (N, 2) vanilla KMP mean at the reference points (residual's p^kmp)
     stepper: object  # RecedingHorizonStepper with x <= 0.6 (KGRL)
-    null_space_gain: np.ndarray  # (N,) max |d command / d xi| per reference point
+    null_space_gain: np.ndarray  # (N, 2): |d x_cmd / d xi_x|, |d y_cmd / d xi_y| per point
     xi_scale: float  # action 1 -> xi
 
 
@@ -170,14 +171,18 @@ def fit_models(scenario: Scenario | None = None) -> NarrowPassageModels:
     c = np.full((n, 1), float(mk["c"]))
     stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=int(kmp["horizon"]),
                                      l=kmp["l"], lam=kmp["lam"], beta=kmp["beta"], G=G, c=c)
-    gain = np.zeros(n)
+    gain = np.zeros((n, 2))
+    cross = 0.0
     for k in range(n):
-        base = stepper.step(k, np.zeros(2)).command
-        gain[k] = max(np.max(np.abs(stepper.step(k, e).command - base)) for e in np.eye(2))
+        base = stepper.step(k, ref.mu[k]).command
+        for i, e in enumerate(np.eye(2)):
+            shift = np.abs(stepper.step(k, ref.mu[k] + e).command[:2] - base[:2])
+            gain[k, i] = shift[i]
+            cross = max(cross, shift[1 - i])
     if mk.get("xi_scale") is not None:
         xi_scale = float(mk["xi_scale"])
     else:
-        xi_scale = float(sc.methods["residual"]["scale"] / gain.max())
+        xi_scale = float(sc.methods["residual"]["scale"] / max(gain.max(), cross))
     models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale)
     _MODEL_CACHE[key] = models
     return models
@@ -236,11 +241,12 @@ def build_diagram(method: str, scenario: Scenario | None = None,
 
     if method == "kgrl":
         scale = builder.AddNamedSystem("xi_scale", Gain(models.xi_scale, 2))
-        cmd_sys = builder.AddNamedSystem("lcns_kmp", LcNsKmpSystem(models.stepper, period))
+        cmd_sys = builder.AddNamedSystem("lcns_kmp", LcNsKmpSystem(
+            models.stepper, period, xi_offset=models.reference.mu))
         builder.Connect(scale.get_output_port(), cmd_sys.get_xi_input_port())
         builder.ExportInput(scale.get_input_port(), "actions")
         builder.ExportOutput(cmd_sys.get_status_output_port(), "kmp_status")
-        action_scale = (f"xi = {models.xi_scale:.4g} * action (null-space shift <= "
+        action_scale = (f"xi = mu_n + {models.xi_scale:.4g} * action (null-space shift <= "
                         f"{sc.methods['residual']['scale']:g} per axis at |action| = 1)")
     else:
         key = "residual" if method == "residual" else "safe_residual"
