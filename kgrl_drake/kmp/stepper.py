@@ -266,8 +266,8 @@ class RecedingHorizonStepper:
         """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
-        xi = as_float_array("xi", xi, (1, 2)).reshape(-1) if np.ndim(xi) else None
-        if xi is None or xi.shape != (self._D,):
+        xi = as_float_array("xi", np.atleast_1d(xi), (1, 2)).reshape(-1)
+        if xi.shape != (self._D,):
             raise XiSizeError("xi", f"expected {self._D} values (one null-space action at "
                                     f"s_n), got shape {np.shape(xi)}")
         win = self._window(int(n))
