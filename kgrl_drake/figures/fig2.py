@@ -99,8 +99,12 @@ def compute_fig2(seed: int = 0, *, n_ref: int = N_REF, a3_rollouts: int = A3_ROL
     """Fit the GMM, run GMR, and compute the (A2) and (A3) trajectories.
 
     BLAS runs single-threaded here: the matrices are at most a few hundred wide, and on a
-    shared 2-core machine OpenBLAS's threads made this 3x slower, not faster."""
+    shared 2-core machine OpenBLAS's threads made this 3x slower, not faster. (numpy and
+    scipy each ship their own OpenBLAS; threadpoolctl only limits the libraries already
+    loaded, hence the import first.)"""
     from threadpoolctl import threadpool_limits
+
+    import kgrl_drake.kmp  # noqa: F401  (loads scipy's own OpenBLAS before limiting it)
 
     with threadpool_limits(limits=1, user_api="blas"):
         return _compute_fig2(seed, n_ref, a3_rollouts, solver)

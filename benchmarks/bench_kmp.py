@@ -1,0 +1,488 @@
+"""``kgrl bench kmp``: this project's LC-NS-KMP against the authors' ``lc-ns-kmp`` (PyPI).
+
+    kgrl bench kmp [--quick] [--json out/bench/kmp.json] [--repeats R] [--episodes E]
+
+Measured in one run, on the same problems, for both libraries (issue 2, section 5):
+
+1. ``full``: a whole trajectory, N = 500 reference points, O = 2, F = 2, one xi at
+   t = 3.2 s. Ours: ``lcns_kmp_predict`` (functional API, Drake OSQP, everything built
+   per call, as the peer does) and ``LcNsKmp(..., solver="active-set")`` built once and
+   re-predicted with a new xi. Peer: ``LC_NS_KMP.predict_LCNS``.
+2. ``window25`` / ``window50``: one receding-horizon step, O = 6, F = 4: the prediction at
+   s_n from the window n .. n+h-1 with xi at s_n. Ours: ``RecedingHorizonStepper.step``
+   (solver ``active-set``, windows precomputed) and, for reference, the one-shot
+   ``lcns_kmp_predict`` on the window. Peer: ``predict_LCNS`` on the same window.
+3. ``episode25`` / ``episode50``: the stepper's per-step time over whole episodes with
+   xi ~ N(0, sigma^2 I); sigma is calibrated first so that a constraint is active in at
+   least 30 % of the steps (the fraction is reported). The Drake OSQP stepper is timed on
+   the same episodes as the reference path.
+4. Agreement: max |ours - peer| / max |peer| on every problem above (for the episodes: at
+   the steps where the peer was timed, all with full windows).
+
+Conventions matched to the peer (its source, ``src/lc-ns-kmp.cpp``): it enforces
+g^T eta >= c (whatever its docstring says), uses the same F rows at every point, puts one
+xi at ``s_hat`` with K_ = k(s_hat, s_hat) I = I, and A = (K + gamma Sigma)^{-1}.
+
+Timing: ``time.perf_counter`` around each call; median and p99 per call. Both sides run
+single-threaded by default: our BLAS through threadpoolctl (``--blas-threads``), the peer's
+OpenMP through ``OMP_NUM_THREADS`` (``--peer-threads``, 0 = leave the environment alone).
+On this shared 2-core machine, threads that spin while other engineers' jobs hold the cores
+made both libraries up to 100x slower. The load average is recorded before and after.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+T_XI = 3.2
+L_KERNEL = 2.0
+LAM = 1.0
+BETA = 1.0
+EP_T_END = 10.0          # 6D episode: 400 steps over 10 s (dt = 25 ms)
+EP_STEPS = 400
+ACTIVE_TARGET = 0.30
+
+TARGETS = {
+    "agreement_rel": 1e-6,
+    "full_speedup": 10.0,
+    "stepper25_median_ms": 0.25,
+    "stepper25_p99_ms": 1.0,
+    "stepper50_median_ms": 1.0,
+}
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="kgrl bench kmp", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true",
+                   help="fewer repeats and episodes (a smoke run, about a minute)")
+    p.add_argument("--json", type=Path, default=Path("out/bench/kmp.json"),
+                   help="where to write the results (default out/bench/kmp.json)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="repeats of each one-shot call (default 7, quick 2)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="timed stepper episodes per horizon (default 5, quick 1)")
+    p.add_argument("--peer-steps", type=int, default=None,
+                   help="peer calls per episode horizon (default 40, quick 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--blas-threads", type=int, default=1,
+                   help="BLAS threads for our side (default 1)")
+    p.add_argument("--peer-threads", type=int, default=1,
+                   help="OMP_NUM_THREADS for the peer (default 1, like our side; 0 leaves "
+                        "the environment as it is)")
+    args = p.parse_args(argv)
+    for name in ("repeats", "episodes", "peer_steps"):
+        val = getattr(args, name)
+        if val is not None and val < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {val}")
+    if args.blas_threads < 1:
+        p.error(f"--blas-threads must be >= 1, got {args.blas_threads}")
+    if args.peer_threads < 0:
+        p.error(f"--peer-threads must be >= 0, got {args.peer_threads}")
+    args.peer_threads = args.peer_threads or None
+    args.repeats = args.repeats or (2 if args.quick else 7)
+    args.episodes = args.episodes or (1 if args.quick else 5)
+    args.peer_steps = args.peer_steps or (8 if args.quick else 40)
+    return args
+
+
+def import_peer():
+    """Import ``lc_ns_kmp``; pip-install it into this interpreter if it is missing."""
+    try:
+        import lc_ns_kmp
+        return lc_ns_kmp
+    except ImportError:
+        pass
+    print(f"kgrl bench kmp: the peer library lc-ns-kmp is not importable; installing it "
+          f"for this benchmark: {sys.executable} -m pip install lc-ns-kmp", flush=True)
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "lc-ns-kmp"])
+    if proc.returncode != 0:
+        print("kgrl bench kmp: error: could not install lc-ns-kmp (PyPI). Install it by "
+              f"hand: {sys.executable} -m pip install lc-ns-kmp", file=sys.stderr)
+        raise SystemExit(2)
+    import importlib
+
+    importlib.invalidate_caches()
+    import lc_ns_kmp
+    return lc_ns_kmp
+
+
+# ---- problems --------------------------------------------------------------------------
+def full_problem(seed: int):
+    """N = 500, O = 2, F = 2: the Fig. 2 demonstrations' GMR on 500 points, rows
+    y >= -1.1 and x <= 2.6, and a xi at t = 3.2 s that pushes y below -1.1."""
+    from kgrl_drake.figures.fig2 import synthetic_demonstrations
+    from kgrl_drake.kmp import ReferenceTrajectory
+
+    demos = synthetic_demonstrations(seed)
+    s = np.linspace(0.0, 5.0, 500)
+    ref = ReferenceTrajectory.from_demonstrations(demos, n_components=6, s_query=s, seed=seed)
+    g = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    c = np.array([-1.1, -2.6])
+    xi = np.array([0.0, -300.0])
+    return dict(s=ref.s, mu=ref.mu, sigma=ref.sigma, g=g, c=c, xi=xi, s_xi=T_XI)
+
+
+def pose_reference(seed: int, n_steps: int = EP_STEPS, t_end: float = EP_T_END):
+    """A 6D pose reference [x y z a_z a_y a_x] (400 steps over 10 s) whose covariance is
+    full, correlated and changes along time: small at the start and the end (alignment and
+    the locked pose), large in the middle."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, t_end, n_steps)
+    u = t / t_end
+    mu = np.stack([
+        0.10 * (1 - u) + 0.02 * np.sin(2 * np.pi * u),
+        -0.05 * (1 - u) ** 2,
+        0.08 * (1 - u) ** 3,
+        0.5 * np.pi * np.clip((u - 0.6) / 0.4, 0.0, 1.0),
+        0.05 * np.sin(np.pi * u),
+        -0.03 * np.sin(2 * np.pi * u),
+    ], axis=1)
+    spread = 0.15 + np.exp(-0.5 * ((u - 0.45) / 0.18) ** 2)
+    base = np.array([0.01, 0.01, 0.008, 0.05, 0.02, 0.02]) ** 2
+    R, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    C = 0.7 * np.eye(6) + 0.3 * R @ np.diag(rng.uniform(0.5, 1.5, 6)) @ R.T
+    D = np.sqrt(base)
+    corr = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    sigma = spread[:, None, None] * (D[:, None] * corr * D[None, :])[None]
+    # F = 4 rows, the same at every point: x <= 0.13, z >= -0.01, a_z <= 1.62, a_y >= -0.03.
+    g = np.zeros((4, 6))
+    g[0, 0], g[1, 2], g[2, 3], g[3, 4] = -1.0, 1.0, -1.0, 1.0
+    c = np.array([-0.13, -0.01, -1.62, -0.03])
+    return dict(s=t, mu=mu, sigma=sigma, g=g, c=c)
+
+
+# ---- timing helpers --------------------------------------------------------------------
+def stats_ms(samples):
+    a = np.asarray(samples, float) * 1e3
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
+            "mean_ms": float(a.mean()), "n": int(a.size)}
+
+
+def timed(fn, repeats):
+    out, times = None, []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, times
+
+
+def rel_err(ours, peer):
+    ours, peer = np.asarray(ours, float), np.asarray(peer, float)
+    return float(np.abs(ours - peer).max() / max(np.abs(peer).max(), 1e-300))
+
+
+# ---- the measurements ------------------------------------------------------------------
+def bench_full(peer_mod, args, res):
+    from kgrl_drake.kmp import LcNsKmp, lcns_kmp_predict
+
+    P = full_problem(args.seed)
+    s, mu, sigma, g, c, xi = P["s"], P["mu"], P["sigma"], P["g"], P["c"], P["xi"]
+    N = len(s)
+
+    def peer_call():
+        k = peer_mod.LC_NS_KMP(2, N, LAM, BETA, L_KERNEL)
+        k.add_constraints(g, c)
+        return k.predict_LCNS(s[:, None], xi, np.array([T_XI]), s[:, None], mu, sigma)
+
+    def ours_call():
+        return lcns_kmp_predict(s, mu, sigma, s, l=L_KERNEL, lam=LAM, beta=BETA, G=g, c=c,
+                                xi=xi[None], s_xi=[T_XI])
+
+    peer_out, peer_t = timed(peer_call, max(1, min(args.repeats, 3)))
+    entry = {"problem": {"N": N, "O": 2, "F": 2, "xi": xi.tolist(), "s_xi": T_XI},
+             "peer": stats_ms(peer_t),
+             "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
+             "errors": {}}
+    res["full"] = entry
+    try:
+        ours_out, ours_t = timed(ours_call, args.repeats)
+        entry["ours_functional_osqp"] = stats_ms(ours_t)
+        entry["agreement_rel"] = rel_err(ours_out, peer_out)
+        entry["max_violation_ours"] = float(max(0.0, -(ours_out @ g.T - c).min()))
+        entry["speedup"] = entry["peer"]["median_ms"] / entry["ours_functional_osqp"]["median_ms"]
+    except Exception as err:                  # recorded and shown as a failed target
+        entry["errors"]["ours_functional_osqp"] = f"{type(err).__name__}: {err}"
+        entry["ours_functional_osqp"] = None
+    try:
+        model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=LAM, beta=BETA, G=g, c=c,
+                        solver="active-set")
+        model.predict(s, xi=0.5 * xi[None], s_xi=[T_XI])      # build the fit once
+        cls_out, cls_t = timed(lambda: model.predict(s, xi=xi[None], s_xi=[T_XI]),
+                               args.repeats)
+        entry["ours_class_active_set_repredict"] = stats_ms(cls_t)
+        entry["agreement_rel_class"] = rel_err(cls_out, peer_out)
+        entry["problem"]["n_active"] = int(np.count_nonzero(model.alpha_))
+    except Exception as err:
+        entry["errors"]["ours_class_active_set_repredict"] = f"{type(err).__name__}: {err}"
+        entry["ours_class_active_set_repredict"] = None
+
+
+def active_fraction(stepper, sig, seed, stride=1):
+    rng = np.random.default_rng(10_000 + seed)
+    act, prev = [], None
+    for n in range(stepper.n_steps):
+        xi = rng.normal(scale=sig, size=6)
+        if n % stride:
+            continue
+        r = stepper.step(n, xi)
+        act.append(r.n_active > 0)
+    return float(np.mean(act))
+
+
+def calibrate_sigma(stepper, seed):
+    """Smallest sigma (to a factor 10^(1/4)) with a constraint active in >= 35 % of the
+    steps of a calibration episode (a margin over the 30 % asked for). xi acts through
+    Sigma (Eq. 15), so the scale that reaches the constraints grows as the
+    demonstrations' covariance shrinks: a decade grid first (every 4th step), then
+    quarter decades below the first decade that passes."""
+    want = ACTIVE_TARGET + 0.05
+    hi = None
+    for k in range(-2, 7):
+        if active_fraction(stepper, 10.0 ** k, seed, stride=4) >= want:
+            hi = k
+            break
+    if hi is None:
+        print(f"kgrl bench kmp: error: no sigma up to 1e6 makes constraints active in "
+              f"{ACTIVE_TARGET:.0%} of the steps", file=sys.stderr)
+        raise SystemExit(2)
+    for k in (hi - 0.75, hi - 0.5, hi - 0.25, hi):
+        frac = active_fraction(stepper, 10.0 ** k, seed)
+        if frac >= want:
+            return float(10.0 ** k), frac
+    return float(10.0 ** hi), frac
+
+
+def run_episodes(stepper, sigma_xi, episodes, seed, warm=True):
+    """Per-step times, commands, xis and active counts over ``episodes`` episodes."""
+    times, cmds, xis, active, solved = [], [], [], [], []
+    for e in range(episodes):
+        rng = np.random.default_rng(seed + e)
+        prev = None
+        for n in range(stepper.n_steps):
+            xi = rng.normal(scale=sigma_xi, size=6)
+            t0 = time.perf_counter()
+            r = stepper.step(n, xi, warm_start=prev if warm else None)
+            times.append(time.perf_counter() - t0)
+            prev = r.alpha
+            cmds.append(r.command)
+            xis.append(xi)
+            active.append(r.n_active)
+            solved.append(r.solved)
+    return (np.array(times), np.array(cmds), np.array(xis), np.array(active),
+            np.array(solved))
+
+
+def bench_windows(peer_mod, args, res):
+    from kgrl_drake.kmp import RecedingHorizonStepper, lcns_kmp_predict
+
+    P = pose_reference(args.seed)
+    s, mu, sigma, g, c = P["s"], P["mu"], P["sigma"], P["g"], P["c"]
+    n_steps = len(s)
+    for h in (25, 50):
+        t0 = time.perf_counter()
+        st_as = RecedingHorizonStepper(s, mu, sigma, horizon=h, l=L_KERNEL, lam=LAM,
+                                       beta=BETA, G=g, c=c, solver="active-set")
+        build_as = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        st_osqp = RecedingHorizonStepper(s, mu, sigma, horizon=h, l=L_KERNEL, lam=LAM,
+                                         beta=BETA, G=g, c=c, solver="osqp")
+        build_osqp = time.perf_counter() - t0
+        print(f"[bench kmp] window/episode h={h}: calibrating sigma_xi", flush=True)
+        sig, calib_frac = calibrate_sigma(st_as, args.seed)
+        print(f"[bench kmp] h={h}: sigma_xi={sig:.3g} ({calib_frac:.0%} active); timing "
+              f"{args.episodes} episode(s)", flush=True)
+        times, cmds, xis, active, solved = run_episodes(st_as, sig, args.episodes, args.seed)
+        t_osqp, cmds_osqp, _, _, _ = run_episodes(st_osqp, sig, 1, args.seed, warm=False)
+        # -- the peer on a spread of full windows of the first episode, and agreement.
+        full_idx = np.arange(n_steps - h + 1)
+        rng = np.random.default_rng(123 + h)
+        act_idx = [i for i in full_idx if active[i] > 0]
+        pick = sorted(set(rng.choice(full_idx, size=min(args.peer_steps // 2, len(full_idx)),
+                                     replace=False).tolist()) |
+                      set(rng.choice(act_idx, size=min(args.peer_steps - args.peer_steps // 2,
+                                                       len(act_idx)),
+                                     replace=False).tolist() if act_idx else []))
+        peer_t, peer_cmd, ours_cmd, oneshot_t, oneshot_cmd = [], [], [], [], []
+        oneshot_peer, oneshot_fail = [], []
+        peer = peer_mod.LC_NS_KMP(6, h, LAM, BETA, L_KERNEL)
+        peer.add_constraints(g, c)
+        for n in pick:
+            w = slice(n, n + h)
+            sw = s[w][:, None]
+            t0 = time.perf_counter()
+            out = peer.predict_LCNS(sw[:1], xis[n], sw[0], sw, mu[w], sigma[w])
+            peer_t.append(time.perf_counter() - t0)
+            peer_cmd.append(out[0])
+            ours_cmd.append(cmds[n])
+            t0 = time.perf_counter()
+            try:
+                one = lcns_kmp_predict(s[w], mu[w], sigma[w], s[w][:1], l=L_KERNEL, lam=LAM,
+                                       beta=BETA, G=g, c=c, xi=xis[n][None], s_xi=s[w][:1])
+            except Exception as err:          # recorded, not hidden: see the JSON
+                oneshot_fail.append({"n": int(n), "error": f"{type(err).__name__}: {err}"})
+                continue
+            oneshot_t.append(time.perf_counter() - t0)
+            oneshot_cmd.append(one[0])
+            oneshot_peer.append(out[0])
+        peer_cmd, ours_cmd = np.array(peer_cmd), np.array(ours_cmd)
+        viol = float(max(0.0, -(cmds @ g.T - c).min()))
+        active_steps = times[active > 0]
+        res[f"window{h}"] = {
+            "problem": {"N": h, "O": 6, "F": 4, "steps_compared": len(pick),
+                        "active_steps_compared": int(sum(active[n] > 0 for n in pick))},
+            "peer": stats_ms(peer_t),
+            "ours_stepper_active_set": stats_ms(times[pick]),
+            "ours_oneshot_functional_osqp": stats_ms(oneshot_t) if oneshot_t else None,
+            "agreement_rel": rel_err(ours_cmd, peer_cmd),
+            "agreement_rel_oneshot": rel_err(np.array(oneshot_cmd), np.array(oneshot_peer))
+            if oneshot_cmd else None,
+            "oneshot_failures": oneshot_fail,
+        }
+        res[f"episode{h}"] = {
+            "problem": {"steps_per_episode": n_steps, "episodes": args.episodes, "horizon": h,
+                        "sigma_xi": sig, "calibration_active_fraction": calib_frac},
+            "active_fraction": float(np.mean(active > 0)),
+            "mean_active_constraints": float(active.mean()),
+            "all_solved": bool(solved.all()),
+            "ours_stepper_active_set": stats_ms(times),
+            "ours_stepper_active_set_active_steps": stats_ms(active_steps)
+            if active_steps.size else None,
+            "ours_stepper_osqp": stats_ms(t_osqp),
+            "osqp_vs_active_set_rel": rel_err(cmds[:n_steps], cmds_osqp),
+            "build_s": {"active_set": build_as, "osqp": build_osqp},
+            "max_violation": viol,
+        }
+
+
+def table(res) -> str:
+    rows = [("problem", "ours", "median ms", "p99 ms", "peer median ms", "peer p99 ms",
+             "speedup", "agreement")]
+
+    def row(name, key, ours, peer=None, agree=None):
+        o = res[key].get(ours)
+        if o is None:
+            rows.append((name, ours, "error", "", "", "", "", ""))
+            return
+        p = res[key][peer] if peer else None
+        a = res[key].get(agree) if agree else None
+        rows.append((name, ours, f"{o['median_ms']:.4g}", f"{o['p99_ms']:.4g}",
+                     f"{p['median_ms']:.4g}" if p else "", f"{p['p99_ms']:.4g}" if p else "",
+                     f"{p['median_ms'] / o['median_ms']:.1f}x" if p else "",
+                     f"{a:.1e}" if a is not None else ""))
+
+    row("full N=500 O=2 F=2", "full", "ours_functional_osqp", "peer", "agreement_rel")
+    row("full N=500 (re-predict)", "full", "ours_class_active_set_repredict", "peer",
+        "agreement_rel_class")
+    for h in (25, 50):
+        row(f"window N={h} O=6 F=4", f"window{h}", "ours_stepper_active_set", "peer",
+            "agreement_rel")
+        fails = len(res[f"window{h}"]["oneshot_failures"])
+        row(f"window N={h} (one-shot{f', {fails} failed' if fails else ''})", f"window{h}",
+            "ours_oneshot_functional_osqp", "peer", "agreement_rel_oneshot")
+        e = res[f"episode{h}"]
+        row(f"episode h={h}, {e['active_fraction']:.0%} active", f"episode{h}",
+            "ours_stepper_active_set")
+        if e["ours_stepper_active_set_active_steps"]:
+            row(f"episode h={h}, active steps", f"episode{h}",
+                "ours_stepper_active_set_active_steps")
+        row(f"episode h={h}, Drake OSQP", f"episode{h}", "ours_stepper_osqp")
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def check_targets(res) -> dict:
+    nan = float("nan")
+    agrees = [res["full"].get("agreement_rel"), res["window25"]["agreement_rel"],
+              res["window50"]["agreement_rel"]]
+    agree = nan if None in agrees else max(agrees)
+    speedup = res["full"].get("speedup", nan)
+    e25, e50 = res["episode25"]["ours_stepper_active_set"], \
+        res["episode50"]["ours_stepper_active_set"]
+    act = min(res["episode25"]["active_fraction"], res["episode50"]["active_fraction"])
+    checks = {
+        "agreement <= 1e-6 relative": (agree, agree <= TARGETS["agreement_rel"]),
+        "full trajectory >= 10x faster": (speedup, speedup >= TARGETS["full_speedup"]),
+        "stepper N=25 median <= 0.25 ms": (e25["median_ms"],
+                                           e25["median_ms"] <= TARGETS["stepper25_median_ms"]),
+        "stepper N=25 p99 <= 1 ms": (e25["p99_ms"], e25["p99_ms"] <= TARGETS["stepper25_p99_ms"]),
+        "window N=50 <= 1 ms per step (median)": (
+            e50["median_ms"], e50["median_ms"] <= TARGETS["stepper50_median_ms"]),
+        "constraints active >= 30% of steps (h=25, h=50)": (act, act >= ACTIVE_TARGET),
+    }
+    return {k: {"value": float(v), "pass": bool(ok)} for k, (v, ok) in checks.items()}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.peer_threads is not None:
+        # libgomp reads this when it loads, i.e. at the peer's import.
+        os.environ["OMP_NUM_THREADS"] = str(args.peer_threads)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    # numpy and scipy each bundle an OpenBLAS; threadpoolctl limits only loaded ones.
+    import scipy.linalg  # noqa: F401
+
+    import kgrl_drake.kmp  # noqa: F401
+    peer_mod = import_peer()
+    import importlib.metadata as md
+
+    load_before = os.getloadavg()
+    started = time.perf_counter()
+    res: dict = {}
+    with threadpool_limits(limits=args.blas_threads, user_api="blas"):
+        pools = [{k: d.get(k) for k in ("internal_api", "num_threads", "filepath")}
+                 for d in threadpool_info()]
+        print("[bench kmp] full trajectory N=500", flush=True)
+        bench_full(peer_mod, args, res)
+        bench_windows(peer_mod, args, res)
+    res["targets"] = check_targets(res)
+    res["meta"] = {
+        "command": "kgrl bench kmp " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "load_before": load_before, "load_after": os.getloadavg(),
+        "wall_s": time.perf_counter() - started, "cpus": os.cpu_count(),
+        "python": platform.python_version(), "numpy": np.__version__,
+        "drake": md.version("drake"), "lc_ns_kmp": md.version("lc-ns-kmp"),
+        "blas_threads_ours": args.blas_threads,
+        "omp_num_threads_env": os.environ.get("OMP_NUM_THREADS"),
+        "threadpools_during_run": pools,
+        "quick": args.quick, "repeats": args.repeats, "episodes": args.episodes,
+        "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    print(table(res))
+    print()
+    for name, t in res["targets"].items():
+        print(f"{'PASS' if t['pass'] else 'FAIL'}  {name}: {t['value']:.4g}")
+    for key in ("full", "window25", "window50"):
+        for what, msg in res[key].get("errors", {}).items():
+            print(f"ERROR {key}/{what}: {msg}")
+        for f in res[key].get("oneshot_failures", [])[:3]:
+            print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
+    for h in (25, 50):
+        e = res[f"episode{h}"]
+        print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
+              f"{e['active_fraction']:.0%} of {e['problem']['steps_per_episode'] * e['problem']['episodes']} "
+              f"steps, all solved: {e['all_solved']}, max violation {e['max_violation']:.1e}")
+    m = res["meta"]
+    print(f"load average {m['load_before'][0]:.2f} before, {m['load_after'][0]:.2f} after; "
+          f"{m['wall_s']:.0f} s")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+    tmp.write_text(json.dumps(res, indent=2))
+    tmp.replace(args.json)
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
