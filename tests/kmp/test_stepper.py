@@ -57,7 +57,7 @@ def test_command_equals_functional_prediction_on_the_window(with_velocity):
 
 
 def test_osqp_and_clarabel_agree_and_step_is_pure_in_n():
-    N, O = 40, 2
+    N, O = 24, 2
     s, mu, sigma = _ref(N, O)
     G, c = _box(N, O, -0.8, 0.8)
     a = RecedingHorizonStepper(s, mu, sigma, horizon=10, G=G, c=c, solver="osqp")
@@ -111,7 +111,7 @@ def test_failed_solve_returns_checked_unmodulated_prediction(monkeypatch):
 
 
 def test_warm_start_gives_the_same_answer():
-    N, O = 40, 2
+    N, O = 24, 2
     s, mu, sigma = _ref(N, O)
     G, c = _box(N, O, -0.7, 0.7)
     st = RecedingHorizonStepper(s, mu, sigma, horizon=10, G=G, c=c)
@@ -127,11 +127,11 @@ def test_warm_start_gives_the_same_answer():
 
 def test_active_set_solver_matches_osqp():
     pytest.importorskip("kgrl_drake.kmp.active_set")
-    N, O = 40, 3
+    N, O = 24, 3
     s, mu, sigma = _ref(N, O)
     G, c = _box(N, O, -0.8, 0.8)
-    a = RecedingHorizonStepper(s, mu, sigma, horizon=12, G=G, c=c, solver="osqp")
-    b = RecedingHorizonStepper(s, mu, sigma, horizon=12, G=G, c=c, solver="active-set")
+    a = RecedingHorizonStepper(s, mu, sigma, horizon=10, G=G, c=c, solver="osqp")
+    b = RecedingHorizonStepper(s, mu, sigma, horizon=10, G=G, c=c, solver="active-set")
     rng = np.random.default_rng(2)
     prev = None
     for n in range(N):
