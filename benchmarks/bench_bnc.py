@@ -67,6 +67,8 @@ def main(argv=None) -> int:
     demos = (Demonstrations.load(args.demos) if args.demos
              else generate_demonstrations(n=5, seed=0, scenario=scenario))
     demo_wall = time.perf_counter() - t0
+    if args.json and not args.demos:
+        demos.save(Path(args.json).with_name(Path(args.json).stem + "_demos.npz"))
     scripted, replay = [], []
     for seed in range(args.seeds):
         r = run_episode(scenario, policy=_scripted_true_pose(seed), seed=seed)
@@ -85,6 +87,7 @@ def main(argv=None) -> int:
     table = [
         ("scripted, true jack pose: locked", f"{S['locked']}/{n}", ">= 19/20"),
         ("replay of demo mean, pose error: locked", f"{R['locked']}/{n}", "< 1/2"),
+        ("replay of demo mean, pose error: locked w/o collision", f"{R['success']}/{n}", ""),
         ("replay of demo mean, nominal pose: locked", str(replay_nominal["locked"]), "(sanity)"),
         ("real-time factor in contact (median, min)",
          f"{S['rtf_contact_median']:.2f}, {S['rtf_contact_min']:.2f}", ">= 2"),

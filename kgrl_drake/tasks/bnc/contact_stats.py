@@ -43,19 +43,20 @@ class PlugContactStats(LeafSystem):
         """(|net force on the plug|, max depth, number of plug contacts) for one result."""
         f = np.zeros(3)
         depth, n = 0.0, 0
+        plug = self._plug
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            if a in self._plug and b in self._plug:
-                continue
-            if b in self._plug:
+            a_in, b_in = int(info.bodyA_index()) in plug, int(info.bodyB_index()) in plug
+            if a_in == b_in:
+                continue  # not the plug's, or internal to it
+            if b_in:
                 f += info.contact_force()          # force on B
-            elif a in self._plug:
-                f -= info.contact_force()
             else:
-                continue
+                f -= info.contact_force()
             n += 1
-            depth = max(depth, info.point_pair().depth)
+            d = info.point_pair().depth
+            if d > depth:
+                depth = d
         return float(np.linalg.norm(f)), depth, n
 
     def _update(self, context, discrete_state) -> None:
