@@ -77,6 +77,7 @@ def _row(forces, info, term, trunc, err, wall):
             "constraint_violations": int(info["constraint_violations"]),
             "qp_failures": int(info["qp_failures"]), "length": len(forces),
             "mean_force": sum(forces) / max(len(forces), 1), "peak_force": max(forces, default=0.0),
+            "peak_contact_force": info["peak_contact_force"],
             "terminated": bool(term), "truncated": bool(trunc), "jack_error": err,
             "wall_time_s": wall}
 
@@ -87,13 +88,17 @@ def run_peer(seed: int, episodes: int, path: Path, env_kwargs: dict) -> list[dic
 
     from kgrl_drake.envs.bnc import make_bnc_env
 
-    env = make_bnc_env("kgrl", seed=seed, **env_kwargs)
+    from kgrl_drake.rl.envs import ResumableResets
+
+    # The same per-episode reset seeds as kgrl train (ResumableResets draws them from the
+    # run's seed), hence the same jack errors episode by episode.
+    env = ResumableResets(make_bnc_env("kgrl", seed=seed, **env_kwargs))
     log = _EpisodeLog(path)
     rows = []
     zero = np.zeros(6, dtype=np.float32)
     for ep in range(episodes):
         t0 = time.perf_counter()
-        _, info0 = env.reset()
+        _, info0 = env.reset(seed=seed if ep == 0 else None)
         forces, ret = [], 0.0
         while True:
             _, r, term, trunc, info = env.step(zero)

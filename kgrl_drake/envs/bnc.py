@@ -37,8 +37,9 @@ tared, 30 Hz-filtered wrench at the compliance centre, [torque; force] in the pl
 
 Reward (Eq. 22-23): r = r_a + r_f + r_T with r_a = −0.01 aᵀa (a: the normalised action the
 agent sends, so |r_a| ≤ 0.06 per step), r_f = −0.01 fᵀf (f in N and N·m, at the end of the
-step), r_T = +60 at the step the connector locks, −50 at the step a collision is
-detected (an arm link touching the board or jack, or a plug force above 30 N).
+step), r_T = +60 at the step the connector locks, −50 at the step the collision monitor
+(``kgrl_drake.systems.collision``) latches: an arm link touching the board or jack, or a
+tool force above ``monitor.force_threshold`` (30 N) from the wrench sensor.
 
 Episode end: locked (terminated, ``is_success``), collision (terminated, failure), the
 time limit = the reference's length + ``settle_time`` (truncated).
@@ -49,7 +50,8 @@ stays 0), ``qp_failures`` (steps where the QP failed and the last safe command w
 ``r_a``, ``r_f``, ``r_T``, ``r_o`` (= ``r_f``: the task's secondary cost, so that the
 ``obstacle_cost`` column of ``kgrl train``'s episodes.csv holds the force cost),
 ``force`` (|f| in N), ``depth_error``, ``lateral_offset``, ``angle_to_lock`` (the lock
-monitor's status, true target frame).
+monitor's status, true target frame), ``peak_contact_force`` (the largest unfiltered net
+contact force on the plug so far, N).
 
 Per-episode uncertainty: each ``reset`` draws the jack's pose error and friction factor
 with ``kgrl_drake.tasks.bnc.draw_jack_error(scenario, env.np_random)`` and applies it in the
@@ -99,7 +101,8 @@ OBSERVATION_FIELDS = ("t", "x", "y", "z", "a_z", "a_y", "a_x",
 INFO_TYPES = {"terminated": bool, "is_success": bool, "collisions": int,
               "constraint_violations": int, "qp_failures": int, "r_a": float, "r_f": float,
               "r_T": float, "r_o": float, "force": float, "depth_error": float,
-              "lateral_offset": float, "angle_to_lock": float}
+              "lateral_offset": float, "angle_to_lock": float,
+              "peak_contact_force": float}
 R_SUCCESS, R_COLLISION, W_ACTION, W_FORCE = 60.0, -50.0, 0.01, 0.01
 METHODS = ("kgrl",)
 
@@ -357,11 +360,11 @@ def _systems():
         """
 
         def __init__(self, period: float, horizon_time: float, xy_limit: float,
-                     over_threshold_index: int):
+                     max_force_index: int):
             super().__init__()
             self._horizon = float(horizon_time)
             self._xy = float(xy_limit)
-            self._over = int(over_threshold_index)
+            self._max_force = int(max_force_index)
             self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (
                 ("actions", 6), ("command", 6), ("kmp_status", 3), ("plug_pose", 6),
                 ("wrench", 6), ("locked", 1), ("lock_status", 4), ("arm_collision", 1),
@@ -390,8 +393,11 @@ def _systems():
         def _terms(self, context):
             a = self._u(context, "actions")
             f = self._u(context, "wrench")
-            collided = (self._u(context, "arm_collision")[0] > 0.5
-                        or self._u(context, "contact_stats")[self._over] > 0.5)
+            # The collision monitor's latch (an arm link on the board or jack, or a tool
+            # force above the threshold), like the robot's torque-based detection in the
+            # paper. The unfiltered net contact force (contact_stats) spikes for a
+            # millisecond when the plug lands and is not used.
+            collided = self._u(context, "arm_collision")[0] > 0.5
             locked = self._u(context, "locked")[0] > 0.5
             r_T = R_COLLISION if collided else (R_SUCCESS if locked else 0.0)
             return -W_ACTION * float(a @ a), -W_FORCE * float(f @ f), r_T, collided, locked, f
@@ -416,7 +422,8 @@ def _systems():
                       "qp_failures": fails + now_f, "r_a": r_a, "r_f": r_f, "r_T": r_T,
                       "r_o": r_f, "force": float(np.linalg.norm(f[3:])),
                       "depth_error": status[0], "lateral_offset": status[1],
-                      "angle_to_lock": status[3]}
+                      "angle_to_lock": status[3],
+                      "peak_contact_force": self._u(context, "contact_stats")[self._max_force]}
             output.SetFromVector(np.array([values[k] for k in INFO_TYPES]))
 
     return KgrlXi, CommandInterpolator, BncKgrlMonitor
@@ -516,7 +523,7 @@ class BncKgrlEnv(DrakeEnv):
         interp = builder.AddNamedSystem("command_interpolator", CommandInterpolator(
             models.mean_command[0], period, offset=sc["plant"]["time_step"]))
         monitor = builder.AddNamedSystem("bnc_kgrl_monitor", BncKgrlMonitor(
-            period, self.horizon_time, cfg["xy_limit"], STATS_NAMES.index("over_threshold")))
+            period, self.horizon_time, cfg["xy_limit"], STATS_NAMES.index("max_force")))
         builder.Connect(xi.GetOutputPort("xi"), kmp.get_xi_input_port())
         builder.Connect(kmp.get_command_output_port(), interp.GetInputPort("command"))
         builder.Connect(interp.GetOutputPort("desired_pose"), world.GetInputPort("desired_pose"))
