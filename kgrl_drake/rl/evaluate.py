@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from kgrl_drake.rl import checkpoint as ckpt
 from kgrl_drake.rl.config import load_config
 from kgrl_drake.rl.episodes import EpisodeAccumulator, atomic_write_text, summarize, write_episodes
@@ -54,10 +56,13 @@ def evaluate(run_dir: str | Path, episodes: int = 10, deterministic: bool = Fals
                         env_kwargs=config["hyperparams"].get("env_kwargs") or {})
     acc = EpisodeAccumulator()
     rows = []
+    # One explicit seed per episode, drawn from the eval seed: episode i's start is fixed
+    # by (seed, i) whatever the env does with its RNG in between.
+    episode_seeds = np.random.default_rng(eval_seed).integers(0, 2**31 - 1, size=episodes)
     started = time.perf_counter()
     try:
         for episode in range(episodes):
-            obs, _ = env.reset(seed=eval_seed if episode == 0 else None)
+            obs, _ = env.reset(seed=int(episode_seeds[episode]))
             while True:
                 action, _ = model.predict(obs, deterministic=deterministic)
                 obs, reward, terminated, truncated, info = env.step(action)
