@@ -7,7 +7,7 @@ narrow_passage:
   policy_period: 0.01          # s, one env step = one KMP reference point
   episode_steps: 400           # paper: 400 time steps, then truncated
   plant:
-    time_step: 0.0025          # s, discrete SAP plant, 4 plant steps per env step
+    time_step: 0.005           # s, discrete SAP plant, 2 plant steps per env step
     robot_radius: 0.01         # sphere on x/y prismatic joints, z = 0
     robot_mass: 0.2            # kg
     kp: 2000.0                 # N/m, actuator PD (implicit in SAP)

@@ -125,10 +125,11 @@ def test_wall_collisions_are_rising_edges(envs):
     edges = np.cumsum(contact & ~np.concatenate([[False], contact[:-1]]))
     np.testing.assert_array_equal([i["collisions"] for i in infos], edges)
     assert edges[-1] >= 1
-    # and a random residual policy that rattles in the passage collides more than once
+    # and a random residual policy (TQC's warm-up) rattles against the passage walls
     rng = np.random.default_rng(5)
-    _, infos, _, _, _ = rollout(envs["residual"], lambda o: rng.uniform(-1, 1, 2), seed=2)
-    assert infos[-1]["collisions"] >= 1
+    total = sum(rollout(envs["residual"], lambda o: rng.uniform(-1, 1, 2), seed=s)[1][-1]
+                ["collisions"] for s in range(3))
+    assert total >= 2
 
 
 def test_seeding_reproduces_trajectories(envs):
