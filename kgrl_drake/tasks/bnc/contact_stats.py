@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import ContactResults
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 STATS_NAMES = ("force_now", "max_force", "penetration_now", "max_penetration",
                "contact_steps", "over_threshold")
