@@ -41,7 +41,11 @@ def test_outputs_columns_and_contents(tmp_path):
     assert {"torch", "stable-baselines3", "sb3-contrib", "drake"} <= set(config["versions"])
     assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [4, 6]
     assert (out / "model.zip").is_file()
-    assert any((out / "tb").rglob("events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    events = EventAccumulator(str(next((out / "tb").iterdir())))
+    events.Reload()
+    assert {"episode/success", "episode/obstacle_cost", "train/critic_loss"} <= set(events.Tags()["scalars"])
+    assert [e.value for e in events.Scalars("episode/success")] == [r["success"] for r in rows]
     progress = json.loads((out / "progress.json").read_text())
     assert progress["finished"] and progress["episodes_done"] == 6
     # learning happened: the model took gradient steps after learning_starts
@@ -72,14 +76,14 @@ def test_extending_a_finished_run_equals_an_uninterrupted_one(tmp_path):
 
 def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     """SIGKILL a `kgrl train` subprocess after its first checkpoint, rerun, compare."""
-    episodes, seed = 40, 5
+    episodes, seed = 24, 5
     out = tmp_path / "killed"
     args = ["train", "--task", TOY_TASK, "--method", "residual", "--episodes", str(episodes),
             "--seed", str(seed), "--out", str(out), "--hyperparams", str(TOY_YAML),
-            "--checkpoint-every", "5", "--no-progress"]
+            "--checkpoint-every", "3", "--no-progress"]
     proc = subprocess.Popen(kgrl_cmd(*args), cwd=REPO, env=subprocess_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    first = out / "checkpoints" / "ep_000005" / "meta.json"
+    first = out / "checkpoints" / "ep_000003" / "meta.json"
     deadline = time.monotonic() + 90
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -87,7 +91,7 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     stderr = proc.communicate(timeout=30)[1].decode()
     assert proc.returncode == -signal.SIGKILL, f"training ended on its own before the kill: {stderr}"
     killed_at = ckpt.list_checkpoints(out / "checkpoints")[-1][0]
-    assert 5 <= killed_at < episodes
+    assert 3 <= killed_at < episodes
     assert not (out / "model.zip").exists()
 
     done = subprocess.run(kgrl_cmd(*args), cwd=REPO, env=subprocess_env(), capture_output=True,
@@ -96,7 +100,7 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     rows = read_episodes(out / "episodes.csv")
     assert [r["episode"] for r in rows] == list(range(episodes))  # each exactly once
     # ...and they are the episodes an uninterrupted run produces.
-    ref = _run(tmp_path / "ref", method="residual", episodes=episodes, seed=seed, checkpoint_every=5)
+    ref = _run(tmp_path / "ref", method="residual", episodes=episodes, seed=seed, checkpoint_every=3)
     assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
 
 
