@@ -38,6 +38,7 @@ def _summary(rows):
     forces = [r["max_force"] for r in rows]
     pens = [r["max_penetration"] for r in rows]
     crtf = [r["contact_real_time_factor"] for r in rows if r["contact_real_time_factor"]]
+    cpu = [r["contact_cpu_real_time_factor"] for r in rows if r["contact_cpu_real_time_factor"]]
     return {
         "episodes": len(rows),
         "locked": sum(r["locked"] for r in rows),
@@ -48,6 +49,7 @@ def _summary(rows):
         "rtf_overall_median": statistics.median(r["real_time_factor"] for r in rows),
         "rtf_contact_median": statistics.median(crtf) if crtf else None,
         "rtf_contact_min": min(crtf) if crtf else None,
+        "cpu_rtf_contact_median": statistics.median(cpu) if cpu else None,
     }
 
 
@@ -92,6 +94,8 @@ def main(argv=None) -> int:
         ("real-time factor in contact (median, min)",
          f"{S['rtf_contact_median']:.2f}, {S['rtf_contact_min']:.2f}", ">= 2"),
         ("real-time factor overall (median)", f"{S['rtf_overall_median']:.2f}", ""),
+        ("sim time per CPU second in contact (median)",
+         f"{S['cpu_rtf_contact_median']:.2f}", "(load-independent)"),
         ("max interpenetration, scripted", f"{S['max_penetration'] * 1e3:.3f} mm", "<= 0.5 mm"),
         ("max interpenetration, replay", f"{R['max_penetration'] * 1e3:.3f} mm", ""),
         ("peak force, scripted (max, median)",

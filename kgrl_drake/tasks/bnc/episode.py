@@ -55,8 +55,9 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
 
     Keys: success, locked, lock_time, max_force (N, net contact force on the plug),
     max_penetration (m), collision, sim_time, wall_time, real_time_factor,
-    contact_real_time_factor (over the chunks with plug contact), jack_error,
-    final_pose, final_lock_status.
+    contact_real_time_factor (over the chunks with plug contact), cpu_time,
+    contact_cpu_real_time_factor (simulated time per CPU second in contact: independent of
+    the machine's load), jack_error, final_pose, final_lock_status.
     """
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
@@ -113,17 +114,19 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
         meshcat.SetCameraPose(p_WT + np.array([0.09, -0.07, 0.045]), p_WT - np.array([0, 0, 0.01]))
         bnc.visualizer.StartRecording(set_transforms_while_recording=False)
 
-    wall_total = contact_wall = contact_sim = 0.0
+    wall_total = contact_wall = contact_sim = cpu_total = contact_cpu = 0.0
     t = 0.0
     while t < duration - 1e-9:
         t_next = min(duration, t + chunk)
         steps_before = stats_port.Eval(world_ctx)[STATS_NAMES.index("contact_steps")]
-        w0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         simulator.AdvanceTo(t_next)
-        dw = time.perf_counter() - w0
+        dw, dc = time.perf_counter() - w0, time.process_time() - c0
         wall_total += dw
+        cpu_total += dc
         if stats_port.Eval(world_ctx)[STATS_NAMES.index("contact_steps")] > steps_before:
             contact_wall += dw
+            contact_cpu += dc
             contact_sim += t_next - t
         t = t_next
 
@@ -146,6 +149,11 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
         "real_time_factor": float(duration / wall_total) if wall_total > 0 else math.inf,
         "contact_real_time_factor": (float(contact_sim / contact_wall) if contact_wall > 0
                                      else None),
+        # Simulated time per CPU second of this process: the real-time factor the same
+        # code would reach on an otherwise idle core (the wall-clock one depends on load).
+        "cpu_time": float(cpu_total),
+        "contact_cpu_real_time_factor": (float(contact_sim / contact_cpu) if contact_cpu > 0
+                                         else None),
         "driver": bnc.driver,
         "policy": policy if isinstance(policy, str) else type(policy_system).__name__,
         "seed": int(seed),
