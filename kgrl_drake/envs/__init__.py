@@ -6,14 +6,19 @@ three action wirings of the paper: KGRL, residual RL, safe residual RL.
 
 Importing this package registers the gymnasium ids ``kgrl/NarrowPassage-KGRL-v0``,
 ``kgrl/NarrowPassage-Residual-v0`` and ``kgrl/NarrowPassage-SafeResidual-v0``
-(``gymnasium.make(id, seed=..., scenario=..., **overrides)``). pydrake is imported only when
-an env is built.
+(``gymnasium.make(id, seed=..., scenario=..., **overrides)``), and ``kgrl/Bnc-KGRL-v0``
+when the BNC env module (``kgrl_drake.envs.bnc``) is installed. pydrake is imported only
+when an env is built.
+
+Both tasks share :class:`kgrl_drake.envs.drake_env.DrakeEnv`, the thin adapter.
 """
 from __future__ import annotations
 
+import importlib.util
+
 import gymnasium as gym
 
-TASKS = ("narrow-passage",)
+TASKS = ("narrow-passage", "bnc")
 METHODS = ("kgrl", "residual", "safe-residual")
 ENV_IDS = {
     ("narrow-passage", "kgrl"): "kgrl/NarrowPassage-KGRL-v0",
@@ -45,7 +50,15 @@ def make_env(task: str, method: str, *, seed: int | None = None, scenario=None,
         from .narrow_passage import NarrowPassageEnv
 
         return NarrowPassageEnv(m, scenario=scenario, seed=seed, **overrides)
-    raise AssertionError(t)  # unreachable: _normalise checked the task
+    if not _has_bnc():
+        raise ValueError("task: 'bnc' needs kgrl_drake.envs.bnc, which is not installed")
+    from .bnc import make_bnc_env
+
+    return make_bnc_env(m, seed=seed, scenario=scenario, **overrides)
+
+
+def _has_bnc() -> bool:
+    return importlib.util.find_spec("kgrl_drake.envs.bnc") is not None
 
 
 def _register() -> None:
@@ -54,6 +67,9 @@ def _register() -> None:
             continue
         gym.register(id=env_id, entry_point="kgrl_drake.envs.narrow_passage:NarrowPassageEnv",
                      kwargs={"method": method}, disable_env_checker=False)
+    if _has_bnc() and "kgrl/Bnc-KGRL-v0" not in gym.registry:
+        gym.register(id="kgrl/Bnc-KGRL-v0", entry_point="kgrl_drake.envs.bnc:make_bnc_env",
+                     kwargs={"method": "kgrl"})
 
 
 _register()
