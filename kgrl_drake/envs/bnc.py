@@ -37,9 +37,17 @@ tared, 30 Hz-filtered wrench at the compliance centre, [torque; force] in the pl
 
 Reward (Eq. 22-23): r = r_a + r_f + r_T with r_a = −0.01 aᵀa (a: the normalised action the
 agent sends, so |r_a| ≤ 0.06 per step), r_f = −0.01 fᵀf (f in N and N·m, at the end of the
-step), r_T = +60 at the step the connector locks, −50 at the step the collision monitor
-(``kgrl_drake.systems.collision``) latches: an arm link touching the board or jack, or a
-tool force above ``monitor.force_threshold`` (30 N) from the wrench sensor.
+step), r_T = +60 at the step the connector locks, −50 at the step a collision is detected:
+an arm link touching the board or jack (the collision monitor,
+``kgrl_drake.systems.collision``), or the F/T sensor's force |f| (the tared, 30 Hz
+filtered wrench, checked every 1 ms) above ``collision_force`` (default the scenario's
+``monitor.force_threshold``, 30 N). Like the paper's robot, which detects collisions from
+its joint torques, the detector sees the filtered wrench: the unfiltered net contact
+force, which spikes for about a millisecond when the plug lands on the jack (measured up
+to ~35 N on a 0.5 mm misaligned landing at the mean's speed, 28 N on the nominal path,
+with 1 N of filtered force), is reported (``peak_contact_force``) but is not a collision;
+the world's own contact-force criterion is therefore switched off (its threshold is set
+to 1e9 N in the env's copy of the scenario).
 
 Episode end: locked (terminated, ``is_success``), collision (terminated, failure), the
 time limit = the reference's length + ``settle_time`` (truncated).
@@ -92,6 +100,7 @@ KGRL_DEFAULTS = {
     "demo_samples": 400,
     "n_components": 8,           # GMM components (BIC's choice on the seed-0 demos; None: BIC)
     "nominal": False,            # True: no jack pose error (every episode nominal)
+    "collision_force": None,     # N on the F/T sensor (None: the scenario's monitor.force_threshold)
 }
 OBS_SCALE = np.array([1.0, 0.01, 0.01, 0.01, math.pi / 2, math.pi / 2, math.pi / 2,
                       1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
@@ -356,12 +365,14 @@ def _systems():
         ``wrench`` (6), ``locked`` (1), ``lock_status`` (4), ``arm_collision`` (1),
         ``contact_stats`` (6). Outputs: ``observations`` (13), ``reward`` (1), ``info``
         (len(INFO_TYPES)). State: [violations, qp_failures] of the commands of the
-        finished policy steps, counted at each policy update after t = 0.
+        finished policy steps, counted at each policy update after t = 0, and the
+        force-collision latch, updated every ``sensor_period``.
         """
 
         def __init__(self, period: float, horizon_time: float, xy_limit: float,
-                     max_force_index: int):
+                     max_force_index: int, collision_force: float, sensor_period: float):
             super().__init__()
+            self._fmax = float(collision_force)
             self._horizon = float(horizon_time)
             self._xy = float(xy_limit)
             self._max_force = int(max_force_index)
@@ -371,6 +382,8 @@ def _systems():
                 ("contact_stats", 6))}
             self._state = self.DeclareDiscreteState(np.zeros(2))
             self.DeclarePeriodicDiscreteUpdateEvent(float(period), 0.0, self._update)
+            self._latch = self.DeclareDiscreteState(np.zeros(1))
+            self.DeclarePeriodicDiscreteUpdateEvent(float(sensor_period), 0.0, self._update_latch)
             self.DeclareVectorOutputPort("observations", len(OBSERVATION_FIELDS), self._calc_obs)
             self.DeclareVectorOutputPort("reward", 1, self._calc_reward)
             self.DeclareVectorOutputPort("info", len(INFO_TYPES), self._calc_info)
@@ -390,14 +403,19 @@ def _systems():
             discrete_state.get_mutable_vector(self._state).set_value(
                 x + np.array(self._violates(context)))
 
+        def _force_over(self, context) -> bool:
+            return float(np.linalg.norm(self._u(context, "wrench")[3:])) > self._fmax
+
+        def _update_latch(self, context, discrete_state) -> None:
+            if self._force_over(context):
+                discrete_state.get_mutable_vector(self._latch).SetAtIndex(0, 1.0)
+
         def _terms(self, context):
             a = self._u(context, "actions")
             f = self._u(context, "wrench")
-            # The collision monitor's latch (an arm link on the board or jack, or a tool
-            # force above the threshold), like the robot's torque-based detection in the
-            # paper. The unfiltered net contact force (contact_stats) spikes for a
-            # millisecond when the plug lands and is not used.
-            collided = self._u(context, "arm_collision")[0] > 0.5
+            collided = (self._u(context, "arm_collision")[0] > 0.5
+                        or context.get_discrete_state(self._latch).GetAtIndex(0) > 0.5
+                        or self._force_over(context))
             locked = self._u(context, "locked")[0] > 0.5
             r_T = R_COLLISION if collided else (R_SUCCESS if locked else 0.0)
             return -W_ACTION * float(a @ a), -W_FORCE * float(f @ f), r_T, collided, locked, f
@@ -438,7 +456,8 @@ def _split_overrides(overrides: dict) -> tuple[dict, dict]:
             cfg[key] = value
         else:
             scenario_overrides[key] = value
-    for name in ("policy_period", "l", "lam", "xy_limit", "settle_time"):
+    for name in ("policy_period", "l", "lam", "xy_limit", "settle_time") + (
+            ("collision_force",) if cfg["collision_force"] is not None else ()):
         v = cfg[name]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             if not (name == "settle_time" and v == 0):
@@ -504,6 +523,8 @@ class BncKgrlEnv(DrakeEnv):
             cfg["_cache_key"] = json.dumps([_source_fingerprint(sc), {k: v for k, v in cfg.items()
                                             if k not in ("nominal", "settle_time")}],
                                            sort_keys=True, default=str)
+        if cfg["collision_force"] is None:
+            cfg["collision_force"] = float(sc["monitor"]["force_threshold"])
         self.method, self.scenario, self.config = m, sc, cfg
         self.models = fit_bnc_kgrl(cfg, sc, demonstrations)
         self.fixed_jack_error = jack_error
@@ -513,7 +534,9 @@ class BncKgrlEnv(DrakeEnv):
         self.horizon_time = N * period + float(cfg["settle_time"])
         max_steps = int(round(self.horizon_time / period))
 
-        bnc = build_bnc_diagram(sc, start_pose=models.mean_command[0])
+        world_sc = copy.deepcopy(sc)
+        world_sc["monitor"]["force_threshold"] = 1e9  # the env detects force collisions itself
+        bnc = build_bnc_diagram(world_sc, start_pose=models.mean_command[0])
         self.bnc = bnc
         KgrlXi, CommandInterpolator, BncKgrlMonitor = _systems()
         builder = DiagramBuilder()
@@ -523,7 +546,8 @@ class BncKgrlEnv(DrakeEnv):
         interp = builder.AddNamedSystem("command_interpolator", CommandInterpolator(
             models.mean_command[0], period, offset=sc["plant"]["time_step"]))
         monitor = builder.AddNamedSystem("bnc_kgrl_monitor", BncKgrlMonitor(
-            period, self.horizon_time, cfg["xy_limit"], STATS_NAMES.index("max_force")))
+            period, self.horizon_time, cfg["xy_limit"], STATS_NAMES.index("max_force"),
+            cfg["collision_force"], sc["plant"]["time_step"]))
         builder.Connect(xi.GetOutputPort("xi"), kmp.get_xi_input_port())
         builder.Connect(kmp.get_command_output_port(), interp.GetInputPort("command"))
         builder.Connect(interp.GetOutputPort("desired_pose"), world.GetInputPort("desired_pose"))

@@ -216,14 +216,15 @@ def test_seeded_reset_is_reproducible_and_moves_the_jack(env):
 
 
 def test_collision_terminates_with_minus_50(demos):
-    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
-                       monitor__force_threshold=2.0)
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True, collision_force=2.0)
     ro = rollout(env, lambda k, obs: np.zeros(6))
     last = ro["info"][-1]
     assert ro["terminated"] and not last["is_success"]
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
+    assert last["force"] > 1.0  # detected from the filtered wrench, not a contact spike
+    assert env.bnc.scenario["monitor"]["force_threshold"] == 1e9
 
 
 def test_errors_name_the_field(demos):
