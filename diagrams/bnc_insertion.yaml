@@ -3,11 +3,16 @@
 # Units: metres, seconds, radians unless a key ends in _deg.
 
 plant:
-  time_step: 0.001                       # 1 kHz, the controller rate
+  # 500 Hz plant and controller step. Measured (kgrl_drake.tasks.bnc.run_episode, scripted
+  # insertion, arm): 1 ms gave 1.37 simulated s per CPU s in contact, 2 ms gave 2.80, with
+  # the same lock, peak force (11.7 vs 10.2 N) and interpenetration (0.10 vs 0.09 mm); jams
+  # at 90 N stay stable at 2 ms.
+  time_step: 0.002
   # SAP solver. Point contact: measured faster than hydroelastic here (drake-notes: 12.6 vs
   # 6.4 real-time factor on a peg-in-hole), and hydroelastic jammed at 0.1 mm clearance.
   # `lagged` is SAP with Hunt-Crossley dissipation (drake:hunt_crossley_dissipation per
-  # geometry); see benchmarks/bench_bnc.py for the measured real-time factor.
+  # geometry). Measured on the scripted insertion: lagged, sap and similar all lock with
+  # peak forces 11.7 / 13.6 / 11.7 N and equal speed within noise; see bench_bnc.py.
   discrete_contact_approximation: lagged
   contact_model: point
   # Contact stiffness is set per geometry in models/bnc/*.sdf (1e6 N/m each, 5e5 N/m per
