@@ -32,14 +32,19 @@ def add_arguments(parser) -> None:
 
 def main(args) -> int:
     import json
+    import sys
 
-    from kgrl_drake.rl.train import run_summary, train
+    from kgrl_drake.rl.train import RunDirInUseError, run_summary, train
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    out = train(args.task, args.method, args.episodes, args.seed, args.out,
-                hyperparams=args.hyperparams, overrides=args.overrides,
-                progress=not args.no_progress, checkpoint_every=args.checkpoint_every)
+    try:
+        out = train(args.task, args.method, args.episodes, args.seed, args.out,
+                    hyperparams=args.hyperparams, overrides=args.overrides,
+                    progress=not args.no_progress, checkpoint_every=args.checkpoint_every)
+    except RunDirInUseError as err:
+        print(f"kgrl train: error: {err}", file=sys.stderr)
+        return 2
     summary = run_summary(out)
     print(f"kgrl train: {args.method} on {args.task}, seed {args.seed}: "
           f"{summary['episodes']} episodes in {out}")

@@ -119,13 +119,6 @@ def train(task: str, method: str, episodes: int, seed: int, out_dir: str | Path,
         ConfigMismatchError: ``out_dir`` holds a run with other settings (names the
             differing fields).
     """
-    import torch
-    from sb3_contrib import TQC
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
-    from stable_baselines3.common.vec_env import DummyVecEnv
-    from tqdm.auto import tqdm
-
     out_dir = Path(out_dir)
     every = DEFAULT_CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
     config = resolve_config(task, method, seed, episodes=episodes, hyperparams=hyperparams,
@@ -135,7 +128,41 @@ def train(task: str, method: str, episodes: int, seed: int, out_dir: str | Path,
     if config_path.exists():
         check_resume_config(load_config(config_path), config, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    save_config(config, config_path)
+    lock = _lock_run_dir(out_dir)
+    try:
+        save_config(config, config_path)
+        return _train_locked(config, out_dir, progress, every, keep_checkpoints)
+    finally:
+        lock.close()
+
+
+class RunDirInUseError(RuntimeError):
+    """Another process is training into the same run folder."""
+
+
+def _lock_run_dir(out_dir: Path):
+    """An exclusive lock on the run folder (released by the OS if the process is killed)."""
+    import fcntl
+
+    handle = (out_dir / ".lock").open("w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise RunDirInUseError(f"{out_dir} is in use by another `kgrl train` process") from None
+    return handle
+
+
+def _train_locked(config: dict[str, Any], out_dir: Path, progress: bool, every: int,
+                  keep_checkpoints: int) -> Path:
+    import torch
+    from sb3_contrib import TQC
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+    from stable_baselines3.common.vec_env import DummyVecEnv
+    from tqdm.auto import tqdm
+
+    task, method, seed, episodes = config["task"], config["method"], config["seed"], config["episodes"]
 
     # One thread: reproducible reductions, and two runs can share two cores.
     torch.set_num_threads(1)

@@ -142,3 +142,17 @@ def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path, monkeypa
         atomic_write_text(path, "new\n")
     assert path.read_text() == "old\n"
     assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+
+
+def test_a_run_folder_in_use_is_refused(tmp_path):
+    from kgrl_drake.rl.train import _lock_run_dir
+
+    out = _run(tmp_path / "run", episodes=1)
+    held = _lock_run_dir(out)
+    try:
+        with pytest.raises(RuntimeError, match="in use by another `kgrl train` process"):
+            _run(out, episodes=2)
+    finally:
+        held.close()
+    _run(out, episodes=2)  # free again
+    assert len(read_episodes(out / "episodes.csv")) == 2
