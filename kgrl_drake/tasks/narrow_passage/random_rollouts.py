@@ -10,7 +10,8 @@ under random actions is what the learner sees first. Two random policies:
     python -m kgrl_drake.tasks.narrow_passage.random_rollouts --episodes 5 --json out/x.json
 
 prints, per method and policy: success rate, wall collisions and constraint violations per
-episode (mean, max), mean return and length, and the wall time per env step (ms).
+episode (mean, max), mean return and length, and the time per env step (ms): wall time,
+and this process's CPU time (load-independent on a shared machine).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def run(methods=("kgrl", "residual", "safe-residual"), episodes: int = 5, seed: 
         for policy in ("uniform", "sticky"):
             rng = np.random.default_rng(seed)
             stats = []
-            step_time, n_steps = 0.0, 0
+            step_time, cpu_time, n_steps = 0.0, 0.0, 0
             for ep in range(episodes):
                 env.reset(seed=seed + ep)
                 ret, k = 0.0, 0
@@ -40,9 +41,10 @@ def run(methods=("kgrl", "residual", "safe-residual"), episodes: int = 5, seed: 
                 while True:
                     if policy == "uniform" or k % hold == 0:
                         a = rng.uniform(-1, 1, 2).astype(np.float32)
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     _, r, term, trunc, info = env.step(a)
                     step_time += time.perf_counter() - t0
+                    cpu_time += time.process_time() - c0
                     n_steps += 1
                     ret += r
                     k += 1
@@ -58,6 +60,7 @@ def run(methods=("kgrl", "residual", "safe-residual"), episodes: int = 5, seed: 
                 "violations_mean": float(s[:, 2].mean()), "violations_max": int(s[:, 2].max()),
                 "return_mean": float(s[:, 3].mean()), "length_mean": float(s[:, 4].mean()),
                 "ms_per_step": 1e3 * step_time / n_steps,
+                "cpu_ms_per_step": 1e3 * cpu_time / n_steps,
             })
     return rows
 
@@ -74,7 +77,8 @@ def main(argv=None) -> int:
         ap.error("--episodes: must be >= 1")
     rows = run(tuple(args.methods), args.episodes, args.seed, args.hold)
     head = ("method", "policy", "success_rate", "collisions_mean", "collisions_max",
-            "violations_mean", "violations_max", "return_mean", "length_mean", "ms_per_step")
+            "violations_mean", "violations_max", "return_mean", "length_mean", "ms_per_step",
+            "cpu_ms_per_step")
     print(" | ".join(head))
     for r in rows:
         print(" | ".join(f"{r[h]:.3g}" if isinstance(r[h], float) else str(r[h]) for h in head))
