@@ -79,6 +79,7 @@ def _draw(runs, panels, ncols: int, title: str, path: Path, window: int) -> Path
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     nrows = int(np.ceil(len(panels) / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.4 * nrows), squeeze=False)
@@ -95,6 +96,7 @@ def _draw(runs, panels, ncols: int, title: str, path: Path, window: int) -> Path
                 low, high = np.clip(low, 0, 1), np.clip(high, 0, 1)
             ax.fill_between(x, low, high, color=color, alpha=0.2, lw=0)
         ax.set_xlabel("episode")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         if column == "success":
