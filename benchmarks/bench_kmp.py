@@ -263,20 +263,23 @@ def calibrate_sigma(stepper, seed):
 
 def run_episodes(stepper, sigma_xi, episodes, seed, warm=True):
     """Per-step times, commands, xis and active counts over ``episodes`` episodes."""
-    times, cmds, xis, active, solved = [], [], [], [], []
+    times, cmds, xis, active, solved, cpu = [], [], [], [], [], []
     for e in range(episodes):
         rng = np.random.default_rng(seed + e)
         prev = None
         for n in range(stepper.n_steps):
             xi = rng.normal(scale=sigma_xi, size=6)
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             r = stepper.step(n, xi, warm_start=prev if warm else None)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
             prev = r.alpha
             cmds.append(r.command)
             xis.append(xi)
             active.append(r.n_active)
             solved.append(r.solved)
+    run_episodes.last_cpu = np.array(cpu)      # thread CPU time: wall minus preemption
     return (np.array(times), np.array(cmds), np.array(xis), np.array(active),
             np.array(solved))
 
@@ -301,7 +304,9 @@ def bench_windows(peer_mod, args, res):
         print(f"[bench kmp] h={h}: sigma_xi={sig:.3g} ({calib_frac:.0%} active); timing "
               f"{args.episodes} episode(s)", flush=True)
         times, cmds, xis, active, solved = run_episodes(st_as, sig, args.episodes, args.seed)
-        t_osqp, cmds_osqp, _, _, _ = run_episodes(st_osqp, sig, 1, args.seed, warm=False)
+        cpu = run_episodes.last_cpu
+        t_osqp, cmds_osqp, _, _, solved_osqp = run_episodes(st_osqp, sig, 1, args.seed,
+                                                            warm=False)
         # -- the peer on a spread of full windows of the first episode, and agreement.
         full_idx = np.arange(n_steps - h + 1)
         rng = np.random.default_rng(123 + h)
@@ -356,8 +361,14 @@ def bench_windows(peer_mod, args, res):
             "ours_stepper_active_set": stats_ms(times),
             "ours_stepper_active_set_active_steps": stats_ms(active_steps)
             if active_steps.size else None,
+            "ours_stepper_active_set_thread_cpu": stats_ms(cpu),
             "ours_stepper_osqp": stats_ms(t_osqp),
-            "osqp_vs_active_set_rel": rel_err(cmds[:n_steps], cmds_osqp),
+            # The OSQP stepper returns solved=False (the unmodulated fallback) where OSQP
+            # does not reach 1e-7; compare it with the active set where it did solve.
+            "osqp_unsolved_steps": int((~solved_osqp).sum()),
+            "osqp_vs_active_set_rel_where_solved": rel_err(cmds[:n_steps][solved_osqp],
+                                                           cmds_osqp[solved_osqp])
+            if solved_osqp.any() else None,
             "build_s": {"active_set": build_as, "osqp": build_osqp},
             "max_violation": viol,
         }
@@ -394,6 +405,8 @@ def table(res) -> str:
         if e["ours_stepper_active_set_active_steps"]:
             row(f"episode h={h}, active steps", f"episode{h}",
                 "ours_stepper_active_set_active_steps")
+        row(f"episode h={h}, thread CPU time", f"episode{h}",
+            "ours_stepper_active_set_thread_cpu")
         row(f"episode h={h}, Drake OSQP", f"episode{h}", "ours_stepper_osqp")
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)) for r in rows]
@@ -472,7 +485,10 @@ def main(argv=None) -> int:
         e = res[f"episode{h}"]
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
               f"{e['active_fraction']:.0%} of {e['problem']['steps_per_episode'] * e['problem']['episodes']} "
-              f"steps, all solved: {e['all_solved']}, max violation {e['max_violation']:.1e}")
+              f"steps, all solved: {e['all_solved']}, max violation {e['max_violation']:.1e}; "
+              f"Drake OSQP stepper: {e['osqp_unsolved_steps']} of {e['problem']['steps_per_episode']} "
+              f"steps unsolved (fallback), elsewhere rel. diff "
+              f"{e['osqp_vs_active_set_rel_where_solved'] or 0:.1e}")
     m = res["meta"]
     print(f"load average {m['load_before'][0]:.2f} before, {m['load_after'][0]:.2f} after; "
           f"{m['wall_s']:.0f} s")
