@@ -1,7 +1,8 @@
 """``kgrl bench bnc-kgrl``: KGRL (TQC) learning the BNC insertion vs the KMP mean alone.
 
     kgrl bench bnc-kgrl [--episodes 45] [--seed 0] [--out out/bench/bnc_kgrl] [--skip-peer]
-                        [--skip-train] [--set key=value ...]
+                        [--skip-train] [--peer-episodes N] [--fixed-error-seed K]
+                        [--set key=value ...]
 
 Paper §IV-B / Fig. 7: "LfD alone fails, KGRL succeeds (in 45 episodes on average) while
 reducing the interaction force". Both arms of the comparison use the same env
@@ -14,11 +15,15 @@ sequence of per-episode jack pose errors and friction factors):
 * KGRL: TQC with ``hyperparams/bnc.yml`` (the paper's settings) through
   ``kgrl_drake.rl.train.train`` for ``--episodes`` episodes.
 
+With ``--fixed-error-seed K`` every episode of both arms has the same jack error,
+``draw_jack_error(scenario, K)``: the paper's setting, a systematic error of the real setup
+that the demonstrations did not see, instead of a fresh draw per episode.
+
 Reports per arm: success per episode, success rate, episodes to the first success and to
 5 successes in a row, mean |f| and peak |f| per episode (the plug's tared wrench, N),
 return, length, collisions, constraint violations (must be 0), wall time. The jack errors
 of both arms are recorded so that the pairing can be checked. Results:
-``<out>/seed_<S>/{peer.jsonl, train/, train_forces.jsonl, summary.json}``.
+``<out>/seed_<S>[_fixed_<K>]/{peer.jsonl, train/, train_forces.jsonl, summary.json}``.
 """
 from __future__ import annotations
 
@@ -46,7 +51,7 @@ class _EpisodeLog:
             f.write(json.dumps(row) + "\n")
 
 
-def _recording_factory(log: _EpisodeLog):
+def _recording_factory(log: _EpisodeLog, fixed_error=None):
     import gymnasium as gym
 
     from kgrl_drake.envs.bnc import make_bnc_env
@@ -67,7 +72,7 @@ def _recording_factory(log: _EpisodeLog):
             return obs, r, term, trunc, info
 
     def factory(method, *, seed=None, **kw):
-        return ForceRecorder(make_bnc_env(method, seed=seed, **kw))
+        return ForceRecorder(make_bnc_env(method, seed=seed, jack_error=fixed_error, **kw))
 
     return factory
 
@@ -163,23 +168,35 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="out/bench/bnc_kgrl")
     parser.add_argument("--skip-peer", action="store_true", help="only train")
     parser.add_argument("--skip-train", action="store_true", help="only replay the KMP mean")
+    parser.add_argument("--peer-episodes", type=int, help="default: --episodes")
+    parser.add_argument("--fixed-error-seed", type=int, metavar="K",
+                        help="the same jack error, draw_jack_error(scenario, K), every episode")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="TQC hyperparameter override (as kgrl train --set)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes: must be >= 1, got {args.episodes}")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    out = Path(args.out) / f"seed_{args.seed}"
+    fixed = None
+    suffix = ""
+    if args.fixed_error_seed is not None:
+        from kgrl_drake.tasks.bnc import draw_jack_error, load_scenario
+
+        fixed = draw_jack_error(load_scenario(), args.fixed_error_seed)
+        suffix = f"_fixed_{args.fixed_error_seed}"
+    out = Path(args.out) / f"seed_{args.seed}{suffix}"
     out.mkdir(parents=True, exist_ok=True)
     print(f"kgrl bench bnc-kgrl: episodes={args.episodes} seed={args.seed} out={out} "
           f"host={platform.node()} cpus={os.cpu_count()} load={os.getloadavg()[0]:.1f}", flush=True)
     summary: dict = {"episodes": args.episodes, "seed": args.seed,
+                     "fixed_jack_error": None if fixed is None else fixed.as_dict(),
                      "load_average_start": os.getloadavg()[0]}
 
     if not args.skip_peer:
         (out / "peer.jsonl").unlink(missing_ok=True)
         t0 = time.perf_counter()
-        peer = run_peer(args.seed, args.episodes, out / "peer.jsonl", {})
+        peer = run_peer(args.seed, args.peer_episodes or args.episodes, out / "peer.jsonl",
+                        {"jack_error": fixed})
         summary["peer_kmp_mean"] = summarize(peer)
         summary["peer_kmp_mean"]["total_wall_time_s"] = time.perf_counter() - t0
         _write(out / "summary.json", summary)
@@ -192,7 +209,7 @@ def main(argv=None) -> int:
         log = _EpisodeLog(out / "train_forces.jsonl")
         if not (out / "train" / "checkpoints").exists():
             (out / "train_forces.jsonl").unlink(missing_ok=True)
-        register_task(TASK_NAME, _recording_factory(log))
+        register_task(TASK_NAME, _recording_factory(log, fixed))
         t0 = time.perf_counter()
         train(TASK_NAME, "kgrl", args.episodes, args.seed, out / "train", hyperparams=hp,
               overrides=args.set, progress=False, checkpoint_every=5)
@@ -210,7 +227,7 @@ def main(argv=None) -> int:
         if "peer_kmp_mean" in summary:
             peer_errs = [json.loads(line)["jack_error"] for line in
                          (out / "peer.jsonl").read_text().splitlines()]
-            summary["same_jack_errors"] = peer_errs == [r["jack_error"] for r in rows]
+            summary["same_jack_errors"] = peer_errs == [r["jack_error"] for r in rows][:len(peer_errs)]
         _write(out / "summary.json", summary)
 
     print(json.dumps(summary, indent=1))
