@@ -171,7 +171,9 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
 
     Parameters
     ----------
-    Q : (n, n) symmetric positive semi-definite (singular allowed).
+    Q : (n, n) symmetric positive semi-definite (singular allowed). Only its diagonal is
+        checked (a full PSD test would cost more than the solve); an indefinite Q may end
+        in :class:`NnqpNotConvergedError`.
     q : (n,)
     active : optional warm start, a boolean mask (n,) or integer indices of the constraints
         expected to be active (alpha_i > 0), e.g. the previous step's ``active_mask``.
