@@ -18,7 +18,7 @@ Geometry (all sizes in metres; BNC per IEC 61169-8, rounded):
   - body: cylinder, OD 14.5 mm, 25 mm long, behind the ceiling; ``plug_mount`` at its
     back face is welded to the arm's flange (or the gantry's tool link).
   - coupling sleeve: ID 11.4 mm (radial clearance 0.2 mm on the 11.0 mm jack), OD
-    14.5 mm, 7 mm deep, with a 0.2 mm x 45 deg lead-in chamfer at the mouth. It is built
+    14.5 mm, 7 mm deep, with a 0.1 mm x 45 deg edge break (lead-in chamfer) at the mouth. It is built
     from convex annular-sector prisms (the chord of each inner face touches the 5.7 mm
     radius at its middle, so the clearance is 0.20-0.25 mm everywhere).
   - two L-shaped bayonet slots cut through the sleeve: an axial slot 20 deg wide
@@ -53,7 +53,7 @@ LUG_DEPTH = 0.0025         # lug axis below the jack's top face
 SLEEVE_RIN = 0.0057        # ID 11.4 mm: radial clearance 0.2 mm
 SLEEVE_ROUT = 0.00725      # OD 14.5 mm
 SLEEVE_DEPTH = 0.007
-CHAMFER = 0.0002           # lead-in chamfer at the mouth (radial = axial): an edge break
+CHAMFER = 0.0001           # lead-in chamfer at the mouth (radial = axial): an edge break
 BODY_LEN = 0.025
 SLOT_HALF_DEG = 10.0       # axial slot half-width (deg)
 BAND = (0.0015, 0.0035)    # circumferential slot: z range in P (lug 1.7..3.3 mm)
