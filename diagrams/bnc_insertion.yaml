@@ -56,10 +56,11 @@ uncertainty:
 driver: arm
 
 gantry:
-  # Joint order [x y z a_z a_y a_x].
-  stiffness: [2000.0, 2000.0, 2000.0, 2.0, 2.0, 2.0]     # N/m, N m/rad
-  damping: [60.0, 60.0, 60.0, 0.05, 0.05, 0.05]           # N s/m, N m s/rad
-  effort_limits: [40.0, 40.0, 40.0, 1.0, 1.0, 1.0]         # N, N m
+  # Joint order [x y z a_z a_y a_x]. The same stiffness as the arm's impedance below, so
+  # the gantry is a fast stand-in for the arm world (damping is implicit here: SAP's PD).
+  stiffness: [2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0]   # N/m, N m/rad
+  damping: [60.0, 60.0, 60.0, 0.5, 0.5, 0.5]              # N s/m, N m s/rad
+  effort_limits: [40.0, 40.0, 40.0, 5.0, 5.0, 5.0]        # N, N m
 
 arm:
   directives:
