@@ -192,6 +192,10 @@ def main(argv=None) -> int:
                      "fixed_jack_error": None if fixed is None else fixed.as_dict(),
                      "load_average_start": os.getloadavg()[0]}
 
+    from kgrl_drake.envs.bnc import world_fingerprint
+
+    summary["git_commit"] = _git_commit()
+    summary["world_fingerprint"] = world_fingerprint()
     if not args.skip_peer:
         (out / "peer.jsonl").unlink(missing_ok=True)
         t0 = time.perf_counter()
@@ -224,6 +228,9 @@ def main(argv=None) -> int:
         kgrl["mean_return"] = sum(float(r["return"]) for r in eps) / len(eps)
         kgrl["force_cost_sum_mean"] = sum(float(r["obstacle_cost"]) for r in eps) / len(eps)
         summary["kgrl_tqc"] = kgrl
+        # the world must not have changed between the arms (files edited mid-run)
+        summary["world_fingerprint_after"] = world_fingerprint()
+        summary["same_world"] = summary["world_fingerprint_after"] == summary["world_fingerprint"]
         if "peer_kmp_mean" in summary:
             peer_errs = [json.loads(line)["jack_error"] for line in
                          (out / "peer.jsonl").read_text().splitlines()]
@@ -232,6 +239,16 @@ def main(argv=None) -> int:
 
     print(json.dumps(summary, indent=1))
     return 0
+
+
+def _git_commit() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 def _write(path: Path, data: dict) -> None:

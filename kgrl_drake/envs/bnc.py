@@ -121,17 +121,27 @@ _DEMO_CACHE: dict[str, object] = {}
 
 
 def _source_fingerprint(scenario: dict) -> str:
-    """Hash of what the recorded demonstrations depend on: the scenario, the BNC models and
-    the demonstrator's code."""
+    """Hash of what the recorded demonstrations depend on: the scenario, the BNC and iiwa
+    models, and the code of the BNC task and the Drake systems it uses."""
     root = Path(__file__).resolve().parents[2]
     h = hashlib.sha1(json.dumps(scenario, sort_keys=True, default=str).encode())
-    files = sorted((root / "models" / "bnc").glob("*.sdf")) + [
-        root / "kgrl_drake" / "tasks" / "bnc" / "demonstrator.py"]
+    files = (sorted((root / "models" / "bnc").glob("*.sdf"))
+             + sorted((root / "models" / "iiwa14").glob("*.sdf"))
+             + sorted((root / "kgrl_drake" / "tasks" / "bnc").glob("*.py"))
+             + sorted((root / "kgrl_drake" / "systems").glob("*.py")))
     for f in files:
         if f.is_file():
             h.update(f.name.encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def world_fingerprint(scenario: dict | None = None) -> str:
+    """The fingerprint the demonstration cache uses (scenario, models, BNC/systems code):
+    two runs with the same value simulate the same world."""
+    from kgrl_drake.tasks.bnc import load_scenario
+
+    return _source_fingerprint(load_scenario() if scenario is None else scenario)
 
 
 def default_cache_dir() -> Path:
@@ -144,8 +154,8 @@ def bnc_demonstrations(seed: int = 0, n: int = 5, n_samples: int = 400, *,
                        scenario: dict | None = None, cache_dir: str | Path | None = None):
     """The BNC demonstrator's recorded demonstrations (``generate_demonstrations``), cached
     in memory and as ``<cache_dir>/bnc_demos/<key>.npz`` (key: seed, n, n_samples and a
-    fingerprint of the scenario, the BNC models and the demonstrator). ``cache_dir=False``
-    disables the disk cache."""
+    fingerprint of the scenario, the models and the BNC/systems code, so an edited world
+    records afresh). ``cache_dir=False`` disables the disk cache."""
     from kgrl_drake.kmp import Demonstrations
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario
 
@@ -222,9 +232,6 @@ class BncKgrlModels:
         n = min(int(n), self.n_steps - 1)
         return self.reference.mu[n] + self.xi_scale * np.asarray(action, float)
 
-    def box_violated(self, command, xy_limit: float, tol: float = 1e-6) -> bool:
-        return bool(np.any(np.abs(np.asarray(command)[:2]) > xy_limit + tol))
-
 
 _MODEL_CACHE: dict[str, BncKgrlModels] = {}
 
@@ -238,12 +245,17 @@ def box_constraints(n_points: int, xy_limit: float):
     return G, c
 
 
-def fit_bnc_kgrl(cfg: dict, scenario: dict, demonstrations=None) -> BncKgrlModels:
-    """Demonstrations → GMR reference on the policy grid → stepper (Eq. 21) → calibration."""
+def fit_bnc_kgrl(cfg: dict, scenario: dict, demonstrations=None, *,
+                 cache_key: str | None = None) -> BncKgrlModels:
+    """Demonstrations → GMR reference on the policy grid → stepper (Eq. 21) → calibration.
+
+    ``cfg``: a full ``KGRL_DEFAULTS``-shaped dict; ``demonstrations``: None records (or
+    loads from the cache) the demonstrator's; ``cache_key``: keep the result in this
+    process under that key (only used when ``demonstrations`` is None)."""
     from kgrl_drake.kmp import RecedingHorizonStepper, ReferenceTrajectory, lcns_kmp_predict
 
     period = float(cfg["policy_period"])
-    key = cfg.get("_cache_key") if demonstrations is None else None
+    key = cache_key if demonstrations is None else None
     if key is not None and key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
     if demonstrations is None:
@@ -519,14 +531,16 @@ class BncKgrlEnv(DrakeEnv):
         if sc["driver"] != "arm":
             raise ValueError(f"scenario field 'driver': the KGRL env needs the arm (its wrench "
                              f"sensor and collision monitor), got {sc['driver']!r}")
+        cache_key = None
         if demonstrations is None:
-            cfg["_cache_key"] = json.dumps([_source_fingerprint(sc), {k: v for k, v in cfg.items()
-                                            if k not in ("nominal", "settle_time")}],
-                                           sort_keys=True, default=str)
+            cache_key = json.dumps([_source_fingerprint(sc), {
+                k: v for k, v in cfg.items() if k not in ("nominal", "settle_time",
+                                                          "collision_force")}],
+                sort_keys=True, default=str)
         if cfg["collision_force"] is None:
             cfg["collision_force"] = float(sc["monitor"]["force_threshold"])
         self.method, self.scenario, self.config = m, sc, cfg
-        self.models = fit_bnc_kgrl(cfg, sc, demonstrations)
+        self.models = fit_bnc_kgrl(cfg, sc, demonstrations, cache_key=cache_key)
         self.fixed_jack_error = jack_error
         self.jack_error = None
         models, period = self.models, float(cfg["policy_period"])
@@ -644,7 +658,7 @@ def make_bnc_env(method: str = "kgrl", *, seed: int | None = None, scenario=None
     return BncKgrlEnv(method, scenario=scenario, seed=seed, **overrides)
 
 
-__all__ = ["BncKgrlEnv", "make_bnc_env", "bnc_demonstrations", "kinematic_demonstrations",
+__all__ = ["BncKgrlEnv", "make_bnc_env", "bnc_demonstrations", "world_fingerprint", "kinematic_demonstrations",
            "fit_bnc_kgrl",
            "BncKgrlModels", "KGRL_DEFAULTS", "INFO_TYPES", "OBSERVATION_FIELDS", "OBS_SCALE",
            "box_constraints"]
