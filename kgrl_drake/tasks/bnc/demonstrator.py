@@ -4,7 +4,7 @@ The demonstrator knows the true geometry (the jack frame J and the locked pose T
 ``models/bnc/generate_bnc_models.py``). In T's coordinates (z points into the jack, the
 lugs enter the axial slots at a_z = −90° and reach the slots' closed end at a_z = 0):
 
-1. align: from a random start above the board to 8 mm above the jack, twisted to −90°;
+1. align: from a random start above the board to 10 mm above the jack, twisted to −90°;
 2. insert: down the axis, slowly, to 0.8 mm past the seat (a gentle push);
 3. lock: turn a_z from −90° to just past 0° along the circumferential slot;
 4. hold.
@@ -29,7 +29,7 @@ from kgrl_drake.tasks.bnc.policies import POSE_NAMES
 
 DEG = math.pi / 180.0
 ENTRY_TWIST = -90.0 * DEG
-ABOVE_Z = -0.008          # 8 mm above the seat (the sleeve mouth is 1 mm above the jack)
+ABOVE_Z = -0.010          # 10 mm above the seat (the sleeve mouth 3 mm above the jack)
 PUSH_Z = 0.0008           # command 0.8 mm past the seat: ~1.6 N at 2000 N/m
 
 
@@ -66,7 +66,7 @@ def scripted_waypoints(seed: int | np.random.Generator = 0, *, variation: bool =
     d = lateral(0.0001)
     go(1.0 * speed(), [d[0], d[1], ABOVE_Z, ENTRY_TWIST, 0.0, 0.0])
     go(0.2 + pause(), poses[-1])
-    # 2. insert: a slow push along the axis (8.8 mm in ~1.3 s), small lateral wobble.
+    # 2. insert: a slow push along the axis (10.8 mm in ~1.4 s), small lateral wobble.
     d = lateral(0.00003)
     go(0.4 * speed(), [d[0], d[1], -0.006, ENTRY_TWIST, 0.0, 0.0])
     go(1.0 * speed(), [0.0, 0.0, PUSH_Z, ENTRY_TWIST, 0.0, 0.0])
