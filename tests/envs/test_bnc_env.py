@@ -144,14 +144,14 @@ def test_constraint_violations_count_commands_outside_the_box(demos):
     assert [i["constraint_violations"] for i in ro["info"]] == outside.tolist()
 
 
-def test_reward_terms_on_a_hand_checked_step(nominal_zero, demos):
+def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     env, ro = nominal_zero
     # Eq. 22 on every step of the zero-action episode: r = r_a + r_f + r_T
     for i, r in zip(ro["info"], ro["reward"]):
         assert r == pytest.approx(i["r_a"] + i["r_f"] + i["r_T"], abs=1e-12)
         assert i["r_o"] == i["r_f"]
-    # one step by hand, in contact, with a known action
-    env2 = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True)
+    # one step by hand, in contact, with a known action (same env, nominal jack)
+    env2 = env
     env2.reset()
     zero = np.zeros(6, dtype=np.float32)
     for _ in range(60):  # into the insertion: the plug touches the jack
