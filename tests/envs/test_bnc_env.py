@@ -247,7 +247,14 @@ def test_errors_name_the_field(demos):
 
 
 def test_train_resolves_the_factory():
+    import gymnasium as gym
+
+    from kgrl_drake.envs import make_env
     from kgrl_drake.rl.envs import resolve_factory
+
+    assert gym.registry["kgrl/Bnc-KGRL-v0"].entry_point == "kgrl_drake.envs.bnc:make_bnc_env"
+    with pytest.raises(ValueError, match="method"):
+        make_env("bnc", "residual")  # refused before any demonstration is recorded
 
     assert resolve_factory("kgrl_drake.envs.bnc:make_bnc_env") is make_bnc_env
     assert set(INFO_TYPES) >= {"terminated", "is_success", "collisions",
