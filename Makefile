@@ -6,6 +6,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
+# One BLAS/OpenMP thread per process: on a 2-core machine the small KMP solves and the
+# simulator run faster without oversubscription (measured: a 1000x1000 Cholesky was 3-10x
+# slower with two OpenBLAS threads while another process was busy).
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+
 .PHONY: run test venv clean
 
 venv: $(STAMP)
