@@ -25,10 +25,16 @@ Action a ∈ Box(-1, 1)^6, per axis [x y z a_z a_y a_x]. The null-space action o
 ξ_n = μ_n + diag(xi_scale) a: a = 0 puts ξ on the reference mean, and the command is the
 KGRL mean (the LC-NS-KMP prediction with ξ = μ_n), the "LfD alone" policy. The shift of the
 command is linear in a with gain (β/γ)(k̂* − k*AK̂) diag(xi_scale): large where the
-demonstrations vary (the approach, the turn's timing), ~0 where they agree (the lateral
-position during insertion). ``xi_scale`` is calibrated per axis so that the largest
-shift anywhere along the trajectory at |a_j| = 1 equals ``xi_shift[j]`` (default 2 mm,
-2 mm, 2 mm, 10°, 2°, 2°); the XY box of Eq. 21 holds regardless.
+demonstrations vary (the approach, the turn's timing), small where they agree (the
+lateral position during the insertion). ``xi_scale`` is calibrated per axis from the
+gains: on x and y the *smallest* shift along the trajectory at |a_j| = 1 equals
+``xi_shift[j]`` (1 mm: enough to correct a 1.4 σ jack error where the plug lands), the
+Eq. 21 box (±2 mm) caps the larger shifts elsewhere; on z and the angles, which no
+constraint bounds, the *largest* shift equals ``xi_shift[j]`` (2 mm, 10°, 2°, 2°). Calibrating
+x, y by their largest gain instead (``xi_shift_at: ["max"] * 6``) leaves 0.3 / 0.07 mm of
+lateral reach at the landing, less than the 0.7 mm σ of the jack error: measured, TQC then
+only succeeds where the KMP mean does. ξ enters through the full GMR covariance, so an
+action on one axis also moves the others (e.g. a_y moves y).
 
 Observation q_t = [t, p_t, f_t] (Eq. in §IV-B), float32, normalised and clipped to ±10:
 ``[t / T, x/0.01, y/0.01, z/0.01, a_z/(π/2), a_y/(π/2), a_x/(π/2), τ/1 N·m (3), f/10 N (3)]``
@@ -92,7 +98,11 @@ KGRL_DEFAULTS = {
     "lam": 1.0,                  # λ
     "beta": 1.0,                 # β (null-space weight); γ = λ + β
     "xy_limit": 0.002,           # Eq. 21: |x|, |y| <= 2 mm at every reference point
-    "xi_shift": [0.002, 0.002, 0.002, math.radians(10.0), math.radians(2.0), math.radians(2.0)],
+    # Command shift per axis at |a_j| = 1: on x, y (bounded by the Eq. 21 box) the smallest
+    # shift along the trajectory ("min": where the demonstrations agree, e.g. the insertion);
+    # on z and the angles (unbounded) the largest ("max").
+    "xi_shift": [0.001, 0.001, 0.002, math.radians(10.0), math.radians(2.0), math.radians(2.0)],
+    "xi_shift_at": ["min", "min", "max", "max", "max", "max"],
     "xi_scale": None,            # None: calibrated from xi_shift; else 6 numbers (ξ units)
     "settle_time": 1.0,          # s after the reference's end before truncation
     "demo_n": 5,
@@ -295,11 +305,13 @@ def _fit(cfg, demonstrations, period, key, RecedingHorizonStepper, ReferenceTraj
         xi_scale = np.asarray(cfg["xi_scale"], float).reshape(6)
     else:
         shift = np.asarray(cfg["xi_shift"], float).reshape(6)
-        peak = gain.max(axis=0)
-        if np.any(peak <= 0):
+        ref_gain = np.array([gain[:, j].min() if at == "min" else gain[:, j].max()
+                             for j, at in enumerate(cfg["xi_shift_at"])])
+        if np.any(ref_gain <= 0):
             raise ValueError(f"xi_shift: the null space has no gain on axes "
-                             f"{np.flatnonzero(peak <= 0).tolist()} (zero demonstration variance)")
-        xi_scale = shift / peak
+                             f"{np.flatnonzero(ref_gain <= 0).tolist()} (zero demonstration "
+                             f"variance)")
+        xi_scale = shift / ref_gain
     kmp_mean = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, **kw)
     models = BncKgrlModels(demonstrations, ref, stepper, xi_scale, gain, mean_cmd, lc_cmd,
                            np.asarray(kmp_mean), period)
@@ -480,6 +492,10 @@ def _split_overrides(overrides: dict) -> tuple[dict, dict]:
         v = cfg[name]
         if isinstance(v, bool) or int(v) != v or v < 1:
             raise ValueError(f"{name}: must be an int >= 1, got {v!r}")
+    at = cfg["xi_shift_at"]
+    if (not isinstance(at, (list, tuple)) or len(at) != 6
+            or any(v not in ("min", "max") for v in at)):
+        raise ValueError(f"xi_shift_at: expected 6 of 'min'/'max', got {at!r}")
     for name in ("xi_shift",) + (("xi_scale",) if cfg["xi_scale"] is not None else ()):
         arr = np.asarray(cfg[name], float)
         if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):

@@ -82,9 +82,12 @@ def test_models_constraints_and_calibration(env):
     assert np.all(np.abs(m.mean_command[:, :2]) <= XY + 1e-7)
     assert np.max(np.abs(m.mean_command[:, :3] - m.lckmp_command[:, :3])) < 5e-4
     assert np.max(np.abs(m.mean_command[:, 3:] - m.lckmp_command[:, 3:])) < math.radians(2)
-    # calibration: the largest null-space gain times the scale is the requested shift
-    peak = (m.null_space_gain * m.xi_scale).max(axis=0)
-    assert np.allclose(peak, KGRL_DEFAULTS["xi_shift"], rtol=1e-9)
+    # calibration: x, y: the smallest shift at |a| = 1 is the requested one (the box caps
+    # the rest); z and the angles: the largest
+    shift = m.null_space_gain * m.xi_scale
+    assert KGRL_DEFAULTS["xi_shift_at"] == ["min", "min", "max", "max", "max", "max"]
+    assert np.allclose(shift[:, :2].min(axis=0), KGRL_DEFAULTS["xi_shift"][:2], rtol=1e-9)
+    assert np.allclose(shift[:, 2:].max(axis=0), KGRL_DEFAULTS["xi_shift"][2:], rtol=1e-9)
     # uncertainty-aware: the lateral gain during the insertion is well below its peak
     insert = (ref.s > 2.0) & (ref.s < 3.0)
     assert m.null_space_gain[insert, 0].max() < 0.5 * m.null_space_gain[:, 0].max()
@@ -236,6 +239,8 @@ def test_errors_name_the_field(demos):
         make_bnc_env("kgrl", xi_shift=[1, 2, 3])
     with pytest.raises(ValueError, match="beta"):
         make_bnc_env("kgrl", beta=0.0)
+    with pytest.raises(ValueError, match="xi_shift_at"):
+        make_bnc_env("kgrl", xi_shift_at=["min"] * 5 + ["mean"])
     with pytest.raises(ValueError, match="horizon"):
         make_bnc_env("kgrl", horizon=0)
     with pytest.raises(TypeError, match="jack_error"):
