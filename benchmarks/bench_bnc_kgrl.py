@@ -166,7 +166,9 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=45)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="out/bench/bnc_kgrl")
-    parser.add_argument("--skip-peer", action="store_true", help="only train")
+    parser.add_argument("--skip-peer", action="store_true",
+                        help="only train (an existing <out>/peer.jsonl is summarised; it must "
+                             "come from the same world: compare world_fingerprint)")
     parser.add_argument("--skip-train", action="store_true", help="only replay the KMP mean")
     parser.add_argument("--peer-episodes", type=int, help="default: --episodes")
     parser.add_argument("--fixed-error-seed", type=int, metavar="K",
@@ -204,6 +206,10 @@ def main(argv=None) -> int:
         summary["peer_kmp_mean"] = summarize(peer)
         summary["peer_kmp_mean"]["total_wall_time_s"] = time.perf_counter() - t0
         _write(out / "summary.json", summary)
+    elif (out / "peer.jsonl").is_file():  # reuse an earlier peer run of the same seed
+        peer = [json.loads(line) for line in (out / "peer.jsonl").read_text().splitlines()]
+        summary["peer_kmp_mean"] = summarize(peer)
+        summary["peer_kmp_mean"]["reused_from_peer_jsonl"] = True
 
     if not args.skip_train:
         from kgrl_drake.rl.envs import register_task
