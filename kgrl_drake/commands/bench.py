@@ -35,6 +35,10 @@ def forward(argv: list[str]) -> int:
     try:
         runpy.run_path(str(script), run_name="__main__")
     except SystemExit as stop:
+        # sys.exit("message") prints nothing by itself once caught: show it, return 1.
+        if isinstance(stop.code, str):
+            print(stop.code, file=sys.stderr)
+            return 1
         return int(stop.code or 0)
     return 0
 

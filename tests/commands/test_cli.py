@@ -29,3 +29,11 @@ def test_console_script_entry_point():
     out = subprocess.run([sys.executable, "-m", "kgrl_drake.cli", "--help"],
                          capture_output=True, text=True, check=True).stdout
     assert "bench" in out and "train" in out
+
+
+def test_bench_reports_script_exit_message(tmp_path, monkeypatch, capsys):
+    script = tmp_path / "bench_failing.py"
+    script.write_text("import sys\nsys.exit('peer library missing: pip install it')\n")
+    monkeypatch.setattr(bench, "BENCH_DIR", tmp_path)
+    assert bench.forward(["failing"]) == 1
+    assert "peer library missing" in capsys.readouterr().err
