@@ -30,6 +30,8 @@ near-critical damping is D_t ≈ 2√(K_t·7 kg) (≈ 170 at K_t = 1000).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg.lapack import dposv
 from pydrake.common.value import AbstractValue
@@ -201,6 +203,16 @@ class CartesianImpedanceController(LeafSystem):
         self._v_sel_all = True if full else None
         self._vv = np.ix_(self._v_sel, self._v_sel)
         self._last_pose6_key, self._last_X_TCd = None, None
+        self._R_TW_T = np.ascontiguousarray(self._R_WT.T)      # R_TW
+        self._p_TW = self._X_TW.translation().copy()
+        self._world_frame = plant.world_frame()
+        self._e_T = np.zeros(6)
+        self._neg_tau_max = -self._tau_max
+        self._S_is_identity = bool(np.array_equal(self._S, np.eye(nv)))
+        self._Kn_qn = self._Kn * self._q_nominal
+        self._G0 = np.hstack([-np.diag(self._Kn), -np.diag(self._Dn)])  # tau0 = Kn qn + G0 [q; v]
+        self._rhs = np.zeros((nv, 7), order="F")
+        self._x_last = None
 
         self._state_port = self.DeclareVectorInputPort("estimated_state", nq + nv)
         self._pose_port = self.DeclareVectorInputPort("desired_pose", 6)
@@ -235,24 +247,28 @@ class CartesianImpedanceController(LeafSystem):
         return self._tau_max.copy()
 
     # -- internals ------------------------------------------------------------------------
+    # The hot path runs once per plant step (500 Hz in the BNC world), so it works on plain
+    # 3x3 / 6x7 numpy arrays: Drake's RigidTransform / RotationMatrix operators and
+    # ToAngleAxis cost a pybind round trip (and an allocation) each.
     def _set_state(self, x):
-        q, v = x[: self._nq], x[self._nq:]
+        self._x_last = x
         if self._instance is None:
-            self._plant.SetPositions(self._ctx, q)
-            self._plant.SetVelocities(self._ctx, v)
+            self._plant.SetPositionsAndVelocities(self._ctx, x)
         else:
-            self._plant.SetPositions(self._ctx, self._instance, q)
-            self._plant.SetVelocities(self._ctx, self._instance, v)
-        return q, v
+            self._plant.SetPositionsAndVelocities(self._ctx, self._instance, x)
+        return x[: self._nq], x[self._nq:]
 
-    def _desired_X_TC(self, context) -> RigidTransform:
+    def _desired_R_p_TC(self, context):
+        """(R_TCd 3x3, p_TCd 3) of the desired pose."""
         if self._pose_X_port.HasValue(context):
-            return self._pose_X_port.Eval(context)
+            X = self._pose_X_port.Eval(context)
+            return X.rotation().matrix(), X.translation()
         if self._pose_port.HasValue(context):
             p6 = self._pose_port.Eval(context)
             key = p6.tobytes()
             if key != self._last_pose6_key:  # the command is often constant for many steps
-                self._last_pose6_key, self._last_X_TCd = key, pose6_to_rigid_transform(p6)
+                self._last_X_TCd = _pose6_to_R_p(p6)
+                self._last_pose6_key = key
             return self._last_X_TCd
         raise RuntimeError(
             "CartesianImpedanceController: connect the 'desired_pose' or the "
@@ -260,14 +276,14 @@ class CartesianImpedanceController(LeafSystem):
 
     def _pose_error_T(self, context):
         """Sets the scratch context from the state input; returns (e in T, q, v)."""
-        x = self._state_port.Eval(context)
-        q, v = self._set_state(x)
-        X_WC = self._frame.CalcPoseInWorld(self._ctx)
-        X_TC = self._X_TW @ X_WC
-        X_TCd = self._desired_X_TC(context)
+        q, v = self._set_state(self._state_port.Eval(context))
+        # [R_TC | R_TW p_WC] in one product with X_WC's 3x4 matrix; p_TC = R_TW p_WC + p_TW.
+        X_TC = self._R_TW_T.dot(self._frame.CalcPoseInWorld(self._ctx).GetAsMatrix34())
+        R_TCd, p_TCd = self._desired_R_p_TC(context)
         # Rotation log of R_d R^T, expressed in T (R_TW log(R_WCd R_WC^T) = log(R_TCd R_TC^T)).
-        e_rot_T = rotation_log(X_TCd.rotation() @ X_TC.rotation().inverse())
-        e_T = np.concatenate([e_rot_T, X_TCd.translation() - X_TC.translation()])
+        e_T = self._e_T
+        e_T[:3] = _rotation_log_matrix(R_TCd.dot(X_TC[:, :3].T))
+        e_T[3:] = p_TCd - self._p_TW - X_TC[:, 3]
         return e_T, q, v
 
     def _calc_pose_error(self, context, output: BasicVector):
@@ -279,30 +295,68 @@ class CartesianImpedanceController(LeafSystem):
         e_T, q, v = self._pose_error_T(context)
         J_W = plant.CalcJacobianSpatialVelocity(
             ctx, JacobianWrtVariable.kV, self._frame, self._zero3,
-            plant.world_frame(), plant.world_frame())
-        if self._v_sel_all is None:
-            J_W = J_W[:, self._v_sel]
-        J = self._R6_TW @ J_W                               # Jacobian with rows expressed in T
-        V_d_T = self._twist_port.Eval(context) if self._twist_port.HasValue(context) else self._zero6
-        F_T = self._K * e_T + self._D * (V_d_T - J @ v)     # task wrench in T, [torque; force]
-
+            self._world_frame, self._world_frame)
         g = plant.CalcGravityGeneralizedForces(ctx)
         M = plant.CalcMassMatrix(ctx)
         if self._v_sel_all is None:
+            J_W = J_W[:, self._v_sel]
             g = g[self._v_sel]
             M = M[self._vv]
-        tau_task = J.T @ F_T - g
+        J = self._R6_TW.dot(J_W)                              # Jacobian with rows expressed in T
+        x = self._x_last
+        # Task wrench in T, [torque; force]: F_T = K e + D (V_d - J v).
+        F_T = self._K * e_T - self._D * J.dot(x[self._nq:])
+        if self._twist_port.HasValue(context):
+            F_T += self._D * self._twist_port.Eval(context)
 
         # Dynamically consistent null-space projection of the posture torque:
         # tau_ns = (I - J^T Λ J M^-1) tau0,  Λ = (J M^-1 J^T)^-1 (invariant to the row frame).
-        # M and J M^-1 J^T (+ε I near singularities) are SPD: LAPACK dposv (Cholesky) solves.
-        _, Minv_JT, info_m = dposv(M, J.T)                  # M^-1 J^T   (nv, 6)
-        tau0 = self._Kn * (self._q_nominal - q) - self._Dn * v
-        _, lam_y, info_l = dposv(J @ Minv_JT + self._eps6, Minv_JT.T @ tau0)  # Λ J M^-1 tau0
+        # M and J M^-1 J^T (+ε I near singularities) are SPD: LAPACK dposv (Cholesky) solves,
+        # one for both right-hand sides [J^T, tau0] (M^-1 tau0 gives J M^-1 tau0 = b).
+        tau0 = self._Kn_qn + self._G0.dot(x)                  # K_n (q_nominal - q) - D_n v
+        rhs = self._rhs
+        rhs[:, :6] = J.T
+        rhs[:, 6] = tau0
+        _, Minv_rhs, info_m = dposv(M, rhs)                 # M^-1 [J^T, tau0]   (nv, 7)
+        A = J.dot(Minv_rhs)                                   # [J M^-1 J^T, J M^-1 tau0]
+        lam = A[:, :6] + self._eps6
+        _, lam_y, info_l = dposv(lam, A[:, 6])              # Λ J M^-1 tau0
         if info_m != 0 or info_l != 0:
             raise RuntimeError(f"CartesianImpedanceController: mass matrix or task inertia not "
                                f"positive definite at q = {q} (dposv info {info_m}, {info_l})")
-        tau_ns = tau0 - J.T @ lam_y
+        # tau = J^T F_T - g + tau_ns = J^T (F_T - Λ J M^-1 tau0) + tau0 - g, clamped.
+        tau = J.T.dot(F_T - lam_y)
+        tau += tau0
+        tau -= g
+        np.minimum(tau, self._tau_max, out=tau)
+        np.maximum(tau, self._neg_tau_max, out=tau)
+        output.SetFromVector(tau if self._S_is_identity else self._S @ tau)
 
-        tau = np.clip(tau_task + tau_ns, -self._tau_max, self._tau_max)
-        output.SetFromVector(self._S @ tau)
+
+def _pose6_to_R_p(p6: np.ndarray):
+    """``pose6_to_rigid_transform`` as (R 3x3, p 3) numpy arrays: R = Rz(a_z) Ry(a_y) Rx(a_x)."""
+    total = float(p6[0] + p6[1] + p6[2] + p6[3] + p6[4] + p6[5])
+    if total - total != 0.0:  # NaN or ±inf somewhere
+        return pose6_to_rigid_transform(p6)  # raises the field-naming ValueError
+    cz, sz = math.cos(p6[3]), math.sin(p6[3])
+    cy, sy = math.cos(p6[4]), math.sin(p6[4])
+    cx, sx = math.cos(p6[5]), math.sin(p6[5])
+    R = np.array([[cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
+                  [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
+                  [-sy, cy * sx, cy * cx]])
+    return R, np.array(p6[:3], dtype=float)
+
+
+def _rotation_log_matrix(R: np.ndarray) -> np.ndarray:
+    """The rotation vector θ·k of a 3x3 rotation matrix (θ in [0, π]); ``rotation_log`` on
+    plain numpy. Near θ = π the skew part vanishes and the axis is ill-conditioned there:
+    fall back to Drake's AngleAxis (its symmetric-part formula)."""
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin θ k
+    s2 = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])                  # 2 sin θ
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)                            # cos θ
+    if c < 0.0 and s2 < 1e-4:
+        return rotation_log(RotationMatrix(R))
+    theta = math.atan2(0.5 * s2, c)
+    if s2 < 1e-12:
+        return 0.5 * w                      # θ → 0: θ / (2 sin θ) → 1/2
+    return (theta / s2) * w
