@@ -1,1 +1,19 @@
-"""kgrl_drake.systems"""
+"""Drake LeafSystems of kgrl_drake.
+
+- :class:`LcNsKmpSystem`: the receding-horizon LC-NS-KMP policy (Algorithm 1, Eq. 17) as a
+  periodic discrete system: input ``xi``, outputs ``command`` and ``status``.
+- :class:`CartesianImpedanceController`: τ = Jᵀ(K e − D v) − g(q) + null-space posture.
+- :class:`WrenchSensor`: the tool wrench at a weld (the compliance centre), filtered.
+- :class:`CollisionMonitor`: forbidden contacts or tool force above a threshold, latched.
+- :class:`LockMonitor`: BNC lock/success detection, latched.
+"""
+from kgrl_drake.systems.collision import CollisionMonitor
+from kgrl_drake.systems.impedance import (CartesianImpedanceController, pose6_to_rigid_transform,
+                                          rigid_transform_to_pose6, rotation_log)
+from kgrl_drake.systems.lcnskmp_system import LcNsKmpSystem
+from kgrl_drake.systems.lock_monitor import LockMonitor, lock_status
+from kgrl_drake.systems.wrench import WrenchSensor
+
+__all__ = ["LcNsKmpSystem", "CartesianImpedanceController", "WrenchSensor", "CollisionMonitor",
+           "LockMonitor", "lock_status", "pose6_to_rigid_transform", "rigid_transform_to_pose6",
+           "rotation_log"]
