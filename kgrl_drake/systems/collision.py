@@ -143,21 +143,45 @@ class CollisionMonitor(LeafSystem):
             yield a, b, -np.asarray(info.F_Ac_W().translational())
 
     def _evaluate(self, context) -> tuple[bool, float]:
+        # The same sums as iterating ``_pairs_and_tool_force``, inlined: this runs every
+        # update (once per plant step), and each pybind accessor call counts.
+        results: ContactResults = self._contact_port.Eval(context)
+        forbidden, environment, tool = self._forbidden, self._environment, self._tool
         forbidden_contact = False
-        f_tool = np.zeros(3)
-        for a, b, f_on_b in self._pairs_and_tool_force(context):
-            if (a in self._forbidden and b in self._environment) or (
-                    b in self._forbidden and a in self._environment):
+        fx = fy = fz = 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            if (a in forbidden and b in environment) or (b in forbidden and a in environment):
                 forbidden_contact = True
-            if self._tool:
-                if b in self._tool and a not in self._tool:
-                    f_tool += f_on_b
-                elif a in self._tool and b not in self._tool:
-                    f_tool -= f_on_b
-        force = math.sqrt(f_tool @ f_tool) if self._tool else 0.0
+            if tool:
+                b_tool, a_tool = b in tool, a in tool
+                if b_tool != a_tool:
+                    f = info.contact_force()          # on B
+                    if a_tool:
+                        fx, fy, fz = fx - f[0], fy - f[1], fz - f[2]
+                    else:
+                        fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            a = self._geometry_body.get(surface.id_M(), -1)
+            b = self._geometry_body.get(surface.id_N(), -1)
+            if (a in forbidden and b in environment) or (b in forbidden and a in environment):
+                forbidden_contact = True
+            if tool:
+                b_tool, a_tool = b in tool, a in tool
+                if b_tool != a_tool:
+                    # F_Ac_W is the force on body A (geometry M); B gets its negative.
+                    f = info.F_Ac_W().translational()
+                    if a_tool:
+                        fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
+                    else:
+                        fx, fy, fz = fx - f[0], fy - f[1], fz - f[2]
+        force = math.sqrt(fx * fx + fy * fy + fz * fz) if tool else 0.0
         if self._wrench_port.HasValue(context):
-            f_w = self._wrench_port.Eval(context)[3:6]
-            force = max(force, math.sqrt(f_w @ f_w))
+            w = self._wrench_port.Eval(context)
+            force = max(force, math.sqrt(w[3] * w[3] + w[4] * w[4] + w[5] * w[5]))
         return forbidden_contact or force > self._threshold, force
 
     def _calc_collision(self, context, output: BasicVector):
@@ -179,12 +203,13 @@ class CollisionMonitor(LeafSystem):
         output.SetAtIndex(0, self._state(context)[_MAXF])
 
     def _update(self, context, discrete_state):
-        x = np.array(self._state(context))
+        # discrete_state starts as a copy of the current state: update it in place.
+        x = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
         hit, force = self._evaluate(context)
         if hit:
             x[_LATCHED] = 1.0
             if x[_PREV] == 0.0:
                 x[_COUNT] += 1.0
         x[_PREV] = 1.0 if hit else 0.0
-        x[_MAXF] = max(x[_MAXF], force)
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(x)
+        if force > x[_MAXF]:
+            x[_MAXF] = force

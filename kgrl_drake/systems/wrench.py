@@ -93,9 +93,11 @@ class WrenchSensor(LeafSystem):
             "reaction_forces", plant.get_reaction_forces_output_port().Allocate())
         x0 = np.concatenate([np.zeros(6), b, [0.0, 0.0]])
         self._state_index = self.DeclareDiscreteState(x0)
+        # The published reading (filtered − bias) is kept as its own state group, so the
+        # ``wrench`` output is a state output port (no Python call per evaluation).
+        self._wrench_index = self.DeclareDiscreteState(-b)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
-        self.DeclareVectorOutputPort("wrench", 6, self._calc_wrench,
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareStateOutputPort("wrench", self._wrench_index)
         self.DeclareVectorOutputPort("wrench_raw", 6, self._calc_raw)
 
     def get_reaction_forces_input_port(self):
@@ -107,28 +109,25 @@ class WrenchSensor(LeafSystem):
     def _raw(self, context) -> np.ndarray:
         """−F_CJc shifted to So and expressed in S: [τ; f]."""
         F = self._reaction_port.Eval(context)[self._joint_index]
-        return self._A @ -F.get_coeffs()
+        return self._A.dot(F.get_coeffs()) * -1.0
 
     def _calc_raw(self, context, output: BasicVector):
         output.SetFromVector(self._raw(context))
 
-    def _calc_wrench(self, context, output: BasicVector):
-        x = context.get_discrete_state(self._state_index).get_value()
-        output.SetFromVector(x[_F] - x[_BIAS])
-
     def _update(self, context, discrete_state):
-        x = np.array(context.get_discrete_state(self._state_index).get_value())
+        # discrete_state starts as a copy of the current state: update it in place.
+        x = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
         t = context.get_time()
         # The sampled reaction port reads zeros until the plant's first step.
-        has_sample = t >= self._period * (1.0 - 1e-9)
-        if has_sample:
-            u = self._raw(context)
-            if x[_SEEDED] == 0.0:
-                x[_F] = u          # seed the filter with the first valid sample: no start-up ramp
-                x[_SEEDED] = 1.0
-            else:
-                x[_F] += self._alpha * (u - x[_F])
-            if self._tare_time is not None and x[_TARED] == 0.0 and t >= self._tare_time - 1e-12:
-                x[_BIAS] = x[_F]
-                x[_TARED] = 1.0
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(x)
+        if t < self._period * (1.0 - 1e-9):
+            return
+        u = self._raw(context)
+        if x[_SEEDED] == 0.0:
+            x[_F] = u          # seed the filter with the first valid sample: no start-up ramp
+            x[_SEEDED] = 1.0
+        else:
+            x[_F] += self._alpha * (u - x[_F])
+        if self._tare_time is not None and x[_TARED] == 0.0 and t >= self._tare_time - 1e-12:
+            x[_BIAS] = x[_F]
+            x[_TARED] = 1.0
+        discrete_state.get_mutable_vector(self._wrench_index).SetFromVector(x[_F] - x[_BIAS])

@@ -14,6 +14,8 @@ Context's discrete state, the running maxima that the benchmark and ``kgrl sim``
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.multibody.plant import ContactResults
 from pydrake.common.value import AbstractValue
@@ -41,7 +43,7 @@ class PlugContactStats(LeafSystem):
 
     def measure(self, results: ContactResults) -> tuple[float, float, int]:
         """(|net force on the plug|, max depth, number of plug contacts) for one result."""
-        f = np.zeros(3)
+        fx = fy = fz = 0.0
         depth, n = 0.0, 0
         plug = self._plug
         for i in range(results.num_point_pair_contacts()):
@@ -49,24 +51,28 @@ class PlugContactStats(LeafSystem):
             a_in, b_in = int(info.bodyA_index()) in plug, int(info.bodyB_index()) in plug
             if a_in == b_in:
                 continue  # not the plug's, or internal to it
+            f = info.contact_force()                # force on B
             if b_in:
-                f += info.contact_force()          # force on B
+                fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
             else:
-                f -= info.contact_force()
+                fx, fy, fz = fx - f[0], fy - f[1], fz - f[2]
             n += 1
             d = info.point_pair().depth
             if d > depth:
                 depth = d
-        return float(np.linalg.norm(f)), depth, n
+        return math.sqrt(fx * fx + fy * fy + fz * fz), depth, n
 
     def _update(self, context, discrete_state) -> None:
-        x = context.get_discrete_state(self._state).get_value().copy()
+        # discrete_state starts as a copy of the current state: update it in place.
+        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
         force, depth, n = self.measure(self._contacts.Eval(context))
         x[0] = force
-        x[1] = max(x[1], force)
+        if force > x[1]:
+            x[1] = force
         x[2] = depth
-        x[3] = max(x[3], depth)
-        x[4] += 1.0 if n > 0 else 0.0
+        if depth > x[3]:
+            x[3] = depth
+        if n > 0:
+            x[4] += 1.0
         if force > self._threshold:
             x[5] = 1.0
-        discrete_state.get_mutable_vector(self._state).set_value(x)

@@ -9,6 +9,8 @@ A learner drives the builder's exported ``desired_pose`` input instead.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -68,14 +70,14 @@ class PoseTrajectorySource(LeafSystem):
 
     def _calc_pose(self, context, output: BasicVector) -> None:
         t = min(context.get_time(), self.times[-1])
-        output.SetFromVector(self._traj.value(t)[:, 0])
+        output.SetFromVector(self._traj.value(t).reshape(-1))
 
     def _calc_rate(self, context, output: BasicVector) -> None:
         t = context.get_time()
         if t >= self.times[-1]:
-            output.SetFromVector(np.zeros(6))
+            output.SetZero()
         else:
-            output.SetFromVector(self._dtraj.value(t)[:, 0])
+            output.SetFromVector(self._dtraj.value(t).reshape(-1))
 
 
 def pose_rate_to_twist(p, p_dot) -> np.ndarray:
@@ -83,12 +85,12 @@ def pose_rate_to_twist(p, p_dot) -> np.ndarray:
 
     With R = Rz(a_z) Ry(a_y) Rx(a_x):  ω = ȧ_z e_z + ȧ_y Rz e_y + ȧ_x Rz Ry e_x.
     """
-    az, ay = p[3], p[4]
-    cz, sz, cy, sy = np.cos(az), np.sin(az), np.cos(ay), np.sin(ay)
-    E = np.array([[0.0, -sz, cz * cy],
-                  [0.0, cz, sz * cy],
-                  [1.0, 0.0, -sy]])
-    return np.concatenate([E @ np.asarray(p_dot[3:6]), np.asarray(p_dot[:3])])
+    az, ay = float(p[3]), float(p[4])
+    cz, sz, cy, sy = math.cos(az), math.sin(az), math.cos(ay), math.sin(ay)
+    dz, dy, dx = float(p_dot[3]), float(p_dot[4]), float(p_dot[5])
+    # E = [[0, -sz, cz cy], [0, cz, sz cy], [1, 0, -sy]] applied to (ȧ_z, ȧ_y, ȧ_x).
+    return np.array([-sz * dy + cz * cy * dx, cz * dy + sz * cy * dx, dz - sy * dx,
+                     p_dot[0], p_dot[1], p_dot[2]], dtype=float)
 
 
 class PoseRateToTwist(LeafSystem):
