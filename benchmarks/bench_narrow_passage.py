@@ -315,19 +315,25 @@ def main(argv=None) -> int:
         import multiprocessing as mp
 
         stages = list(range(args.round_episodes, args.episodes, args.round_episodes)) + [args.episodes]
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn")) as pool:
+        pool = (ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn"))
+                if args.jobs > 1 else None)  # one job: train here, no worker to start
+        try:
             for stage in stages:
-                futures = [pool.submit(_train_job, args.task, m, stage, s, run_dir(out, m, s),
-                                       args.hyperparams, args.overrides, args.checkpoint_every)
-                           for m, s in jobs]
-                for future in as_completed(futures):
-                    m, s, wall = future.result()
+                job_args = [(args.task, m, stage, s, run_dir(out, m, s), args.hyperparams,
+                             args.overrides, args.checkpoint_every) for m, s in jobs]
+                results = (as_completed([pool.submit(_train_job, *a) for a in job_args]) if pool
+                           else (_train_job(*a) for a in job_args))
+                for result in results:
+                    m, s, wall = result.result() if pool else result
                     print(f"  {m} seed {s} at {stage} episodes ({wall:.0f} s this round, "
                           f"{time.perf_counter() - started:.0f} s elapsed)", flush=True)
                 if stage != args.episodes:
                     print(f"round done: every run has {stage} episodes; interim table in "
                           f"{out / 'results.json'}", flush=True)
                     report(args, configs, timing, started, quiet=True)
+        finally:
+            if pool is not None:
+                pool.shutdown()
     report(args, configs, timing, started, quiet=False)
     return 0
 

@@ -2,20 +2,19 @@
 from __future__ import annotations
 
 import json
-import subprocess
 
-from rl_helpers import REPO, TOY_TASK, TOY_YAML, kgrl_cmd, subprocess_env
+from kgrl_drake import cli
+from rl_helpers import TOY_TASK, TOY_YAML
 
 
-def test_bench_trains_all_methods_and_writes_table_json_and_plots(tmp_path):
+def test_bench_trains_all_methods_and_writes_table_json_and_plots(tmp_path, capsys):
     out = tmp_path / "bench"
-    done = subprocess.run(
-        kgrl_cmd("bench", "narrow-passage", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML),
-                 "--seeds", "1", "--episodes", "3", "--jobs", "1", "--env-episodes", "1",
-                 "--out", str(out)),
-        cwd=REPO, env=subprocess_env(), capture_output=True, text=True, timeout=240)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert "| success, first episode |" in done.stdout
+    code = cli.main(["bench", "narrow-passage", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML),
+                     "--seeds", "1", "--episodes", "3", "--round-episodes", "2", "--jobs", "1",
+                     "--env-episodes", "1", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0
+    assert "| success, first episode |" in printed and "round done: every run has 2 episodes" in printed
     result = json.loads((out / "results.json").read_text())
     assert result["methods"] == ["kgrl", "residual", "safe-residual"]
     for method in result["methods"]:

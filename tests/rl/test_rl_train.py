@@ -94,9 +94,7 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     assert 3 <= killed_at < episodes
     assert not (out / "model.zip").exists()
 
-    done = subprocess.run(kgrl_cmd(*args), cwd=REPO, env=subprocess_env(), capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    assert cli.main(args) == 0  # the rerun (in this process, to save a torch import)
     rows = read_episodes(out / "episodes.csv")
     assert [r["episode"] for r in rows] == list(range(episodes))  # each exactly once
     # ...and they are the episodes an uninterrupted run produces.
