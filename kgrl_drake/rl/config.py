@@ -87,10 +87,13 @@ def default_hyperparams_path(task: str) -> Path:
 
 
 def _coerce_numbers(value: Any) -> Any:
-    """YAML 1.1 reads ``1e-3`` as a string; turn numeric strings into floats."""
-    if isinstance(value, dict):
+    """YAML 1.1 reads ``1e-3`` as a string; turn numeric strings into floats.
+
+    Tuples become lists, so that the resolved config is plain YAML.
+    """
+    if isinstance(value, Mapping):
         return {k: _coerce_numbers(v) for k, v in value.items()}
-    if isinstance(value, list):
+    if isinstance(value, (list, tuple)):
         return [_coerce_numbers(v) for v in value]
     if isinstance(value, str):
         try:

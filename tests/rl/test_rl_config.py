@@ -97,3 +97,10 @@ def test_config_differences_name_fields_and_ignore_resumable_ones():
     assert cfg.config_differences(a, dict(a, episodes=99, versions={"torch": "x"})) == []
     with pytest.raises(cfg.ConfigMismatchError, match="hyperparams.tau: saved 0.02, now 0.05"):
         cfg.check_resume_config(a, b, "somewhere")
+
+
+def test_mapping_hyperparams_with_tuples_resolve_to_plain_yaml(tmp_path):
+    config = cfg.resolve_config("toy", "kgrl", 0, hyperparams={"train_freq": (8, "step"), "tau": "2e-2"})
+    assert config["hyperparams"]["train_freq"] == [8, "step"] and config["hyperparams"]["tau"] == 0.02
+    cfg.save_config(config, tmp_path / "config.yaml")
+    assert cfg.load_config(tmp_path / "config.yaml")["hyperparams"]["train_freq"] == [8, "step"]
