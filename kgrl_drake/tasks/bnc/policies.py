@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 POSE_NAMES = ("x", "y", "z", "a_z", "a_y", "a_x")
@@ -41,14 +42,21 @@ def change_frame(poses: np.ndarray, X_AB: RigidTransform) -> np.ndarray:
     return out
 
 
-class PoseTrajectorySource(LeafSystem):
+class PoseTrajectorySource(Diagram):
     """Plays a pose trajectory p(t) (first-order hold between samples, held after the end).
 
     Output ports:
       - ``desired_pose`` (6): p(t) = [x y z a_z a_y a_x] in the target frame.
-      - ``desired_pose_rate`` (6): dp/dt (the same coordinates per second), zero after
-        the end. (The builder turns it into a twist [ω; v] for the arm's controller.)
+      - ``desired_pose_rate`` (6): dp/dt (the same coordinates per second), zero from
+        the end on. (The builder turns it into a twist [ω; v] for the arm's controller.)
+
+    Built from Drake's C++ ``TrajectorySource`` (value and first derivative) and a
+    ``Demultiplexer``, so the two outputs cost no Python call per plant step. The hold is a
+    constant segment appended at the end (``_HOLD`` seconds long; the trajectory clamps
+    beyond it), which also makes the rate exactly zero from the last sample's time on.
     """
+
+    _HOLD = 1e6  # [s] length of the appended constant segment
 
     def __init__(self, times, poses):
         super().__init__()
@@ -59,25 +67,21 @@ class PoseTrajectorySource(LeafSystem):
         if poses.shape != (times.size, 6) or not np.all(np.isfinite(poses)):
             raise ValueError(f"poses: expected finite shape ({times.size}, 6), got {poses.shape}")
         self.times, self.poses = times, poses
-        self._traj = PiecewisePolynomial.FirstOrderHold(times, poses.T)
-        self._dtraj = self._traj.derivative(1)
-        self.DeclareVectorOutputPort("desired_pose", 6, self._calc_pose)
-        self.DeclareVectorOutputPort("desired_pose_rate", 6, self._calc_rate)
+        held_times = np.append(times, times[-1] + self._HOLD)
+        held_poses = np.vstack([poses, poses[-1]])
+        self._traj = PiecewisePolynomial.FirstOrderHold(held_times, held_poses.T)
+        builder = DiagramBuilder()
+        source = builder.AddNamedSystem("trajectory", TrajectorySource(
+            self._traj, output_derivative_order=1, zero_derivatives_beyond_limits=False))
+        demux = builder.AddNamedSystem("split", Demultiplexer([6, 6]))
+        builder.Connect(source.get_output_port(0), demux.get_input_port(0))
+        builder.ExportOutput(demux.get_output_port(0), "desired_pose")
+        builder.ExportOutput(demux.get_output_port(1), "desired_pose_rate")
+        builder.BuildInto(self)
 
     @property
     def end_time(self) -> float:
         return float(self.times[-1])
-
-    def _calc_pose(self, context, output: BasicVector) -> None:
-        t = min(context.get_time(), self.times[-1])
-        output.SetFromVector(self._traj.value(t).reshape(-1))
-
-    def _calc_rate(self, context, output: BasicVector) -> None:
-        t = context.get_time()
-        if t >= self.times[-1]:
-            output.SetZero()
-        else:
-            output.SetFromVector(self._dtraj.value(t).reshape(-1))
 
 
 def pose_rate_to_twist(p, p_dot) -> np.ndarray:
