@@ -208,6 +208,7 @@ def main(argv=None) -> int:
         _write(out / "summary.json", summary)
     elif (out / "peer.jsonl").is_file():  # reuse an earlier peer run of the same seed
         peer = [json.loads(line) for line in (out / "peer.jsonl").read_text().splitlines()]
+        peer = peer[:args.peer_episodes or args.episodes]
         summary["peer_kmp_mean"] = summarize(peer)
         summary["peer_kmp_mean"]["reused_from_peer_jsonl"] = True
 
@@ -234,9 +235,12 @@ def main(argv=None) -> int:
         kgrl["mean_return"] = sum(float(r["return"]) for r in eps) / len(eps)
         kgrl["force_cost_sum_mean"] = sum(float(r["obstacle_cost"]) for r in eps) / len(eps)
         summary["kgrl_tqc"] = kgrl
-        # the world must not have changed between the arms (files edited mid-run)
+        # Files edited on disk during the run. This process imported its Python modules
+        # once at the start, so only the SDF models (re-read per env build) could differ
+        # between the arms; a reused peer.jsonl must match world_fingerprint.
         summary["world_fingerprint_after"] = world_fingerprint()
-        summary["same_world"] = summary["world_fingerprint_after"] == summary["world_fingerprint"]
+        summary["files_unchanged_during_run"] = (summary["world_fingerprint_after"]
+                                                 == summary["world_fingerprint"])
         if "peer_kmp_mean" in summary:
             peer_errs = [json.loads(line)["jack_error"] for line in
                          (out / "peer.jsonl").read_text().splitlines()]
