@@ -33,8 +33,7 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_pos
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.qp import (INFEASIBLE_STATUSES, NonNegativeQp, QpSolution, check_solver,
-                              solve_working_set)
+from kgrl_drake.kmp.qp import NonNegativeQp, QpSolution, check_solver, solve_working_set
 
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
 # LcNsKmp._solve_working_set); rows added per round at most.
@@ -305,14 +304,17 @@ class LcNsKmp:
         if sol.success:
             return sol.alpha
         raise_if_infeasible(self.G, self.c, self.s)
-        if any(key in sol.status for key in INFEASIBLE_STATUSES):
-            # Every point is feasible alone, but not jointly (a rank-deficient kernel).
-            rows = np.flatnonzero(q < 0)
+        if sol.ray is not None:
+            # Every point is feasible alone, but not jointly (a rank-deficient kernel). The
+            # ray d >= 0 (Q d ~ 0, q^T d < 0) passed qp.certify_ray: its rows cannot hold
+            # together.
+            rows = np.flatnonzero(sol.ray > 0)
             F = self.n_constraints
             raise InfeasibleConstraintsError(
                 "G", f"constraints are jointly infeasible through the kernel (each point is "
-                     f"feasible alone); violated rows n*F+f at alpha=0: {rows[:10].tolist()}"
-                     f" (points {sorted(set((rows // F).tolist()))[:10]})",
+                     f"feasible alone); rows n*F+f {rows[:10].tolist()} cannot hold together "
+                     f"(certificate: d >= 0 on them with Q d = 0 and q^T d < 0; points "
+                     f"{sorted(set((rows // F).tolist()))[:10]})",
                 points=(), rows=rows)
         raise QpSolveError(f"solver: {self.solver} did not reach the constraints "
                            f"(worst residual {sol.min_residual:.3g}, status {sol.status})")
