@@ -93,6 +93,14 @@ class RecedingHorizonStepper:
     here), plus ``horizon`` h >= 1 and ``precompute`` (True: build every window in
     ``__init__``; False: build a window on first use and keep it).
 
+    ``solver`` defaults to ``"active-set"`` here (not ``"osqp"`` as in ``LcNsKmp``): the
+    exact active-set solver (:func:`kgrl_drake.kmp.active_set.solve_nnqp`, warm-started
+    from the previous step's active set) is what meets the per-step budget of issue 2
+    (median <= 0.25 ms at h = 25; the Drake OSQP program costs a setup per call). It
+    falls back to the Drake OSQP program when it does not converge, and
+    ``solver="osqp"`` (or ``"clarabel"``) selects the Drake reference path, which the
+    tests compare it against (to 1e-7).
+
     ``step(n, xi)`` is pure in n: the only state kept between calls is the built windows
     and the Drake programs, so a LeafSystem can hold n and the last command in its Context.
 
@@ -105,7 +113,7 @@ class RecedingHorizonStepper:
     """
 
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
-                 beta: float = 1.0, G=None, c=None, solver: str = "osqp",
+                 beta: float = 1.0, G=None, c=None, solver: str = "active-set",
                  with_velocity: bool = False, kernel: Callable | None = None,
                  precompute: bool = True):
         s, mu, sigma = check_reference(s, mu, sigma)
