@@ -375,7 +375,10 @@ def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,
     ``s`` (N,), ``mu`` (N, O), ``sigma`` (N, O, O), ``s_query`` (Q,); ``G`` (N, F, O) and
     ``c`` (N, F) for g_{n,f}^T eta(s_n) >= c_{n,f}; ``xi`` (M, O) null-space targets at
     ``s_xi`` (M,). Kernel exp(-l (s_i - s_j)^2). With G and xi None this is vanilla KMP,
-    k* (K + lam Sigma)^{-1} mu; beta = 0 gives no null space. Solver: OSQP via Drake.
+    k* (K + lam Sigma)^{-1} mu; beta = 0 gives no null space. Solver: OSQP via Drake (on
+    the rescaled dual, refined exactly; see :mod:`kgrl_drake.kmp.qp`). Raises
+    :class:`InfeasibleConstraintsError` only with a certificate (a point whose own rows
+    are infeasible, or a ray of the dual QP).
     """
     model = LcNsKmp(s, mu, sigma, l=l, lam=lam, beta=beta, G=G, c=c)
     return model.predict(s_query, xi=xi, s_xi=s_xi)

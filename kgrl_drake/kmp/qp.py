@@ -200,13 +200,11 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpS
     alpha = np.zeros(n)
     ray = None
     if len(W):
-        if sol.success:
-            alpha[W] = sol.alpha
-        elif sol.ray is not None and certify_ray(QW, q, sol.ray, rows=W):
+        alpha[W] = sol.alpha
+        if not sol.success and sol.ray is not None and certify_ray(QW, q, sol.ray, rows=W):
             ray = np.zeros(n)
             ray[W] = sol.ray
-    min_res = float((q + QW @ alpha[W]).min(initial=np.inf)) if len(W) else float(
-        r.min(initial=np.inf))
+    min_res = float((q + QW @ alpha[W]).min(initial=np.inf))
     status = sol.status if ray is not None or sol.success or not sol.status.startswith(
         "DualInfeasible") else "unconfirmed dual-infeasibility claim on the working set"
     return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), status, min_res,

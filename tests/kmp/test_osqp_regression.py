@@ -215,3 +215,25 @@ def test_osqp_prints_nothing(capfd):
     NonNegativeQp(3, "active-set").solve(np.eye(3), -np.ones(3))
     out, _ = capfd.readouterr()
     assert out == ""
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_jointly_infeasible_on_the_working_set_is_certified(solver):
+    """N F = 120 > 100 rows: the working-set path. eta = w phi(s) with one bump phi > 0,
+    so eta(s_10) >= 1 and eta(s_40) <= -1 cannot both hold (each alone can)."""
+    from _kmp_oracle import BumpKernel
+
+    N = 60
+    s = np.linspace(0.0, 1.0, N)
+    G = np.zeros((N, 2, 1))
+    c = np.full((N, 2), -1.0)                  # 0 >= -1: harmless rows
+    G[10, 0, 0], c[10, 0] = 1.0, 1.0
+    G[40, 1, 0], c[40, 1] = -1.0, 1.0
+    model = LcNsKmp(s, np.zeros((N, 1)), np.tile(1e-4 * np.eye(1), (N, 1, 1)), G=G, c=c,
+                    kernel=BumpKernel([0.5], 0.5), solver=solver)
+    assert model.working_set
+    with pytest.raises(InfeasibleConstraintsError,
+                       match=r"^G: constraints are jointly infeasible .*rows n\*F\+f \[20, 81\]"
+                             r".*points \[10, 40\]") as err:
+        model.predict(s)
+    assert err.value.points == () and err.value.rows == (20, 81)
