@@ -6,7 +6,7 @@ Public API:
 - ``JackError``, ``draw_jack_error(scenario, seed)``
 - ``run_episode(scenario=None, *, policy="scripted", seed=0, nominal=False, ...) -> dict``
 - ``scripted_waypoints(seed)``, ``generate_demonstrations(n=5, seed=0, n_samples=400)``
-- ``PoseTrajectorySource``, ``pose6_to_transform``, ``transform_to_pose6``
+- ``PoseTrajectorySource`` (poses convert with ``kgrl_drake.systems.pose6_to_rigid_transform``)
 - ``PoseSliderRecorder`` (interactive meshcat demonstrations)
 
 Heavy modules (pydrake) load on first use of a name, so ``import kgrl_drake.tasks.bnc``
@@ -23,8 +23,7 @@ _EXPORTS = {
     "build_bnc_diagram": "builder", "BncDiagram": "builder", "X_JT": "builder",
     "run_episode": "episode", "make_policy": "episode",
     "scripted_waypoints": "demonstrator", "generate_demonstrations": "demonstrator",
-    "PoseTrajectorySource": "policies", "pose6_to_transform": "policies",
-    "transform_to_pose6": "policies", "POSE_NAMES": "policies",
+    "PoseTrajectorySource": "policies", "POSE_NAMES": "policies",
     "PoseSliderRecorder": "recorder", "record_interactively": "recorder",
 }
 

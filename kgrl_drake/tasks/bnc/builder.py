@@ -39,7 +39,7 @@ from pydrake.systems.primitives import Multiplexer
 
 from kgrl_drake.systems.lock_monitor import LockMonitor
 from kgrl_drake.tasks.bnc.contact_stats import PlugContactStats
-from kgrl_drake.tasks.bnc.policies import transform_to_pose6
+from kgrl_drake.systems.impedance import pose6_to_rigid_transform, rigid_transform_to_pose6
 from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML, ScenarioError, validate_scenario
 from kgrl_drake.tasks.bnc.uncertainty import NOMINAL, JackError
 
@@ -90,7 +90,7 @@ class PlugPoseSensor(LeafSystem):
 
     def _calc(self, context, output: BasicVector) -> None:
         X_WP = self._poses.Eval(context)[self._body] @ self._X_BP
-        output.SetFromVector(transform_to_pose6(self._X_TW @ X_WP))
+        output.SetFromVector(rigid_transform_to_pose6(self._X_TW @ X_WP))
 
 
 @dataclass
@@ -307,7 +307,7 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
     from kgrl_drake.systems.collision import CollisionMonitor
     from kgrl_drake.systems.impedance import CartesianImpedanceController
     from kgrl_drake.systems.wrench import WrenchSensor
-    from kgrl_drake.tasks.bnc.policies import PoseRateToTwist, pose6_to_transform
+    from kgrl_drake.tasks.bnc.policies import PoseRateToTwist
 
     a = scenario["arm"]
     iiwa = plant.GetModelInstanceByName("iiwa14")
@@ -344,7 +344,7 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
         from pydrake.multibody.inverse_kinematics import InverseKinematics
         from pydrake.solvers import Solve
 
-        X_WP = X_WT_nom @ pose6_to_transform(pose_nominal)
+        X_WP = X_WT_nom @ pose6_to_rigid_transform(pose_nominal)
         ik = InverseKinematics(plant, plant_context)
         ik.AddPositionConstraint(plug_tip, [0, 0, 0], plant.world_frame(),
                                  X_WP.translation() - 1e-6, X_WP.translation() + 1e-6)

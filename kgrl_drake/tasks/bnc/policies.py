@@ -12,32 +12,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from kgrl_drake.systems.impedance import pose6_to_rigid_transform, rigid_transform_to_pose6
+
 POSE_NAMES = ("x", "y", "z", "a_z", "a_y", "a_x")
-
-
-def pose6_to_transform(p) -> RigidTransform:
-    """[x y z a_z a_y a_x] → X_TP."""
-    p = np.asarray(p, dtype=float)
-    if p.shape != (6,):
-        raise ValueError(f"pose: expected 6 numbers [x y z a_z a_y a_x], got shape {p.shape}")
-    return RigidTransform(RollPitchYaw(p[5], p[4], p[3]), p[:3])
-
-
-def transform_to_pose6(X: RigidTransform) -> np.ndarray:
-    """X_TP → [x y z a_z a_y a_x]."""
-    rpy = RollPitchYaw(X.rotation()).vector()
-    return np.concatenate([X.translation(), rpy[::-1]])
 
 
 def change_frame(poses: np.ndarray, X_AB: RigidTransform) -> np.ndarray:
     """Re-express poses of P in frame B as poses in frame A: X_AP = X_AB X_BP.
     Keeps a_z continuous (no ±π jumps) along the trajectory."""
-    out = np.array([transform_to_pose6(X_AB @ pose6_to_transform(p)) for p in np.atleast_2d(poses)])
+    out = np.array([rigid_transform_to_pose6(X_AB @ pose6_to_rigid_transform(p)) for p in np.atleast_2d(poses)])
     out[:, 3:] = np.unwrap(out[:, 3:], axis=0)
     return out
 
