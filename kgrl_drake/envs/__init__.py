@@ -1,20 +1,17 @@
-"""Gymnasium envs of kgrl_drake: the narrow-passage study (and, later, BNC), each with the
-three action wirings of the paper: KGRL, residual RL, safe residual RL.
+"""Gymnasium envs of kgrl_drake: the narrow-passage study with the three action wirings of
+the paper (KGRL, residual RL, safe residual RL), and KGRL on the BNC insertion.
 
     from kgrl_drake.envs import make_env
     env = make_env("narrow-passage", "kgrl", seed=0)
 
 Importing this package registers the gymnasium ids ``kgrl/NarrowPassage-KGRL-v0``,
-``kgrl/NarrowPassage-Residual-v0`` and ``kgrl/NarrowPassage-SafeResidual-v0``
-(``gymnasium.make(id, seed=..., scenario=..., **overrides)``), and ``kgrl/Bnc-KGRL-v0``
-when the BNC env module (``kgrl_drake.envs.bnc``) is installed. pydrake is imported only
-when an env is built.
+``kgrl/NarrowPassage-Residual-v0``, ``kgrl/NarrowPassage-SafeResidual-v0`` and
+``kgrl/Bnc-KGRL-v0`` (``gymnasium.make(id, seed=..., scenario=..., **overrides)``).
+pydrake is imported only when an env is built.
 
 Both tasks share :class:`kgrl_drake.envs.drake_env.DrakeEnv`, the thin adapter.
 """
 from __future__ import annotations
-
-import importlib.util
 
 import gymnasium as gym
 
@@ -24,7 +21,10 @@ ENV_IDS = {
     ("narrow-passage", "kgrl"): "kgrl/NarrowPassage-KGRL-v0",
     ("narrow-passage", "residual"): "kgrl/NarrowPassage-Residual-v0",
     ("narrow-passage", "safe-residual"): "kgrl/NarrowPassage-SafeResidual-v0",
+    ("bnc", "kgrl"): "kgrl/Bnc-KGRL-v0",
 }
+_ENTRY_POINTS = {"narrow-passage": "kgrl_drake.envs.narrow_passage:NarrowPassageEnv",
+                 "bnc": "kgrl_drake.envs.bnc:make_bnc_env"}
 
 
 def _normalise(task: str, method: str) -> tuple[str, str]:
@@ -50,26 +50,16 @@ def make_env(task: str, method: str, *, seed: int | None = None, scenario=None,
         from .narrow_passage import NarrowPassageEnv
 
         return NarrowPassageEnv(m, scenario=scenario, seed=seed, **overrides)
-    if not _has_bnc():
-        raise ValueError("task: 'bnc' needs kgrl_drake.envs.bnc, which is not installed")
     from .bnc import make_bnc_env
 
     return make_bnc_env(m, seed=seed, scenario=scenario, **overrides)
-
-
-def _has_bnc() -> bool:
-    return importlib.util.find_spec("kgrl_drake.envs.bnc") is not None
 
 
 def _register() -> None:
     for (task, method), env_id in ENV_IDS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point="kgrl_drake.envs.narrow_passage:NarrowPassageEnv",
-                     kwargs={"method": method}, disable_env_checker=False)
-    if _has_bnc() and "kgrl/Bnc-KGRL-v0" not in gym.registry:
-        gym.register(id="kgrl/Bnc-KGRL-v0", entry_point="kgrl_drake.envs.bnc:make_bnc_env",
-                     kwargs={"method": "kgrl"})
+        gym.register(id=env_id, entry_point=_ENTRY_POINTS[task], kwargs={"method": method})
 
 
 _register()
