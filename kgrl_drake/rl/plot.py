@@ -92,8 +92,14 @@ def _draw(runs, panels, ncols: int, title: str, path: Path, window: int) -> Path
             ax.plot(x, mean, color=color, **STYLES.get(method, dict(ls="-.", lw=1.6)),
                     label=f"{LABELS.get(method, method)} ({len(seeds)} seed{'s' if len(seeds) != 1 else ''})")
             low, high = mean - std, mean + std
+            # Keep the band inside each quantity's range: a rate in [0, 1], counts >= 0,
+            # costs (negative rewards) <= 0.
             if column == "success":
                 low, high = np.clip(low, 0, 1), np.clip(high, 0, 1)
+            elif column in ("wall_collisions", "constraint_violations"):
+                low = np.maximum(low, 0)
+            elif column in ("obstacle_cost", "action_cost"):
+                high = np.minimum(high, 0)
             ax.fill_between(x, low, high, color=color, alpha=0.2, lw=0)
         ax.set_xlabel("episode")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
