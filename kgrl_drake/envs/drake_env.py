@@ -115,8 +115,11 @@ class DrakeEnv(gym.Env):
         return out
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if seed is None and self._pending_seed is not None:
-            seed, self._pending_seed = self._pending_seed, None
+        # The constructor's seed applies to the first reset only, whether or not that
+        # reset passes its own seed (else a later seedless reset would replay episode 0).
+        if seed is None:
+            seed = self._pending_seed
+        self._pending_seed = None
         super().reset(seed=seed)
         self._context.SetTimeStateAndParametersFrom(self._default_context)
         if self._reset_state is not None:

@@ -170,3 +170,17 @@ def test_safe_residual_stays_out_of_the_zone_and_off_the_walls(envs):
         obs, infos, _, _, _ = rollout(envs["safe-residual"], const(a))
         assert infos[-1]["constraint_violations"] == 0 and infos[-1]["collisions"] == 0
         assert obs[:, 1].max() <= 0.58 + 2e-3
+
+
+def test_constructor_seed_is_not_replayed_after_an_explicit_seed():
+    from kgrl_drake.envs import make_env
+
+    env = make_env("narrow-passage", "residual", seed=7)
+    env.reset(seed=3)
+    first = env.np_random.random()
+    env.reset()  # must continue the seed-3 stream, not restart from the constructor's 7
+    after_seedless = env.np_random.random()
+    env.reset(seed=7)
+    seven = env.np_random.random()
+    assert after_seedless != seven
+    assert first != seven
