@@ -48,8 +48,17 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
            "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
            f"--screenshot={shot}", "--window-size=800,600", "--virtual-time-budget=5000",
            html.as_uri()]
-    subprocess.run(cmd, check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   timeout=120, cwd=tmp_path)
+    # A headless Chromium start can hang on a loaded machine (seen once in ~10 runs, while
+    # other processes were being killed); a second, fresh start is the remedy, not a
+    # longer wait. The screenshot itself takes 3-6 s.
+    for attempt in range(2):
+        try:
+            subprocess.run(cmd, check=False, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=90, cwd=tmp_path)
+            break
+        except subprocess.TimeoutExpired:
+            if attempt == 1:
+                raise
     assert shot.exists(), "chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3].astype(float)
     assert img.shape[:2] == (600, 800)
