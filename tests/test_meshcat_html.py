@@ -2,6 +2,7 @@
 import os
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -33,11 +34,12 @@ def _chromium() -> str:
 def test_recorded_html_renders_in_headless_chromium(tmp_path):
     import matplotlib.image as mpimg
 
-    from kgrl_drake.cli import main as kgrl
-
     html = tmp_path / "bnc.html"
-    assert kgrl(["sim", "--task", "bnc", "--policy", "hold", "--nominal", "--duration", "0.2",
-                 "--record", str(html)]) == 0
+    # Record in a child process, so that no live Meshcat server of this process is around
+    # while Chromium opens the file: with one, headless Chromium often hung for minutes.
+    subprocess.run([sys.executable, "-m", "kgrl_drake.cli", "sim", "--task", "bnc",
+                    "--policy", "hold", "--nominal", "--duration", "0.2", "--record", str(html)],
+                   check=True, stdout=subprocess.DEVNULL, timeout=300)
     text = html.read_text()
     assert len(text) > 100_000 and "<html" in text.lower()
 
@@ -46,18 +48,17 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
     cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           f"--screenshot={shot}", "--window-size=800,600", "--virtual-time-budget=5000",
+           f"--screenshot={shot}", "--window-size=800,600", "--virtual-time-budget=2000",
            html.as_uri()]
-    # A headless Chromium start can hang on a loaded machine (seen once in ~10 runs, while
-    # other processes were being killed); a second, fresh start is the remedy, not a
-    # longer wait. The screenshot itself takes 3-6 s.
-    for attempt in range(2):
+    # Should Chromium still hang at start-up on a loaded machine, a fresh start is the
+    # remedy, not a longer wait. The screenshot itself takes 2-6 s.
+    for attempt in range(3):
         try:
             subprocess.run(cmd, check=False, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=90, cwd=tmp_path)
+                           stderr=subprocess.DEVNULL, timeout=60, cwd=tmp_path)
             break
         except subprocess.TimeoutExpired:
-            if attempt == 1:
+            if attempt == 2:
                 raise
     assert shot.exists(), "chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3].astype(float)
