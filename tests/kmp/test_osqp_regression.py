@@ -13,7 +13,7 @@ import pytest
 
 from kgrl_drake.kmp import (InfeasibleConstraintsError, LcNsKmp, NonNegativeQp,
                             RecedingHorizonStepper, lcns_kmp_predict)
-from kgrl_drake.kmp import active_set
+from kgrl_drake.kmp import active_set, synthetic
 from kgrl_drake.kmp import qp as qp_module
 from pathlib import Path
 
@@ -23,30 +23,10 @@ AGREE = 1e-6
 
 
 def pose_reference(seed=0, n_steps=400, t_end=10.0):
-    """benchmarks/bench_kmp.py ``pose_reference``: a 6D pose reference whose full,
-    correlated covariance is small (1e-4 .. 1e-6) and changes along time; F = 4 rows."""
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0.0, t_end, n_steps)
-    u = t / t_end
-    mu = np.stack([
-        0.10 * (1 - u) + 0.02 * np.sin(2 * np.pi * u),
-        -0.05 * (1 - u) ** 2,
-        0.08 * (1 - u) ** 3,
-        0.5 * np.pi * np.clip((u - 0.6) / 0.4, 0.0, 1.0),
-        0.05 * np.sin(np.pi * u),
-        -0.03 * np.sin(2 * np.pi * u),
-    ], axis=1)
-    spread = 0.15 + np.exp(-0.5 * ((u - 0.45) / 0.18) ** 2)
-    base = np.array([0.01, 0.01, 0.008, 0.05, 0.02, 0.02]) ** 2
-    R, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    C = 0.7 * np.eye(6) + 0.3 * R @ np.diag(rng.uniform(0.5, 1.5, 6)) @ R.T
-    D = np.sqrt(base)
-    corr = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
-    sigma = spread[:, None, None] * (D[:, None] * corr * D[None, :])[None]
-    g = np.zeros((4, 6))
-    g[0, 0], g[1, 2], g[2, 3], g[3, 4] = -1.0, 1.0, -1.0, 1.0
-    c = np.array([-0.13, -0.01, -1.62, -0.03])
-    # The benchmark's episode actions: xi ~ N(0, 1000^2 I), rng seed 0, one row per step.
+    """The benchmark's 6D pose reference (``kgrl_drake.kmp.synthetic``) and its episode
+    actions xi ~ N(0, 1000^2 I), rng seed 0, one row per step."""
+    P = synthetic.pose_reference(seed, n_steps, t_end)
+    t, mu, sigma, g, c = P["s"], P["mu"], P["sigma"], P["g"], P["c"]
     xis = np.random.default_rng(seed).normal(scale=1000.0, size=(n_steps, 6))
     return t, mu, sigma, g, c, xis
 
