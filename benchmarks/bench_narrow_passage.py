@@ -151,14 +151,16 @@ def _train_job(task, method, episodes, seed, out, hyperparams, overrides, checkp
     return method, seed, time.perf_counter() - started
 
 
-def _method_stats(dirs: list[Path]) -> dict:
+def _method_stats(dirs: list[Path], budget: int) -> dict:
+    """Per-method statistics over the first ``budget`` episodes of each run, so that a
+    report never compares methods on different numbers of episodes beyond the budget."""
     from kgrl_drake.rl.episodes import read_episodes
 
     per_seed = []
     for d in dirs:
         if not (d / "episodes.csv").is_file():
             continue
-        rows = read_episodes(d / "episodes.csv")
+        rows = read_episodes(d / "episodes.csv")[:budget]
         if not rows:
             continue
         progress = json.loads((d / "progress.json").read_text()) if (d / "progress.json").is_file() else {}
@@ -343,7 +345,8 @@ def report(args, configs, timing, started, quiet: bool) -> None:
     from kgrl_drake.rl.plot import plot_runs
 
     out = args.out
-    stats = {m: _method_stats([run_dir(out, m, s) for s in range(args.seeds)]) for m in args.methods}
+    stats = {m: _method_stats([run_dir(out, m, s) for s in range(args.seeds)], args.episodes)
+             for m in args.methods}
     lines = print_table(stats, timing, args.episodes)
     checks = targets(stats, args.episodes)
     dirs = [run_dir(out, m, s) for m in args.methods for s in range(args.seeds)
