@@ -54,8 +54,11 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
     # remedy, not a longer wait. The screenshot itself takes 2-6 s.
     for attempt in range(3):
         try:
-            subprocess.run(cmd, check=False, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=60, cwd=tmp_path)
+            # No terminal for the browser: own session, stdin closed (a child that touches
+            # the controlling tty of a background job is stopped, which looks like a hang).
+            subprocess.run(cmd, check=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=60, cwd=tmp_path,
+                           start_new_session=True)
             break
         except subprocess.TimeoutExpired:
             if attempt == 2:
