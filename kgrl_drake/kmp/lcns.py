@@ -118,6 +118,28 @@ def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = Non
             points=[n + offset for n in bad], rows=rows)
 
 
+
+def check_settings(mu, *, l, lam, beta, kernel, with_velocity, solver):
+    """Validate the settings shared by :class:`LcNsKmp` and the receding-horizon stepper.
+
+    Returns ``(lam, beta, l, kernel, with_velocity, solver)``; ``kernel`` defaults to
+    ``SquaredExponential(l)``. With velocity outputs ``mu`` must hold [position; velocity].
+    """
+    lam = check_positive("lam", lam)
+    beta = check_positive("beta", beta, allow_zero=True)
+    l = check_positive("l", l)
+    kernel = SquaredExponential(l) if kernel is None else kernel
+    if not callable(kernel):
+        raise ShapeError("kernel", f"must be callable, got {type(kernel).__name__}")
+    with_velocity = bool(with_velocity)
+    if with_velocity and not supports_velocity(kernel):
+        raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
+    D = mu.shape[1]
+    if with_velocity and D % 2:
+        raise ShapeError("mu", f"with_velocity=True needs [position; velocity] columns "
+                               f"(an even number), got {D}")
+    return lam, beta, l, kernel, with_velocity, check_solver(solver)
+
 class LcNsKmp:
     """LC-NS-KMP fitted once to a reference trajectory, predicted many times (Eq. 15/16).
 
@@ -150,20 +172,10 @@ class LcNsKmp:
                  G=None, c=None, solver: str = "osqp", with_velocity: bool = False,
                  kernel: Callable | None = None, working_set: bool | None = None):
         s, mu, sigma = check_reference(s, mu, sigma)
-        self.lam = check_positive("lam", lam)
-        self.beta = check_positive("beta", beta, allow_zero=True)
-        self.l = check_positive("l", l)
-        self.kernel = SquaredExponential(self.l) if kernel is None else kernel
-        if not callable(self.kernel):
-            raise ShapeError("kernel", f"must be callable, got {type(kernel).__name__}")
-        self.with_velocity = bool(with_velocity)
-        if self.with_velocity and not supports_velocity(self.kernel):
-            raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
+        (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
+         self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
+                                       with_velocity=with_velocity, solver=solver)
         D = mu.shape[1]
-        if self.with_velocity and D % 2:
-            raise ShapeError("mu", f"with_velocity=True needs [position; velocity] columns "
-                                   f"(an even number), got {D}")
-        self.solver = check_solver(solver)
         self.s, self.mu, self.sigma = s, mu, sigma
         self.n_points = len(s)
         self.output_size = D

@@ -24,13 +24,12 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as sla
 
-from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
-                                    check_reference)
+from kgrl_drake.kmp._checks import as_float_array, check_constraints, check_reference
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
-from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.lcns import blockdiag, raise_if_infeasible
-from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
-                              refine_active_set, solve_working_set)
+from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
+from kgrl_drake.kmp.lcns import blockdiag, check_settings, raise_if_infeasible
+from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, refine_active_set,
+                              solve_working_set)
 
 
 def SG_blocks(sig_w: np.ndarray, G_w: np.ndarray) -> np.ndarray:
@@ -120,19 +119,11 @@ class RecedingHorizonStepper:
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
         self.horizon = int(horizon)
-        self.lam = check_positive("lam", lam)
-        self.beta = check_positive("beta", beta, allow_zero=True)
+        (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
+         self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
+                                       with_velocity=with_velocity, solver=solver)
         self.gamma = self.lam + self.beta
-        self.l = check_positive("l", l)
-        self.kernel = SquaredExponential(self.l) if kernel is None else kernel
-        self.with_velocity = bool(with_velocity)
-        if self.with_velocity and not supports_velocity(self.kernel):
-            raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
         D = mu.shape[1]
-        if self.with_velocity and D % 2:
-            raise ShapeError("mu", f"with_velocity=True needs [position; velocity] columns "
-                                   f"(an even number), got {D}")
-        self.solver = check_solver(solver)
         self.s, self.mu, self.sigma = s, mu, sigma
         self._D = D
         self._O = D // 2 if self.with_velocity else D

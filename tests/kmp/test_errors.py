@@ -133,3 +133,9 @@ def test_jointly_infeasible_through_a_rank_one_kernel(solver):
     with pytest.raises(InfeasibleConstraintsError, match=r"^G: constraints are jointly "
                                                          r"infeasible .*points \[0, 1\]"):
         model.predict(s)
+
+
+@pytest.mark.parametrize("cls, extra", [(LcNsKmp, {}), (RecedingHorizonStepper, {"horizon": 4})])
+def test_both_models_reject_a_non_callable_kernel(cls, extra):
+    with pytest.raises(ShapeError, match="kernel: must be callable"):
+        cls(S, MU, SIG, kernel="squared-exponential", **extra)
