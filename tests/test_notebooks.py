@@ -9,8 +9,9 @@ NB_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_executes(name, tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
+    import nbclient
+    import nbformat
+
     path = NB_DIR / name
     assert path.exists(), f"notebook {name} is missing"
     nb = nbformat.read(path, as_version=4)

@@ -31,8 +31,6 @@ def _box(N, D, lo, hi):
                                                ("osqp", True), ("active-set", True)])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_kernelised_equals_primal_oracle(seed, solver, working_set):
-    if solver == "active-set":
-        pytest.importorskip("kgrl_drake.kmp.active_set")
     s, mu, sigma, kernel = _problem(seed)
     N, D = mu.shape
     G, c = _box(N, D, -0.6, 0.6)

@@ -126,7 +126,6 @@ def test_warm_start_gives_the_same_answer():
 
 
 def test_active_set_solver_matches_osqp():
-    pytest.importorskip("kgrl_drake.kmp.active_set")
     N, O = 24, 3
     s, mu, sigma = _ref(N, O)
     G, c = _box(N, O, -0.8, 0.8)

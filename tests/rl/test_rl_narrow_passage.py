@@ -1,12 +1,9 @@
 """`kgrl train` on the real narrow-passage env (Drake): a couple of short episodes."""
 from __future__ import annotations
 
-import pytest
-
 from kgrl_drake.rl.episodes import read_episodes
 from kgrl_drake.rl.train import train
 
-pytest.importorskip("pydrake")
 SMALL = ["batch_size=16", "policy_kwargs.net_arch=[16,16]", "policy_kwargs.n_quantiles=5",
          "learning_starts=10", "env_kwargs.episode_steps=25"]
 
