@@ -16,7 +16,7 @@ its cost with ``UpdateCoefficients`` (no rebuild per solve). Solvers:
   its job; OSQP 1.x prints "Polishing not needed ..." to stdout whatever ``verbose`` says).
 - ``"clarabel"``: Clarabel (interior point) with tight tolerances, same scaling and
   refinement.
-- ``"active-set"``: ``kgrl_drake.kmp.active_set.solve_nnqp`` (imported lazily), with the
+- ``"active-set"``: ``kgrl_drake.kmp.active_set.solve_nnqp``, with the
   OSQP path as its fallback.
 
 Why the rescaling: Q scales with the demonstrations' covariance (|Q| ~ 1e-4 .. 1e-6 for a
@@ -36,6 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from kgrl_drake.kmp import active_set
 
 SOLVERS = ("osqp", "clarabel", "active-set")
 
@@ -288,8 +290,6 @@ class NonNegativeQp:
     def _exact(self, Q, q, active) -> tuple[QpSolution | None, np.ndarray | None]:
         """The exact active-set solver (warm-started from ``active`` when given, then cold):
         (verified solution or None, certified ray or None)."""
-        from kgrl_drake.kmp import active_set   # lazy: a separate module
-
         starts = [active] if active is not None and np.any(active) else []
         for start in starts + [None]:
             try:

@@ -77,7 +77,7 @@ class LcNsKmpSystem(LeafSystem):
         self._G = getattr(stepper, "G", None)
         self._c = getattr(stepper, "c", None)
         self._s_ref = np.asarray(getattr(stepper, "s", np.arange(stepper.n_steps)), float)
-        n_out, n_xi = int(stepper.output_size), int(stepper.xi_size)
+        n_xi = int(stepper.xi_size)
         if xi_offset is None:
             self._xi_offset = np.zeros((stepper.n_steps, n_xi))
         else:

@@ -25,7 +25,6 @@ Command systems, per method:
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 from dataclasses import dataclass

@@ -2,8 +2,6 @@
 (headless: no graphviz needed)."""
 from __future__ import annotations
 
-import numpy as np
-
 
 def draw_world(ax, scenario, *, show_margins: bool = False):
     """Walls (grey), obstacle (red), restricted zone x >= 0.6 (hatched), start and goal."""
