@@ -1,4 +1,8 @@
-"""A recorded `kgrl sim --record` HTML opens in headless Chromium and is not blank."""
+"""`kgrl sim --record` writes a meshcat HTML that opens in headless Chromium and is not blank.
+
+It runs early in the suite (tests/commands): after the TQC training tests, headless Chromium
+was seen to hang at start-up in the same pytest process (cause not found); a hung start is
+retried below."""
 import os
 import shutil
 import subprocess
