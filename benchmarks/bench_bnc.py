@@ -27,9 +27,9 @@ def _scripted_true_pose(seed):
     from kgrl_drake.tasks.bnc.demonstrator import scripted_waypoints
     from kgrl_drake.tasks.bnc.policies import PoseTrajectorySource, change_frame
 
-    def make(bnc):
+    def make(bnc, jack_error):
         times, poses = scripted_waypoints(1000 + seed)
-        return PoseTrajectorySource(times, change_frame(poses, bnc.X_TnomT))
+        return PoseTrajectorySource(times, change_frame(poses, bnc.X_TnomT(jack_error)))
 
     return make
 

@@ -82,7 +82,7 @@ def _row(forces, info, term, trunc, err, wall):
             "constraint_violations": int(info["constraint_violations"]),
             "qp_failures": int(info["qp_failures"]), "length": len(forces),
             "mean_force": sum(forces) / max(len(forces), 1), "peak_force": max(forces, default=0.0),
-            "peak_contact_force": info["peak_contact_force"],
+            "max_xy_excursion_mm": info["max_xy_excursion_mm"],
             "terminated": bool(term), "truncated": bool(trunc), "jack_error": err,
             "wall_time_s": wall}
 
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
                      "fixed_jack_error": None if fixed is None else fixed.as_dict(),
                      "load_average_start": os.getloadavg()[0]}
 
-    from kgrl_drake.envs.bnc import world_fingerprint
+    from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
 
     summary["git_commit"] = _git_commit()
     summary["world_fingerprint"] = world_fingerprint()

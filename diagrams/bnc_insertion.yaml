@@ -77,8 +77,6 @@ arm:
   # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
   stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
   damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
-  wrench_cutoff_hz: 30.0
-  sensor_period: 0.002                   # wrench sensor and collision monitor update period
   nullspace_stiffness: 10.0
   torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
 
@@ -89,8 +87,46 @@ lock:
   angle_tol_deg: 8.0                     # within 8 deg of the slot's closed end
   period: 0.01                           # the latch needs no more than 100 Hz
 
+# The one collision criterion (r_T = -50 in the env; `collision` in kgrl sim and the
+# benchmarks): an arm link touching the board or jack, the arm's external joint torques
+# (the plant's generalized contact forces, low-pass filtered) above a per-joint threshold
+# (how the paper's torque-controlled robot detects collisions), or the filtered F/T force.
 monitor:
-  force_threshold: 30.0                  # N on the plug: counts as a collision (r_T = -50)
+  period: 0.002                          # update period of the wrench sensor and the monitor
+  wrench_cutoff_hz: 30.0                 # F/T sensor low-pass
+  force_threshold: 30.0                  # N, the filtered F/T force on the plug
+  torque_cutoff_hz: 10.0                 # external joint torque low-pass
+  # N m per joint: about the torques a 30 N tool force makes at the insertion pose
+  # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A
+  # scripted insertion peaks at 0.1 of these (kgrl sim --json: max_joint_torque_ratio).
+  joint_torque_thresholds: [15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0]
 
 episode:
   duration: 7.0
+
+# KGRL on this task (kgrl_drake.envs.bnc, paper §IV-B). Measured with
+# `kgrl bench bnc-kgrl`; the reasons for each value:
+kgrl:
+  policy_period: 0.05        # 20 Hz policy over the 500 Hz plant: 113 steps of 5.6 s
+  horizon: 10                # h = 10 points = 0.5 s per receding-horizon window
+  l: 2.0                     # the paper's kernel exp(-l (s_i - s_j)^2), s in seconds
+  # lam << beta: at a = 0 the command is the GMR mean (the null-space term restores what
+  # the KMP's zero-mean prior shrinks; with lam = beta = 1 the mean drifted 1-2 mm off
+  # the demonstrations before the landing); gamma = lam + beta sets the null space's size.
+  lam: 0.05
+  beta: 1.0
+  n_components: 8            # GMM components (BIC's choice on the 5 demonstrations)
+  xy_limit: 0.002            # Eq. 21: |x|, |y| <= 2 mm at every reference point
+  # The KMP's output units (m or rad per unit): 1 mm for positions, so (1 mm)^2 of
+  # demonstrated covariance weighs like the unit kernel; 0.1 rad for the twist a_z, whose
+  # turn varies by ~8 deg between demonstrations; 1 rad for the tilts.
+  output_unit: [0.001, 0.001, 0.001, 0.1, 1.0, 1.0]
+  # xi_n = mu_n + diag(xi_scale) a, one fixed scale per output in m / rad. The command's
+  # reach at |a_j| = 1 then follows the demonstrations' spread: x, y ~1.5-2 mm from the
+  # approach to the landing (2-3 sigma of the 0.7 mm pose error), 0.1-0.3 mm once the
+  # sleeve is on the jack; the twist ~5-9 deg during the turn, ~0 while inserting.
+  xi_scale: [0.02, 0.02, 0.004, 0.5, 0.05, 0.05]
+  solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
+  settle_time: 1.0           # s after the reference's end before the time limit
+  tracking_tolerance: 0.0005 # m: a measured plug XY beyond 2.5 mm is a violation
+  demonstrations: {n: 5, seed: 0, samples: 400}

@@ -1,16 +1,21 @@
 """Collision monitor: the event that gives the terminal reward r_T = −50 in the BNC task
 (paper §IV-B) and the per-episode collision counts.
 
-A collision, at one instant, is either
+A collision, at one instant, is any of
   (a) a contact between any "forbidden" body (e.g. every arm link) and any "environment"
       body (e.g. the task board), read from the plant's contact results (point-pair and
-      hydroelastic), or
-  (b) a force on the tool above ``force_threshold``: the norm of the force part of the
-      ``wrench`` input (a WrenchSensor's tared output) and/or the norm of the net contact
-      force on the ``tool_bodies``.
+      hydroelastic);
+  (b) anomalous joint torques, as a torque-controlled arm detects collisions: the arm's
+      external joint torques (connect the plant's ``generalized_contact_forces`` output of
+      the arm's model instance to ``external_joint_torques``), first-order low-pass
+      filtered at ``torque_cutoff_hz``, above ``joint_torque_thresholds`` on any joint;
+  (c) a force on the tool above ``force_threshold``: the norm of the force part of the
+      ``wrench`` input (a WrenchSensor's tared, filtered output) and/or the norm of the
+      net contact force on the ``tool_bodies``.
 
-The latched flag, the event count and the largest force seen live in the discrete state,
-updated periodically, so a Simulator reset (``SetDefaultContext``) clears them.
+The latched flag, the event count, the largest force seen and the filtered joint torques
+live in the discrete state, updated periodically, so a Simulator reset
+(``SetDefaultContext``) clears them.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 __all__ = ["CollisionMonitor", "resolve_bodies"]
 
-_LATCHED, _COUNT, _MAXF, _PREV = 0, 1, 2, 3
+_LATCHED, _COUNT, _MAXF, _PREV, _TAU_RATIO, _TAU = 0, 1, 2, 3, 4, 5
 
 
 def resolve_bodies(plant, spec, field: str) -> set[int]:
@@ -80,10 +85,16 @@ class CollisionMonitor(LeafSystem):
         collision_count (output, 1): number of collision events (rising edges of
             ``collision`` across updates).
         max_force (output, 1): the largest tool force seen by the updates [N].
+        external_joint_torques (input, n, only with ``joint_torque_thresholds``): the
+            arm's external joint torques [N m].
+        filtered_joint_torques (output, n, only with ``joint_torque_thresholds``): their
+            low-pass filtered value [N m]; ``max_joint_torque_ratio`` (output, 1): the
+            largest |filtered torque| / threshold seen so far (>= 1 is a collision).
     """
 
     def __init__(self, plant, *, forbidden_bodies=None, environment_bodies=None,
-                 force_threshold: float = math.inf, tool_bodies=None, period=None):
+                 force_threshold: float = math.inf, tool_bodies=None, period=None,
+                 joint_torque_thresholds=None, torque_cutoff_hz: float = 10.0):
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("plant must be finalized before building the CollisionMonitor")
@@ -102,6 +113,16 @@ class CollisionMonitor(LeafSystem):
             raise ValueError("forbidden_bodies and environment_bodies overlap: "
                              f"{sorted(self._forbidden & self._environment)}")
         self._threshold = float(force_threshold)
+        self._tau_thr = None
+        if joint_torque_thresholds is not None:
+            thr = np.asarray(joint_torque_thresholds, dtype=float)
+            if thr.ndim != 1 or thr.size < 1 or not np.all(thr > 0):
+                raise ValueError(f"joint_torque_thresholds: expected positive numbers, got "
+                                 f"{joint_torque_thresholds!r}")
+            if not (torque_cutoff_hz > 0 and math.isfinite(torque_cutoff_hz)):
+                raise ValueError(f"torque_cutoff_hz: must be > 0, got {torque_cutoff_hz!r}")
+            self._tau_thr = thr
+            self._tau_alpha = 1.0 - math.exp(-2.0 * math.pi * torque_cutoff_hz * period)
         # Hydroelastic contacts report geometry ids; map them to bodies once.
         self._geometry_body: dict = {}
         for b in range(plant.num_bodies()):
@@ -112,7 +133,9 @@ class CollisionMonitor(LeafSystem):
         self._contact_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
         self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
-        self._state_index = self.DeclareDiscreteState(np.zeros(4))
+        n_tau = 0 if self._tau_thr is None else self._tau_thr.size
+        # [latched, count, max force, previous hit, max torque ratio, filtered torques (n)]
+        self._state_index = self.DeclareDiscreteState(np.zeros(5 + n_tau))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("collision", 1, self._calc_collision)
         self.DeclareVectorOutputPort("force", 1, self._calc_force)
@@ -120,6 +143,12 @@ class CollisionMonitor(LeafSystem):
         self.DeclareVectorOutputPort("collision_latched", 1, self._calc_latched, prerequisites_of_calc=xd)
         self.DeclareVectorOutputPort("collision_count", 1, self._calc_count, prerequisites_of_calc=xd)
         self.DeclareVectorOutputPort("max_force", 1, self._calc_max_force, prerequisites_of_calc=xd)
+        if self._tau_thr is not None:
+            self._tau_port = self.DeclareVectorInputPort("external_joint_torques", n_tau)
+            self.DeclareVectorOutputPort("filtered_joint_torques", n_tau, self._calc_tau,
+                                         prerequisites_of_calc=xd)
+            self.DeclareVectorOutputPort("max_joint_torque_ratio", 1, self._calc_tau_ratio,
+                                         prerequisites_of_calc=xd)
 
     def get_contact_results_input_port(self):
         return self._contact_port
@@ -184,8 +213,14 @@ class CollisionMonitor(LeafSystem):
             force = max(force, math.sqrt(w[3] * w[3] + w[4] * w[4] + w[5] * w[5]))
         return forbidden_contact or force > self._threshold, force
 
+    def _torques_over(self, context) -> bool:
+        if self._tau_thr is None:
+            return False
+        return bool(np.any(np.abs(self._state(context)[_TAU:]) > self._tau_thr))
+
     def _calc_collision(self, context, output: BasicVector):
-        output.SetAtIndex(0, 1.0 if self._evaluate(context)[0] else 0.0)
+        hit = self._evaluate(context)[0] or self._torques_over(context)
+        output.SetAtIndex(0, 1.0 if hit else 0.0)
 
     def _calc_force(self, context, output: BasicVector):
         output.SetAtIndex(0, self._evaluate(context)[1])
@@ -202,10 +237,23 @@ class CollisionMonitor(LeafSystem):
     def _calc_max_force(self, context, output: BasicVector):
         output.SetAtIndex(0, self._state(context)[_MAXF])
 
+    def _calc_tau(self, context, output: BasicVector):
+        output.SetFromVector(self._state(context)[_TAU:])
+
+    def _calc_tau_ratio(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_TAU_RATIO])
+
     def _update(self, context, discrete_state):
         # discrete_state starts as a copy of the current state: update it in place.
         x = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
         hit, force = self._evaluate(context)
+        if self._tau_thr is not None:
+            tau = x[_TAU:]
+            tau += self._tau_alpha * (self._tau_port.Eval(context) - tau)
+            ratio = float(np.max(np.abs(tau) / self._tau_thr))
+            if ratio > x[_TAU_RATIO]:
+                x[_TAU_RATIO] = ratio
+            hit = hit or ratio > 1.0
         if hit:
             x[_LATCHED] = 1.0
             if x[_PREV] == 0.0:

@@ -2,7 +2,7 @@
 
 Public API:
 - ``load_scenario(path=None, **overrides)``, ``validate_scenario(dict)``, ``ScenarioError``
-- ``build_bnc_diagram(scenario, *, jack_error=None, policy=None, meshcat=None) -> BncDiagram``
+- ``build_bnc_diagram(scenario, *, policy=None, meshcat=None) -> BncDiagram`` (``BncDiagram.apply_jack_error(context, error)``)
 - ``JackError``, ``draw_jack_error(scenario, seed)``
 - ``run_episode(scenario=None, *, policy="scripted", seed=0, nominal=False, ...) -> dict``
 - ``scripted_waypoints(seed)``, ``generate_demonstrations(n=5, seed=0, n_samples=400)``

@@ -1,22 +1,27 @@
 """``build_bnc_diagram``: the BNC scenario → a Drake diagram with named handles.
 
-Diagram (driver ``gantry``)::
+Diagram::
 
-    policy ──desired_pose, desired_pose_rate──► Mux ──► plant[bnc_gantry].desired_state
-    plant.body_poses ──► LockMonitor ──► locked, lock_time, lock_status
+    policy ──desired_pose, desired_pose_rate──► driver (gantry PD, or the arm's impedance)
+    plant.body_poses ──► LockMonitor ──► locked, lock_status
     plant.body_poses ──► PlugPoseSensor ──► plug_pose (in the NOMINAL target frame)
+    plant.reaction_forces ──► WrenchSensor ──► wrench (tared, filtered, in the plug frame)
+    plant.contact_results, generalized contact forces, wrench ──► CollisionMonitor ──► collision
     plant.contact_results ──► PlugContactStats ──► contact_stats
 
 With ``policy=None`` the diagram exports the inputs ``desired_pose`` and
 ``desired_pose_rate`` instead, for a learner (the gym adapter) to drive.
 
 Driver ``arm`` (iiwa14 + ``kgrl_drake.systems.impedance.CartesianImpedanceController``)
-adds the controller (the rate becomes a twist [ω; v]), the wrench sensor at the plug weld
-and the collision monitor; see ``_add_arm_systems``.
+turns the rate into a twist [ω; v] for the controller, and its collision criterion adds
+the arm's own signals (links touching the board or jack, anomalous joint torques); see
+``_add_arm_systems``. The one collision criterion is the scenario's ``monitor`` section.
 
 Frames: J = jack top (z out of the board); T = X_JT, the plug's locked pose (z into the
 jack); T_nom = where T would be if the jack sat at its nominal pose. The robot acts in
-T_nom (paper §IV-B), the lock monitor judges in the true T.
+T_nom (paper §IV-B), the lock monitor judges in the true T. The jack is built at its
+nominal pose; ``BncDiagram.apply_jack_error(context, error)`` moves it (and scales its
+friction) in a Context, so one diagram serves every episode.
 """
 from __future__ import annotations
 
@@ -101,21 +106,52 @@ class BncDiagram:
     plant: MultibodyPlant
     scene_graph: SceneGraph
     scenario: dict
-    jack_error: JackError
     X_WT_nominal: RigidTransform          # the frame the robot acts in
-    X_WT_true: RigidTransform             # the true locked pose
     lock_monitor: LockMonitor
     contact_stats: PlugContactStats
     pose_sensor: PlugPoseSensor
+    collision_monitor: Any
     policy: Any = None
     visualizer: Any = None
     driver: str = "gantry"
     handles: dict = field(default_factory=dict)
 
-    @property
-    def X_TnomT(self) -> RigidTransform:
+    def _X_PC(self, error: JackError) -> RigidTransform:
+        """The jack weld's pose (child in parent) with ``error`` applied."""
+        jk = self.scenario["jack"]
+        return RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"])
+                                                            + error.dyaw),
+                              [jk["nominal_xy"][0] + error.dx, jk["nominal_xy"][1] + error.dy, 0.0])
+
+    def X_WT_true(self, error: JackError) -> RigidTransform:
+        """The true locked pose when the jack has ``error``."""
+        h = self.handles
+        return h["X_W_parent"] @ self._X_PC(error) @ h["X_child_top"] @ X_JT
+
+    def X_TnomT(self, error: JackError) -> RigidTransform:
         """The true target frame seen from the nominal one (the error the robot doesn't know)."""
-        return self.X_WT_nominal.inverse() @ self.X_WT_true
+        return self.X_WT_nominal.inverse() @ self.X_WT_true(error)
+
+    def apply_jack_error(self, root_context, error: JackError) -> None:
+        """Move the jack by ``error`` (board frame) and scale its friction, in ``root_context``
+        (a context of ``diagram`` or of a diagram that contains it)."""
+        if not isinstance(error, JackError):
+            raise TypeError(f"error: expected a JackError, got {type(error).__name__}")
+        h = self.handles
+        # The weld fixes the child frame at X_PC_nom in the parent; the jack body then sits
+        # at X_PC_nom X_child_body. Moving the child frame inside the body to
+        # X_body_child0 X_PC_err^-1 X_PC_nom puts the body at X_PC_err X_child0_body.
+        X_body_child = h["X_body_child0"] @ self._X_PC(error).inverse() @ self._X_PC(NOMINAL)
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
+        h["jack_child_frame"].SetPoseInParentFrame(plant_ctx, X_body_child)
+        sg_ctx = self.scene_graph.GetMyMutableContextFromRoot(root_context)
+        mu = float(self.scenario["jack"]["mu"]) * error.friction_scale
+        inspector = self.scene_graph.model_inspector()
+        for gid in h["jack_geometries"]:
+            props = ProximityProperties(inspector.GetProximityProperties(gid))
+            props.UpdateProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
+            self.scene_graph.AssignRole(sg_ctx, self.plant.get_source_id(), gid, props,
+                                        RoleAssign.kReplace)
 
     def start_pose(self) -> np.ndarray:
         """The plug's initial pose in T_nom (set by ``set_initial_pose``)."""
@@ -147,22 +183,12 @@ def _jack_frames(plant: MultibodyPlant, scenario: dict):
     return parent_frame, child_frame, X_child_top
 
 
-def _set_jack_friction(plant: MultibodyPlant, scene_graph: SceneGraph, mu: float) -> None:
-    inspector = scene_graph.model_inspector()
-    jack = plant.GetModelInstanceByName(JACK_MODEL)
-    for body_index in plant.GetBodyIndices(jack):
-        for gid in plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
-            props = ProximityProperties(inspector.GetProximityProperties(gid))
-            props.UpdateProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
-            scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
-
-
-def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, policy=None,
-                      meshcat=None, start_pose=None, publish_period: float = 1 / 32,
+def build_bnc_diagram(scenario: dict, *, policy=None, meshcat=None, start_pose=None,
+                      publish_period: float = 1 / 32,
                       contact_visualizer: bool = False) -> BncDiagram:
-    """Build the BNC world of ``scenario`` (see ``diagrams/bnc_insertion.yaml``).
+    """Build the BNC world of ``scenario`` (see ``diagrams/bnc_insertion.yaml``), with the
+    jack at its nominal pose (``BncDiagram.apply_jack_error`` moves it in a Context).
 
-    jack_error: the episode's jack pose error and friction factor (None: nominal).
     policy: a system with outputs ``desired_pose`` and ``desired_pose_rate`` (6 each, in
         T_nom), e.g. ``PoseTrajectorySource``; None exports those two inputs.
     meshcat: a ``Meshcat`` to visualise into (None: no visualiser).
@@ -170,9 +196,6 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
         slot-entry twist of −90°).
     """
     scenario = validate_scenario(scenario)
-    jack_error = NOMINAL if jack_error is None else jack_error
-    if not isinstance(jack_error, JackError):
-        raise TypeError(f"jack_error: expected a JackError, got {type(jack_error).__name__}")
     pc = scenario["plant"]
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=pc["time_step"],
@@ -196,30 +219,34 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
         if not plant.HasModelInstanceNamed(name):
             raise ScenarioError(f"scenario field 'directives': no model named {name!r}")
 
-    # The jack: nominal pose on the board composed with the episode's error.
+    # The jack, welded at its nominal pose on the board.
     parent_frame, child_frame, X_child_top = _jack_frames(plant, scenario)
     jk = scenario["jack"]
-    yaw_nom = math.radians(jk["nominal_yaw_deg"])
-    X_PC_nom = RigidTransform(RotationMatrix.MakeZRotation(yaw_nom), [*jk["nominal_xy"], 0.0])
-    X_PC_true = RigidTransform(RotationMatrix.MakeZRotation(yaw_nom + jack_error.dyaw),
-                               [jk["nominal_xy"][0] + jack_error.dx,
-                                jk["nominal_xy"][1] + jack_error.dy, 0.0])
-    plant.WeldFrames(parent_frame, child_frame, X_PC_true)
+    X_PC_nom = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"])),
+                              [*jk["nominal_xy"], 0.0])
+    plant.WeldFrames(parent_frame, child_frame, X_PC_nom)
     # T_nom in the jack's parent frame (the board): where the robot believes T is.
     X_parent_Tnom = X_PC_nom @ X_child_top @ X_JT
-    _set_jack_friction(plant, scene_graph, jk["mu"] * jack_error.friction_scale)
-
-    handles: dict = {}
+    jack = plant.GetModelInstanceByName(JACK_MODEL)
+    handles: dict = {"jack_child_frame": child_frame, "X_child_top": X_child_top,
+                     "X_body_child0": child_frame.GetFixedPoseInBodyFrame()}
     plug = plant.GetModelInstanceByName(PLUG_MODEL)
     plug_tip = plant.GetFrameByName("plug_tip", plug)
     if driver == "gantry":
         _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip)
     plant.Finalize()
 
+    inspector = scene_graph.model_inspector()
+    handles["jack_geometries"] = [gid for b in plant.GetBodyIndices(jack)
+                                  for gid in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
+    for gid in handles["jack_geometries"]:  # the scenario's nominal friction
+        props = ProximityProperties(inspector.GetProximityProperties(gid))
+        props.UpdateProperty("material", "coulomb_friction", CoulombFriction(jk["mu"], jk["mu"]))
+        scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
     plant_context = plant.CreateDefaultContext()
-    X_WT_nom = parent_frame.CalcPoseInWorld(plant_context) @ X_parent_Tnom
-    jack_top = plant.GetFrameByName("jack_top", plant.GetModelInstanceByName(JACK_MODEL))
-    X_WT_true = jack_top.CalcPoseInWorld(plant_context) @ X_JT
+    handles["X_W_parent"] = parent_frame.CalcPoseInWorld(plant_context)
+    X_WT_nom = handles["X_W_parent"] @ X_parent_Tnom
+    jack_top = plant.GetFrameByName("jack_top", jack)
 
     # Command path: the policy's pose (and its rate) in T_nom, to the driver.
     if driver == "gantry":
@@ -252,18 +279,16 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     sensor = builder.AddNamedSystem("plug_pose_sensor", PlugPoseSensor(plant, plug_tip, X_WT_nom))
     builder.Connect(plant.get_body_poses_output_port(), sensor.get_input_port(0))
     stats = builder.AddNamedSystem("plug_contact_stats", PlugContactStats(
-        [plug_tip.body().index()], force_threshold=scenario["monitor"]["force_threshold"],
-        period=pc["time_step"]))
+        [plug_tip.body().index()], period=pc["time_step"]))
     builder.Connect(plant.get_contact_results_output_port(), stats.get_input_port(0))
     builder.ExportOutput(lock.GetOutputPort("locked"), "locked")
     builder.ExportOutput(lock.GetOutputPort("lock_status"), "lock_status")
     builder.ExportOutput(sensor.GetOutputPort("plug_pose"), "plug_pose")
     builder.ExportOutput(stats.GetOutputPort("contact_stats"), "contact_stats")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
-    if "wrench_sensor" in handles:
-        builder.ExportOutput(handles["wrench_sensor"].GetOutputPort("wrench"), "wrench")
-        builder.ExportOutput(handles["collision_monitor"].GetOutputPort("collision_latched"),
-                             "arm_collision")
+    wrench, collision = _add_monitors(builder, plant, scenario, plug_tip, handles)
+    builder.ExportOutput(wrench.GetOutputPort("wrench"), "wrench")
+    builder.ExportOutput(collision.GetOutputPort("collision_latched"), "collision")
 
     visualizer = None
     if meshcat is not None:
@@ -279,8 +304,8 @@ def build_bnc_diagram(scenario: dict, *, jack_error: JackError | None = None, po
     if start_pose is None:
         start_pose = np.array([0.0, 0.0, -0.030, -math.pi / 2, 0.0, 0.0])
     handles["start_pose"] = np.asarray(start_pose, dtype=float)
-    return BncDiagram(diagram, plant, scene_graph, scenario, jack_error, X_WT_nom, X_WT_true,
-                      lock, stats, sensor, policy, visualizer, driver, handles)
+    return BncDiagram(diagram, plant, scene_graph, scenario, X_WT_nom, lock, stats, sensor,
+                      collision, policy, visualizer, driver, handles)
 
 
 def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) -> None:
@@ -300,13 +325,44 @@ def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) 
     plant.set_gravity_enabled(plant.GetModelInstanceByName(PLUG_MODEL), False)
 
 
-def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
-    """The iiwa14 with the Cartesian impedance controller on P (the compliance centre),
-    the wrench sensor at the plug weld (f_t in P) and the collision monitor (arm links on
-    the board or jack, or plug force above the threshold)."""
+def _add_monitors(builder, plant, scenario, plug_tip, handles):
+    """The wrench sensor at the plug weld (f_t at the compliance centre P, tared, filtered)
+    and the scenario's one collision criterion (``monitor``): the filtered wrench's force
+    above ``force_threshold``; with the arm also its links touching the board or jack, and
+    its filtered external joint torques above ``joint_torque_thresholds``."""
     from kgrl_drake.systems.collision import CollisionMonitor
-    from kgrl_drake.systems.impedance import CartesianImpedanceController
     from kgrl_drake.systems.wrench import WrenchSensor
+
+    mon = scenario["monitor"]
+    plug_body = plug_tip.body()
+    weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
+                if plant.get_joint(j).child_body().index() == plug_body.index())
+    wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
+        plant, weld, sensor_frame=plug_tip, cutoff_hz=mon["wrench_cutoff_hz"],
+        period=mon["period"], tare_time=0.0))
+    builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
+    kw = {}
+    if scenario["driver"] == "arm":
+        iiwa = plant.GetModelInstanceByName("iiwa14")
+        kw = dict(forbidden_bodies=[iiwa],
+                  environment_bodies=[plant.GetModelInstanceByName(n)
+                                      for n in ("task_board", JACK_MODEL)],
+                  joint_torque_thresholds=mon["joint_torque_thresholds"],
+                  torque_cutoff_hz=mon["torque_cutoff_hz"])
+    collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
+        plant, force_threshold=mon["force_threshold"], period=mon["period"], **kw))
+    builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
+    builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
+    if scenario["driver"] == "arm":
+        builder.Connect(plant.get_generalized_contact_forces_output_port(iiwa),
+                        collision.GetInputPort("external_joint_torques"))
+    handles.update(wrench_sensor=wrench, collision_monitor=collision)
+    return wrench, collision
+
+
+def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
+    """The iiwa14 with the Cartesian impedance controller on P (the compliance centre)."""
+    from kgrl_drake.systems.impedance import CartesianImpedanceController
     from kgrl_drake.tasks.bnc.policies import PoseRateToTwist
 
     a = scenario["arm"]
@@ -323,22 +379,7 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
     to_twist = builder.AddNamedSystem("pose_rate_to_twist", PoseRateToTwist())
     builder.Connect(to_twist.GetOutputPort("desired_twist"), ctrl.GetInputPort("desired_twist"))
 
-    plug_body = plug_tip.body()
-    weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
-                if plant.get_joint(j).child_body().index() == plug_body.index())
-    wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
-        plant, weld, sensor_frame=plug_tip, cutoff_hz=a["wrench_cutoff_hz"],
-        period=a["sensor_period"], tare_time=0.0))
-    builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
-    environment = [plant.GetModelInstanceByName(n) for n in ("task_board", JACK_MODEL)
-                   if plant.HasModelInstanceNamed(n)]
-    collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
-        plant, forbidden_bodies=[iiwa], environment_bodies=environment,
-        force_threshold=scenario["monitor"]["force_threshold"], tool_bodies=[plug_body],
-        period=a["sensor_period"]))
-    builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
-    builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
-    handles.update(controller=ctrl, wrench_sensor=wrench, collision_monitor=collision)
+    handles.update(controller=ctrl)
 
     def set_arm_pose(plant_context, pose_nominal):
         from pydrake.multibody.inverse_kinematics import InverseKinematics

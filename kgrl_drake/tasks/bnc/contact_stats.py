@@ -3,14 +3,13 @@
 Reads the plant's ``contact_results`` (point contact) every ``period`` and keeps, in the
 Context's discrete state, the running maxima that the benchmark and ``kgrl sim`` report:
 
-  state = [force_now, max_force, penetration_now, max_penetration, contact_steps,
-           over_threshold]
+  state = [force_now, max_force, penetration_now, max_penetration, contact_steps]
 
-* force: |net contact force on the plug| (N), summed over all its contact points;
+* force: |net contact force on the plug| (N), summed over all its contact points
+  (unfiltered: it spikes for a millisecond when the plug lands; the collision criterion
+  is ``kgrl_drake.systems.CollisionMonitor``'s, on filtered signals);
 * penetration: the largest point-pair depth (m) involving the plug;
-* contact_steps: number of updates with at least one plug contact;
-* over_threshold: latched 1.0 once the force exceeded ``force_threshold`` (the issue's
-  "force on the plug above a set threshold" collision criterion).
+* contact_steps: number of updates with at least one plug contact.
 """
 from __future__ import annotations
 
@@ -22,19 +21,15 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 STATS_NAMES = ("force_now", "max_force", "penetration_now", "max_penetration",
-               "contact_steps", "over_threshold")
+               "contact_steps")
 
 
 class PlugContactStats(LeafSystem):
     """Input ``contact_results`` (the plant's); output ``contact_stats`` (6, see module)."""
 
-    def __init__(self, plug_body_indices, *, force_threshold: float = 30.0,
-                 period: float = 0.001):
+    def __init__(self, plug_body_indices, *, period: float = 0.001):
         super().__init__()
-        if not force_threshold > 0:
-            raise ValueError(f"force_threshold: must be > 0, got {force_threshold!r}")
         self._plug = {int(i) for i in plug_body_indices}
-        self._threshold = float(force_threshold)
         self._contacts = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
         self._state = self.DeclareDiscreteState(np.zeros(len(STATS_NAMES)))
@@ -74,5 +69,3 @@ class PlugContactStats(LeafSystem):
             x[3] = depth
         if n > 0:
             x[4] += 1.0
-        if force > self._threshold:
-            x[5] = 1.0

@@ -46,15 +46,17 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
     """Simulate one episode and return its summary.
 
     policy: "scripted", "replay", "hold", a system with outputs ``desired_pose`` and
-        ``desired_pose_rate`` (in T_nom), or a callable ``f(bnc: BncDiagram) -> system``
-        (e.g. to plan in the true target frame via ``bnc.X_TnomT``).
+        ``desired_pose_rate`` (in T_nom), or a callable ``f(bnc: BncDiagram, jack_error)
+        -> system`` (e.g. to plan in the true target frame via ``bnc.X_TnomT(jack_error)``).
     seed: draws the jack pose error and friction (unless ``nominal`` or ``jack_error``).
     record_html: write a self-contained meshcat HTML of the episode there.
     log_period: also return the plug's pose in T_nom sampled at this period
         (``log_times``, ``log_poses``).
 
-    Keys: success, locked, lock_time, max_force (N, net contact force on the plug),
-    max_penetration (m), collision, sim_time, wall_time, real_time_factor,
+    Keys: success, locked, lock_time, max_force (N, net contact force on the plug,
+    unfiltered), max_penetration (m), collision (the scenario's criterion, see
+    ``CollisionMonitor``), max_joint_torque_ratio (arm: the largest filtered external joint
+    torque over its threshold), sim_time, wall_time, real_time_factor,
     contact_real_time_factor (over the chunks with plug contact), cpu_time,
     contact_cpu_real_time_factor (simulated time per CPU second in contact: independent of
     the machine's load), jack_error, final_pose, final_lock_status.
@@ -79,13 +81,12 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))
 
-    bnc = build_bnc_diagram(scenario, jack_error=jack_error, meshcat=meshcat,
-                            start_pose=start_pose)
+    bnc = build_bnc_diagram(scenario, meshcat=meshcat, start_pose=start_pose)
     if isinstance(policy, str):
-        policy_system = make_policy(policy, bnc.X_TnomT, seed=seed, demos=demos,
+        policy_system = make_policy(policy, bnc.X_TnomT(jack_error), seed=seed, demos=demos,
                                     duration=duration)
     elif callable(policy) and not hasattr(policy, "GetOutputPort"):
-        policy_system = policy(bnc)
+        policy_system = policy(bnc, jack_error)
     else:
         policy_system = policy
     if start_pose is None:
@@ -104,6 +105,7 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
 
     simulator = Simulator(diagram)
     root = simulator.get_mutable_context()
+    bnc.apply_jack_error(root, jack_error)
     bnc.set_initial_pose(root, start_pose)
     simulator.Initialize()
     world_ctx = world.GetMyContextFromRoot(root)
@@ -132,9 +134,7 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
 
     stats = dict(zip(STATS_NAMES, stats_port.Eval(world_ctx)))
     locked = bool(world.GetOutputPort("locked").Eval(world_ctx)[0] > 0.5)
-    collision = bool(stats["over_threshold"] > 0.5)
-    if world.HasOutputPort("arm_collision"):
-        collision = collision or bool(world.GetOutputPort("arm_collision").Eval(world_ctx)[0] > 0.5)
+    collision = bool(world.GetOutputPort("collision").Eval(world_ctx)[0] > 0.5)
     lock_time = float(bnc.lock_monitor.GetOutputPort("lock_time").Eval(
         bnc.lock_monitor.GetMyContextFromRoot(root))[0])
     result = {
@@ -144,6 +144,9 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
         "max_force": float(stats["max_force"]),
         "max_penetration": float(stats["max_penetration"]),
         "collision": collision,
+        "max_joint_torque_ratio": (float(bnc.collision_monitor.GetOutputPort(
+            "max_joint_torque_ratio").Eval(bnc.collision_monitor.GetMyContextFromRoot(root))[0])
+            if bnc.collision_monitor.HasOutputPort("max_joint_torque_ratio") else None),
         "sim_time": float(duration),
         "wall_time": float(wall_total),
         "real_time_factor": float(duration / wall_total) if wall_total > 0 else math.inf,

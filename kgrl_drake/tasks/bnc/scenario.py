@@ -115,16 +115,33 @@ def validate_scenario(scenario: dict) -> dict:
         _vector(s, "arm.damping", 6, nonneg=True)
         _number(s, "arm.nullspace_stiffness", nonneg=True)
         _vector(s, "arm.torque_limits", 7, positive=True)
-        _number(s, "arm.wrench_cutoff_hz", positive=True)
-        _number(s, "arm.sensor_period", positive=True)
     _number(s, "lock.depth_tol", positive=True)
     _number(s, "lock.lateral_tol", positive=True)
     _number(s, "lock.tilt_tol_deg", positive=True)
     _number(s, "lock.angle_tol_deg", positive=True)
     _number(s, "lock.period", positive=True)
     _number(s, "monitor.force_threshold", positive=True)
+    _number(s, "monitor.period", positive=True)
+    _number(s, "monitor.wrench_cutoff_hz", positive=True)
+    _number(s, "monitor.torque_cutoff_hz", positive=True)
+    _vector(s, "monitor.joint_torque_thresholds", 7, positive=True)
     _number(s, "episode.duration", positive=True)
+    from kgrl_drake.tasks.bnc.kgrl import KgrlSettings
+
+    section = _get(s, "kgrl")
+    try:
+        KgrlSettings(**section)
+    except TypeError as err:  # an unknown or missing key
+        raise ScenarioError(f"scenario field 'kgrl': {err}") from None
+    except ValueError as err:
+        raise ScenarioError(f"scenario field '{str(err).split(':')[0]}': "
+                            f"{str(err).split(':', 1)[1].strip()}") from None
     return s
+
+
+def scenario_dict(scenario) -> dict:
+    """The scenario as plain data (for hashing and saving)."""
+    return copy.deepcopy(scenario)
 
 
 def load_scenario(path: str | Path | None = None, **overrides: Any) -> dict:

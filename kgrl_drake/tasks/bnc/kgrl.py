@@ -1,0 +1,218 @@
+"""KGRL's learning-from-demonstration part on the BNC task (paper §IV-B, Eq. 17 and 21).
+
+    demonstrations (5 x 400 samples of p = [x y z a_z a_y a_x], each in its last frame)
+      -> GMM/GMR reference {s_n, mu_n, Sigma_n} on the policy grid s_n = n * period (s = t)
+      -> RecedingHorizonStepper (Algorithm 1) with the Eq. 21 box |x|, |y| <= xy_limit
+      -> the null-space action xi_n = mu_n + diag(xi_scale) a, a in [-1, 1]^6 (Eq. 17)
+
+The KMP works in normalised outputs eta / output_unit (1 mm for x, y, z; 1 rad for the
+angles): the kernel's prior amplitude is one unit per output, so a positional covariance of
+(1 mm)² weighs like the kernel and (0.01 mm)² does not. (In metres every demonstrated
+covariance, ~1e-6 m², is negligible against the unit kernel and the null space vanishes
+on every output; the angles, whose mean reaches −90°, stay in radians so that the KMP's
+zero-mean prior does not shrink the turn.) The GMM is fitted in mm and degrees, where EM's
+covariance floor (1e-6) is negligible on every output, and its GMR moments are converted.
+
+``xi_scale`` is one fixed number per output, in the output's units (m, rad). The command's
+deviation at point n is then (beta/gamma)(k̂* − k* A K̂) diag(xi_scale) a: its size follows
+the demonstrations' covariance at n (large where they vary, ~0 where they agree), capped
+by the Eq. 21 box on x, y. ``exploration_envelope`` measures that reach, the paper's
+Fig. 4 for this task.
+
+The "LfD alone" baseline is the paper's *vanilla* KMP learned from the same
+demonstrations (no constraints, no null space: (K + lam Sigma)^-1), ``kmp_mean``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kgrl_drake.kmp import Demonstrations, RecedingHorizonStepper, ReferenceTrajectory, lcns_kmp_predict
+
+SOLVERS = ("osqp", "clarabel", "active-set")
+#: Units of the GMM fit: mm and degrees keep every output's spread well above EM's floor.
+FIT_UNIT = np.array([1e-3, 1e-3, 1e-3, math.pi / 180.0, math.pi / 180.0, math.pi / 180.0])
+
+
+@dataclass
+class DemoSettings:
+    """Which recorded demonstrations KGRL learns from (paper: 5 x 400)."""
+
+    n: int = 5
+    seed: int = 0
+    samples: int = 400
+
+    def __post_init__(self) -> None:
+        for name in ("n", "seed", "samples"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "seed" else 1):
+                raise ValueError(f"kgrl.demonstrations.{name}: expected an integer "
+                                 f"{'>= 0' if name == 'seed' else '>= 1'}, got {v!r}")
+        if self.samples < 2:
+            raise ValueError(f"kgrl.demonstrations.samples: expected >= 2, got {self.samples!r}")
+
+
+@dataclass
+class KgrlSettings:
+    """The scenario's ``kgrl`` section: the LC-NS-KMP and action settings of the env.
+    The YAML gives the measured reason for each value."""
+
+    policy_period: float = 0.05
+    horizon: int = 10
+    l: float = 2.0
+    lam: float = 1.0
+    beta: float = 1.0
+    n_components: int = 8
+    xy_limit: float = 0.002
+    output_unit: list[float] = field(default_factory=lambda: [1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0])
+    xi_scale: list[float] = field(default_factory=lambda: [0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
+    solver: str = "osqp"
+    settle_time: float = 1.0
+    tracking_tolerance: float = 0.0005
+    demonstrations: DemoSettings = field(default_factory=DemoSettings)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.demonstrations, dict):
+            self.demonstrations = DemoSettings(**self.demonstrations)
+        for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"kgrl.{name}: must be a positive number, got {v!r}")
+        if isinstance(self.settle_time, bool) or not self.settle_time >= 0:
+            raise ValueError(f"kgrl.settle_time: must be >= 0, got {self.settle_time!r}")
+        for name in ("horizon", "n_components"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"kgrl.{name}: must be an integer >= 1, got {v!r}")
+        for name in ("xi_scale", "output_unit"):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"kgrl.{name}: expected 6 positive numbers [x y z a_z a_y a_x] "
+                                 f"(m, rad), got {getattr(self, name)!r}")
+            setattr(self, name, [float(v) for v in arr])
+        if self.solver not in SOLVERS:
+            raise ValueError(f"kgrl.solver: expected one of {list(SOLVERS)}, got {self.solver!r}")
+
+
+def box_constraints(n_points: int, xy_limit: float):
+    """Eq. 21: g = ±e_x, ±e_y (6D, zero on z and the angles), c = −xy_limit, every point."""
+    g = np.zeros((4, 6))
+    g[0, 0], g[1, 0], g[2, 1], g[3, 1] = 1.0, -1.0, 1.0, -1.0
+    return np.tile(g[None], (n_points, 1, 1)), np.full((n_points, 4), -float(xy_limit))
+
+
+@dataclass(frozen=True)
+class BncKgrlModels:
+    """Everything learned from the demonstrations.
+
+    ``reference`` and ``stepper`` work in normalised outputs (eta / ``unit``);
+    ``mean_command`` (N, 6): the KGRL mean, the command at a = 0 (xi_n = mu_n), in m, rad;
+    ``kmp_mean`` (N, 6): the vanilla KMP (the "LfD alone" baseline), in m, rad;
+    ``xi_scale`` (6,): xi_n = mu_n + diag(xi_scale) a, in m, rad.
+    """
+
+    demonstrations: Demonstrations
+    reference: ReferenceTrajectory
+    stepper: RecedingHorizonStepper
+    settings: KgrlSettings
+    mean_command: np.ndarray
+    kmp_mean: np.ndarray
+
+    @property
+    def n_steps(self) -> int:
+        return self.reference.n_points
+
+    @property
+    def period(self) -> float:
+        return float(self.settings.policy_period)
+
+    @property
+    def xi_scale(self) -> np.ndarray:
+        return np.asarray(self.settings.xi_scale, dtype=float)
+
+    @property
+    def unit(self) -> np.ndarray:
+        return np.asarray(self.settings.output_unit, dtype=float)
+
+    def xi(self, n: int, action) -> np.ndarray:
+        """xi_n = mu_n + diag(xi_scale) a (Eq. 17's null-space action), normalised."""
+        n = min(int(n), self.n_steps - 1)
+        return self.reference.mu[n] + self.xi_scale / self.unit * np.asarray(action, float)
+
+    def command(self, n: int, action) -> np.ndarray:
+        """The KGRL command (m, rad) at s_n for action a."""
+        return self.stepper.step(min(int(n), self.n_steps - 1), self.xi(n, action)).command * self.unit
+
+
+def fit_bnc_kgrl(settings: KgrlSettings, demonstrations: Demonstrations) -> BncKgrlModels:
+    """Demonstrations -> GMR on the policy grid -> the stepper with the Eq. 21 box."""
+    from threadpoolctl import threadpool_limits
+
+    period = float(settings.policy_period)
+    unit = np.asarray(settings.output_unit, dtype=float)
+    t_end = float(np.mean(demonstrations.s[:, -1]))
+    grid = np.arange(0.0, t_end + 1e-9, period)
+    in_fit_units = Demonstrations(demonstrations.s, demonstrations.eta / FIT_UNIT,
+                                  demonstrations.names, demonstrations.input_name)
+    with threadpool_limits(1):  # small matrices: BLAS threads only oversubscribe the cores
+        fit = ReferenceTrajectory.from_demonstrations(
+            in_fit_units, n_components=settings.n_components, s_query=grid,
+            seed=int(settings.demonstrations.seed))
+        d = FIT_UNIT / unit  # fit units -> KMP units
+        ref = ReferenceTrajectory(fit.s, fit.mu * d, fit.sigma * d[:, None] * d[None, :])
+        G, c = box_constraints(ref.n_points, 1.0)
+        c = c * (settings.xy_limit / unit[[0, 0, 1, 1]])  # |x| <= xy_limit in units of x
+        kw = dict(l=float(settings.l), lam=float(settings.lam))
+        stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=int(settings.horizon),
+                                         beta=float(settings.beta), G=G, c=c,
+                                         solver=settings.solver, **kw)
+        mean_cmd = np.array([stepper.step(n, ref.mu[n]).command for n in range(ref.n_points)])
+        kmp_mean = np.asarray(lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, **kw))
+    return BncKgrlModels(demonstrations, ref, stepper, settings, mean_cmd * unit, kmp_mean * unit)
+
+
+def exploration_envelope(models: BncKgrlModels) -> dict[str, np.ndarray]:
+    """The reach of a = ±1 per output along the trajectory (paper Fig. 4), beside the GMR
+    standard deviation: ``reach_plus``/``reach_minus`` (N, 6) are the command's deviation
+    from the KGRL mean at a = +e_j / −e_j (output j only), ``sigma`` (N, 6) is
+    sqrt(diag Sigma_n), ``s`` (N,) the inputs."""
+    ref = models.reference
+    N = ref.n_points
+    plus, minus = np.zeros((N, 6)), np.zeros((N, 6))
+    for n in range(N):
+        for j in range(6):
+            a = np.zeros(6)
+            a[j] = 1.0
+            plus[n, j] = models.command(n, a)[j] - models.mean_command[n, j]
+            minus[n, j] = models.command(n, -a)[j] - models.mean_command[n, j]
+    sigma = np.sqrt(np.maximum(np.einsum("njj->nj", ref.sigma), 0.0)) * models.unit
+    return {"s": ref.s.copy(), "reach_plus": plus, "reach_minus": minus, "sigma": sigma,
+            "mean": models.mean_command.copy()}
+
+
+_FITTED: dict[str, BncKgrlModels] = {}
+
+
+def kgrl_settings(scenario) -> KgrlSettings:
+    """The scenario's ``kgrl`` section as ``KgrlSettings``."""
+    section = scenario["kgrl"]
+    return section if isinstance(section, KgrlSettings) else KgrlSettings(**section)
+
+
+def fit_from_scenario(scenario, demonstrations: Demonstrations | None = None) -> BncKgrlModels:
+    """``fit_bnc_kgrl`` on the scenario's settings and either ``demonstrations`` or the
+    recorded ones it names (``kgrl.demonstrations``; cached on disk, and the fit in this
+    process, by ``world_fingerprint`` and the settings)."""
+    from kgrl_drake.tasks.bnc.demonstrations import bnc_demonstrations, world_fingerprint
+
+    settings = kgrl_settings(scenario)
+    if demonstrations is not None:
+        return fit_bnc_kgrl(settings, demonstrations)
+    key = f"{world_fingerprint(scenario)}:{settings!r}"
+    if key not in _FITTED:
+        d = settings.demonstrations
+        demos = bnc_demonstrations(d.seed, d.n, d.samples, scenario=scenario)
+        _FITTED[key] = fit_bnc_kgrl(settings, demos)
+    return _FITTED[key]
