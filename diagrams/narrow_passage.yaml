@@ -2,19 +2,29 @@
 # Unit-scale plane: the restricted zone is x >= 0.6 (virtual, counted, not a wall),
 # the safe-residual active constraints stop 0.02 before it and the walls, and the
 # obstacle cost (Eq. 19) starts at 0.04 from the obstacle.
-# Read by kgrl_drake.tasks.narrow_passage.load_scenario; every field is checked.
+# Schema: kgrl_drake.tasks.narrow_passage.scenario.NarrowPassageScenario, loaded with
+# pydrake.common.yaml.yaml_load_typed; unknown keys, wrong types and out-of-range values
+# are errors that name the field. Override any field with key.sub=value, e.g.
+# load_scenario(overrides=["goal.tolerance=0.05"]).
 narrow_passage:
   policy_period: 0.01          # s, one env step = one KMP reference point
   episode_steps: 400           # paper: 400 time steps, then truncated
-  plant:
+  plant_config:                # pydrake.multibody.plant.MultibodyPlantConfig
     time_step: 0.005           # s, discrete SAP plant, 2 plant steps per env step
-    robot_radius: 0.01         # sphere on x/y prismatic joints, z = 0
-    robot_mass: 0.2            # kg
+    discrete_contact_approximation: sap
+    contact_model: point
+    # the plant steps in the same periodic discrete update as the monitor and the
+    # command systems, so all of them see the same state at an env step's end
+    use_sampled_output_ports: false
+  robot:                       # sphere on x/y prismatic joints, z = 0
+    radius: 0.01
+    mass: 0.2                  # kg
     kp: 2000.0                 # N/m, actuator PD (implicit in SAP)
     kd: 40.0                   # N s/m, critical damping 2*sqrt(kp*m)
     effort_limit: 1000.0       # N per axis
-    contact_stiffness: 1.0e+6  # N/m, point contact
-    contact_dissipation: 0.1   # s/m, Hunt-Crossley
+  contact:                     # point contact, shared by robot, walls and obstacle
+    point_stiffness: 1.0e+6    # N/m
+    hunt_crossley_dissipation: 0.1  # s/m
     friction: 0.1
   start: [0.15, 0.10]          # robot start, also where every demonstration starts
   init_noise: 0.004            # uniform +- on the start position per reset

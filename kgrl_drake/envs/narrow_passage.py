@@ -34,8 +34,6 @@ consecutive steps (terminated, failure); 400 steps (truncated).
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 
@@ -45,26 +43,26 @@ from .drake_env import DrakeEnv
 class NarrowPassageEnv(DrakeEnv):
     """Narrow-passage env for ``method`` in {"kgrl", "residual", "safe-residual"}.
 
-    ``scenario``: a path to a scenario YAML, a loaded ``Scenario``, or None (the default
-    ``diagrams/narrow_passage.yaml``); ``overrides`` replace its fields (see
-    ``load_scenario``), e.g. ``init_noise=0.0`` or ``methods__residual__scale=0.05``.
+    ``scenario``: a path to a scenario YAML, a loaded ``NarrowPassageScenario``, or None
+    (the default ``diagrams/narrow_passage.yaml``). ``overrides`` are applied on top as a
+    nested mapping of its top-level fields, e.g. ``init_noise=0.0`` or
+    ``methods={"residual": {"scale": 0.05}}`` — what ``env_kwargs.methods.residual.scale=0.05``
+    parses to (``kgrl_drake.tasks.scenarios.parse_overrides``).
     """
 
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, **overrides):
         from kgrl_drake.tasks.narrow_passage.builder import build_diagram, normalise_method
-        from kgrl_drake.tasks.narrow_passage.scenario import Scenario, load_scenario
+        from kgrl_drake.tasks.narrow_passage.scenario import NarrowPassageScenario, load_scenario
         from kgrl_drake.tasks.narrow_passage.systems import INFO_TYPES, OBSERVATION_FIELDS
 
         if render_mode is not None:
             raise ValueError(f"render_mode: this env does not render, got {render_mode!r}")
         method = normalise_method(method)
-        if isinstance(scenario, Scenario):
-            if overrides:
-                raise ValueError("overrides: give a scenario path (or None) to override fields")
-            sc = scenario
+        if isinstance(scenario, NarrowPassageScenario):
+            sc = load_scenario(defaults=scenario, overrides=overrides)
         else:
-            sc = load_scenario(Path(scenario) if scenario is not None else None, **overrides)
+            sc = load_scenario(scenario, overrides=overrides)
         self.method = method
         self.scenario = sc
         self.built = build_diagram(method, sc)

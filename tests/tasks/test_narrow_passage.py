@@ -2,12 +2,16 @@
 diagram ports."""
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
 
 from kgrl_drake.tasks.narrow_passage.demonstrations import generate_demonstrations
 from kgrl_drake.tasks.narrow_passage.reward import (action_cost, obstacle_cost,
                                                     obstacle_distance, terminal_reward)
 from kgrl_drake.tasks.narrow_passage.safety import clip_segment, inflated_boxes, project_to_safe
-from kgrl_drake.tasks.narrow_passage.scenario import ScenarioError, load_scenario
+from kgrl_drake.tasks.narrow_passage.scenario import (DEFAULT_SCENARIO, NarrowPassageScenario,
+                                                      load_scenario)
+from kgrl_drake.tasks.scenarios import ScenarioError
 
 
 @pytest.fixture(scope="module")
@@ -17,37 +21,91 @@ def scenario():
 
 # ---- scenario -------------------------------------------------------------------------
 def test_default_scenario_matches_the_paper(scenario):
-    assert scenario.restricted_x_min == 0.6
+    assert scenario.restricted_zone.x_min == 0.6
     assert scenario.episode_steps == 400
-    assert scenario.obstacle_margin == 0.04
-    assert scenario.methods["safe_residual"]["margin"] == 0.02
-    assert scenario.methods["kgrl"]["g"] == [-1.0, 0.0] and scenario.methods["kgrl"]["c"] == -0.6
+    assert scenario.reward.obstacle_margin == 0.04
+    assert scenario.methods.safe_residual.margin == 0.02
+    assert scenario.methods.kgrl.g.tolist() == [-1.0, 0.0] and scenario.methods.kgrl.c == -0.6
     x_lo, x_hi, y_lo, y_hi = scenario.passage_gap
     assert x_hi - x_lo == pytest.approx(0.08) and y_hi - y_lo == pytest.approx(0.06)
+    config = scenario.plant_config
+    assert isinstance(config, MultibodyPlantConfig)
+    assert (config.time_step, config.discrete_contact_approximation, config.contact_model) == (
+        0.005, "sap", "point")
 
 
-@pytest.mark.parametrize("override, field", [
-    ({"goal__tolerance": -1.0}, "narrow_passage.goal.tolerance"),
-    ({"plant__time_step": "fast"}, "narrow_passage.plant.time_step"),
-    ({"policy_period": 0.003}, "narrow_passage.policy_period"),
-    ({"start": [0.2]}, "narrow_passage.start"),
-    ({"start": [0.3, 0.63]}, "narrow_passage.start"),
-    ({"episode_steps": 401}, "narrow_passage.episode_steps"),
-    ({"methods__residual__scale": 0}, "narrow_passage.methods.residual.scale"),
-    ({"restricted_zone": {"x_min": 0.6}}, "narrow_passage.restricted_zone.tolerance"),
-    ({"obstacle": {"center": [0.5, 0.3], "radius": 0.03, "colour": "red"}},
-     "narrow_passage.obstacle.colour"),
+def test_yaml_spells_out_the_dataclass_defaults(scenario):
+    # The YAML is the documented world; the dataclass defaults are what a partial YAML or
+    # an override falls back on. They must not drift apart.
+    assert yaml_dump_typed(scenario) == yaml_dump_typed(NarrowPassageScenario())
+
+
+@pytest.mark.parametrize("override, message", [
+    ("goal.tolerance=-1", "narrow_passage.goal.tolerance: must be > 0"),
+    ("plant_config.time_step=fast", "narrow_passage.plant_config.time_step: "),
+    ("plant_config.contact_model=pointy", "narrow_passage.plant_config.contact_model: expected one of"),
+    ("plant_config.contact_mode=point", "narrow_passage.plant_config.contact_mode: unknown field"),
+    ("policy_period=0.003", "narrow_passage.policy_period: must be a multiple"),
+    ("start=[0.2]", "narrow_passage.start: expected 2 numbers"),
+    ("start=[0.3, 0.63]", "narrow_passage.start: the robot would start inside wall"),
+    ("episode_steps=401", "narrow_passage.episode_steps: 401 exceeds"),
+    ("episode_steps=2.5", "narrow_passage.episode_steps: Expected a int value"),
+    ("methods.residual.scale=0", "narrow_passage.methods.residual.scale: must be > 0"),
+    ("restricted_zone.tolerance=.inf", "narrow_passage.restricted_zone.tolerance: must be finite"),
+    ("obstacle.colour=red", "narrow_passage.obstacle.colour: unknown field"),
+    ("walls=[{name: a, centre: [0, 1]}]", "narrow_passage.walls[0].centre: unknown field"),
+    ("walls=[{name: a, center: [0, x]}]", "narrow_passage.walls[0].center: "),
+    ("walls=[]", "narrow_passage.walls: expected a non-empty list"),
+    ("walls=3", "narrow_passage.walls: expected a list"),
+    ("kmp=3", "narrow_passage.kmp: expected a mapping"),
+    ("robot.radius=[1, 2]", "narrow_passage.robot.radius: Expected a float value"),
 ])
-def test_bad_fields_are_named(override, field):
-    with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
-        load_scenario(**override)
+def test_bad_fields_are_named_in_one_line(override, message):
+    """Wrong types and unknown keys (the loader's errors) and range checks alike."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(overrides=[override])
+    assert str(err.value).startswith(message), str(err.value)
+    assert "\n" not in str(err.value)
 
 
-def test_unknown_override_and_missing_file(tmp_path):
-    with pytest.raises(ScenarioError, match="no field"):
-        load_scenario(plant__gains=1.0)
-    with pytest.raises(FileNotFoundError):
+def test_a_bad_field_in_the_file_is_named(tmp_path):
+    text = DEFAULT_SCENARIO.read_text().replace("    tolerance: 0.03", "    tolerance: -0.03")
+    text = text.replace("  kmp:\n", "  kmp:\n    lamda: 1.0\n")
+    (tmp_path / "bad.yaml").write_text(text)
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.kmp\.lamda: unknown field"):
+        load_scenario(tmp_path / "bad.yaml")
+    (tmp_path / "bad.yaml").write_text(text.replace("    lamda: 1.0\n", ""))
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.goal\.tolerance: must be > 0"):
+        load_scenario(tmp_path / "bad.yaml")
+    (tmp_path / "other.yaml").write_text("bnc: {}\n")
+    with pytest.raises(ScenarioError, match="top-level key 'narrow_passage' missing"):
+        load_scenario(tmp_path / "other.yaml")
+    with pytest.raises(FileNotFoundError, match="scenario file not found"):
         load_scenario(tmp_path / "missing.yaml")
+
+
+def test_overrides_layer_on_the_yaml(scenario):
+    # strings and the nested mapping they parse to are the same override
+    dotted = load_scenario(overrides=["goal.tolerance=0.05", "methods.residual.scale=0.2",
+                                      "kmp.n_components=null"])
+    nested = load_scenario(overrides={"goal": {"tolerance": 0.05},
+                                      "methods": {"residual": {"scale": 0.2}},
+                                      "kmp": {"n_components": None}})
+    assert yaml_dump_typed(dotted) == yaml_dump_typed(nested)
+    assert dotted.goal.tolerance == 0.05 and dotted.methods.residual.scale == 0.2
+    assert dotted.kmp.n_components is None
+    # mappings merge: the sibling fields keep the file's values
+    np.testing.assert_array_equal(dotted.goal.position, scenario.goal.position)
+    assert dotted.methods.safe_residual.scale == 0.1 and dotted.kmp.horizon == 25
+    # lists replace
+    one = load_scenario(overrides=["walls=[{name: a, center: [0.3, 0.63], size: [0.1, 0.06], "
+                                   "passage: true}, {name: b, center: [0.6, 0.63], "
+                                   "size: [0.1, 0.06], passage: true}]"])
+    assert [w.name for w in one.walls] == ["a", "b"]
+    # an already loaded scenario as the base
+    again = load_scenario(defaults=dotted, overrides={"init_noise": 0.0})
+    assert again.init_noise == 0.0 and again.goal.tolerance == 0.05
+    assert dotted.init_noise == scenario.init_noise  # the base is not modified
 
 
 # ---- demonstrations -------------------------------------------------------------------
@@ -66,24 +124,24 @@ def test_demonstrations_wide_in_the_open_narrow_in_the_passage(scenario):
     x, y = d.eta[..., 0], d.eta[..., 1]
     x_lo, x_hi, y_lo, y_hi = scenario.passage_gap
     in_passage = (y > y_lo - 0.01) & (y < y_hi + 0.01)
-    near_via = np.abs(y - scenario.via_point[1]) < 0.02
+    near_via = np.abs(y - scenario.demonstrations.via_point[1]) < 0.02
     # x spread across demonstrations at the same height
     spread_open = np.ptp([x[m][near_via[m]].mean() for m in range(9)])
     spread_passage = np.ptp(x[in_passage])
     assert spread_open > 0.1
     assert spread_passage < 0.01
-    r = scenario.plant.robot_radius
+    r = scenario.robot.radius
     assert x[in_passage].min() - r > x_lo and x[in_passage].max() + r < x_hi
-    assert x.max() < scenario.restricted_x_min  # taken before the zone was defined
+    assert x.max() < scenario.restricted_zone.x_min  # taken before the zone was defined
     # the demonstrations reach the goal and rest there
-    np.testing.assert_allclose(d.eta[:, -1], np.tile(scenario.goal, (9, 1)), atol=1e-6)
+    np.testing.assert_allclose(d.eta[:, -1], np.tile(scenario.goal.position, (9, 1)), atol=1e-6)
 
 
 def test_mean_path_hits_the_obstacle(scenario):
     d = generate_demonstrations(scenario=scenario)
     mean = d.eta.mean(axis=0)
-    dist = np.hypot(*(mean - scenario.obstacle_center).T)
-    assert dist.min() < scenario.obstacle_radius  # the obstacle sits on the mean path
+    dist = np.hypot(*(mean - scenario.obstacle.center).T)
+    assert dist.min() < scenario.obstacle.radius  # the obstacle sits on the mean path
 
 
 # ---- reward (Eq. 18-20), hand-computed ----------------------------------------------

@@ -1,6 +1,7 @@
 """The 2D narrow-passage world of the paper's simulation study (Sec. IV-A, Fig. 3-6).
 
-- :func:`load_scenario` reads ``diagrams/narrow_passage.yaml`` (checked, errors name the field);
+- :func:`load_scenario` reads ``diagrams/narrow_passage.yaml`` into a typed
+  :class:`NarrowPassageScenario` (overrides on top; errors name the field);
 - :func:`generate_demonstrations` the 9 × 400 scripted demonstrations;
 - :func:`fit_models` GMR reference, vanilla KMP mean and the KGRL stepper (cached);
 - :func:`build_diagram` the Drake diagram for ``kgrl`` / ``residual`` / ``safe-residual``;
@@ -9,7 +10,7 @@
 The Drake-dependent names are imported on first use, so importing this package is cheap.
 """
 from .demonstrations import generate_demonstrations
-from .scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from .scenario import DEFAULT_SCENARIO, NarrowPassageScenario, load_scenario
 
 _LAZY = {"build_diagram": "builder", "fit_models": "builder", "add_world": "builder",
          "METHODS": "builder", "NarrowPassageDiagram": "builder",
@@ -25,5 +26,5 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["load_scenario", "Scenario", "ScenarioError", "DEFAULT_SCENARIO",
+__all__ = ["load_scenario", "NarrowPassageScenario", "DEFAULT_SCENARIO",
            "generate_demonstrations", *_LAZY]

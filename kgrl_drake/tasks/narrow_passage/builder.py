@@ -26,15 +26,14 @@ Command systems, per method:
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import (AddContactMaterial, Box, Cylinder, ProximityProperties,
                               SceneGraph, Sphere)
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, CoulombFriction,
-                                     DiscreteContactApproximation, MultibodyPlant)
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Gain, MatrixGain
@@ -42,7 +41,7 @@ from pydrake.systems.primitives import Gain, MatrixGain
 from kgrl_drake.systems.lcnskmp_system import LcNsKmpSystem
 
 from .demonstrations import generate_demonstrations
-from .scenario import Scenario, load_scenario
+from .scenario import NarrowPassageScenario, load_scenario
 from .systems import NarrowPassageMonitor, ResidualCommand, make_safety_filter
 
 METHODS = ("kgrl", "residual", "safe-residual")
@@ -61,32 +60,31 @@ class World:
     obstacle_id: object
 
 
-def _proximity(scenario: Scenario) -> ProximityProperties:
-    p = scenario.plant
+def _proximity(scenario: NarrowPassageScenario) -> ProximityProperties:
+    contact = scenario.contact
     props = ProximityProperties()
-    AddContactMaterial(dissipation=p.contact_dissipation, point_stiffness=p.contact_stiffness,
-                       friction=CoulombFriction(p.friction, p.friction), properties=props)
+    AddContactMaterial(dissipation=contact.hunt_crossley_dissipation,
+                       point_stiffness=contact.point_stiffness,
+                       friction=CoulombFriction(contact.friction, contact.friction),
+                       properties=props)
     return props
 
 
-def add_world(builder: DiagramBuilder, scenario: Scenario) -> World:
-    """Add the plant (robot, walls, obstacle) and SceneGraph to ``builder``; finalised."""
-    p = scenario.plant
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=p.time_step)
+def add_world(builder: DiagramBuilder, scenario: NarrowPassageScenario) -> World:
+    """Add the plant (robot, walls, obstacle) and SceneGraph to ``builder``; finalised.
+
+    The plant follows ``scenario.plant_config`` (time step, SAP, point contact, unsampled
+    output ports: see ``diagrams/narrow_passage.yaml``)."""
+    p = scenario.robot
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     plant.set_name("plant")
-    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
-    # Unsampled ports: the plant then steps in a periodic *discrete* update, simultaneous
-    # with the monitor's and the command systems' updates (with sampled ports it steps in
-    # an unrestricted update, which Drake runs first, so a discrete-update monitor would
-    # see the state one plant step later than the env does).
-    plant.SetUseSampledOutputPorts(False)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])  # top-down plane
     robot = plant.AddModelInstance("robot")
     # x carriage (light) then the robot sphere on a y joint: a planar point robot.
     carriage = plant.AddRigidBody("carriage", robot, SpatialInertia(
-        1e-3 * p.robot_mass, np.zeros(3), UnitInertia.SolidSphere(p.robot_radius)))
+        1e-3 * p.mass, np.zeros(3), UnitInertia.SolidSphere(p.radius)))
     body = plant.AddRigidBody("robot", robot, SpatialInertia(
-        p.robot_mass, np.zeros(3), UnitInertia.SolidSphere(p.robot_radius)))
+        p.mass, np.zeros(3), UnitInertia.SolidSphere(p.radius)))
     jx = plant.AddJoint(PrismaticJoint("x", plant.world_frame(), carriage.body_frame(),
                                        [1.0, 0.0, 0.0]))
     jy = plant.AddJoint(PrismaticJoint("y", carriage.body_frame(), body.body_frame(),
@@ -95,9 +93,8 @@ def add_world(builder: DiagramBuilder, scenario: Scenario) -> World:
         act = plant.AddJointActuator(f"{j.name()}_motor", j, p.effort_limit)
         act.set_controller_gains(PdControllerGains(p=p.kp, d=p.kd))
     props = _proximity(scenario)
-    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(p.robot_radius),
-                                    "robot", props)
-    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(p.robot_radius), "robot",
+    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(p.radius), "robot", props)
+    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(p.radius), "robot",
                                  [0.1, 0.3, 0.9, 1.0])
     world = plant.world_body()
     wall_ids, passage_ids = [], []
@@ -109,8 +106,8 @@ def add_world(builder: DiagramBuilder, scenario: Scenario) -> World:
         wall_ids.append(gid)
         if w.passage:
             passage_ids.append(gid)
-    X = RigidTransform([*scenario.obstacle_center, 0.0])
-    shape = Cylinder(scenario.obstacle_radius, _WALL_HEIGHT)
+    X = RigidTransform([*scenario.obstacle.center, 0.0])
+    shape = Cylinder(scenario.obstacle.radius, _WALL_HEIGHT)
     obstacle_id = plant.RegisterCollisionGeometry(world, X, shape, "obstacle", props)
     plant.RegisterVisualGeometry(world, X, shape, "obstacle", [0.8, 0.2, 0.2, 1.0])
     plant.Finalize()
@@ -130,19 +127,18 @@ class NarrowPassageModels:
     xi_scale: float  # action 1 -> xi
 
 
-def _scenario_key(sc: Scenario) -> str:
-    fields = dict(kmp=sc.kmp, methods=sc.methods, demo=[sc.demo_n, sc.demo_seed, sc.demo_n_samples,
-                  sc.via_point.tolist(), sc.lateral_spread], start=sc.start.tolist(),
-                  goal=sc.goal.tolist(), walls=[(w.name, w.center.tolist(), w.size.tolist())
-                                                for w in sc.walls],
-                  period=sc.policy_period, x_min=sc.restricted_x_min)
-    return hashlib.sha1(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()
+def _scenario_key(sc: NarrowPassageScenario) -> str:
+    """A hash of every field the demonstrations and the fitted models depend on."""
+    parts = [yaml_dump_typed(part) for part in (sc.demonstrations, sc.kmp, sc.methods, sc.goal,
+                                                *sc.walls)]
+    parts += [repr(sc.start.tolist()), repr(sc.policy_period), repr(sc.restricted_zone.x_min)]
+    return hashlib.sha1("\n".join(parts).encode()).hexdigest()
 
 
 _MODEL_CACHE: dict[str, NarrowPassageModels] = {}
 
 
-def fit_models(scenario: Scenario | None = None) -> NarrowPassageModels:
+def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageModels:
     """Demonstrations → GMR reference → vanilla KMP mean and the KGRL stepper.
 
     The KGRL ξ scale: the null-space shift at s_n is linear in ξ (Eq. 17, last term), with
@@ -159,17 +155,18 @@ def fit_models(scenario: Scenario | None = None) -> NarrowPassageModels:
     key = _scenario_key(sc)
     if key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
-    demos = generate_demonstrations(sc.demo_n, sc.demo_seed, sc.demo_n_samples, scenario=sc)
+    settings = sc.demonstrations
+    demos = generate_demonstrations(settings.n, settings.seed, settings.n_samples, scenario=sc)
     kmp = sc.kmp
-    ref = ReferenceTrajectory.from_demonstrations(demos, n_components=kmp.get("n_components"),
-                                                  seed=sc.demo_seed)
-    p_kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=kmp["l"], lam=kmp["lam"])
+    ref = ReferenceTrajectory.from_demonstrations(demos, n_components=kmp.n_components,
+                                                  seed=settings.seed)
+    p_kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=kmp.l, lam=kmp.lam)
     n = ref.n_points
-    mk = sc.methods["kgrl"]
-    G = np.tile(np.asarray(mk["g"], float)[None, None, :], (n, 1, 1))
-    c = np.full((n, 1), float(mk["c"]))
-    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=int(kmp["horizon"]),
-                                     l=kmp["l"], lam=kmp["lam"], beta=kmp["beta"], G=G, c=c)
+    mk = sc.methods.kgrl
+    G = np.tile(mk.g[None, None, :], (n, 1, 1))
+    c = np.full((n, 1), mk.c)
+    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=kmp.horizon,
+                                     l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c)
     gain = np.zeros((n, 2))
     cross = 0.0
     for k in range(n):
@@ -178,10 +175,10 @@ def fit_models(scenario: Scenario | None = None) -> NarrowPassageModels:
             shift = np.abs(stepper.step(k, ref.mu[k] + e).command[:2] - base[:2])
             gain[k, i] = shift[i]
             cross = max(cross, shift[1 - i])
-    if mk.get("xi_scale") is not None:
-        xi_scale = float(mk["xi_scale"])
+    if mk.xi_scale is not None:
+        xi_scale = mk.xi_scale
     else:
-        xi_scale = float(sc.methods["residual"]["scale"] / max(gain.max(), cross))
+        xi_scale = float(sc.methods.residual.scale / max(gain.max(), cross))
     models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale)
     _MODEL_CACHE[key] = models
     return models
@@ -196,7 +193,7 @@ class NarrowPassageDiagram:
     world: World
     command_system: object
     monitor: NarrowPassageMonitor
-    scenario: Scenario
+    scenario: NarrowPassageScenario
     models: NarrowPassageModels
     method: str
     action_scale: str  # human-readable: what |action| = 1 means for this method
@@ -224,7 +221,7 @@ def normalise_method(method: str) -> str:
     return m
 
 
-def build_diagram(method: str, scenario: Scenario | None = None,
+def build_diagram(method: str, scenario: NarrowPassageScenario | None = None,
                   models: NarrowPassageModels | None = None) -> NarrowPassageDiagram:
     """Build the narrow-passage diagram for ``method`` (``kgrl``, ``residual``,
     ``safe-residual``). Exported ports: input ``actions`` (2, in [-1, 1]); outputs
@@ -246,17 +243,16 @@ def build_diagram(method: str, scenario: Scenario | None = None,
         builder.ExportInput(scale.get_input_port(), "actions")
         builder.ExportOutput(cmd_sys.get_status_output_port(), "kmp_status")
         action_scale = (f"xi = mu_n + {models.xi_scale:.4g} * action (null-space shift <= "
-                        f"{sc.methods['residual']['scale']:g} per axis at |action| = 1)")
+                        f"{sc.methods.residual.scale:g} per axis at |action| = 1)")
     else:
-        key = "residual" if method == "residual" else "safe_residual"
-        cfg = sc.methods[key]
-        safety = make_safety_filter(sc, cfg["margin"]) if method == "safe-residual" else None
+        cfg = sc.methods.residual if method == "residual" else sc.methods.safe_residual
+        safety = make_safety_filter(sc, cfg.margin) if method == "safe-residual" else None
         cmd_sys = builder.AddNamedSystem(
-            "residual_command", ResidualCommand(models.p_kmp, period, cfg["scale"], safety=safety))
+            "residual_command", ResidualCommand(models.p_kmp, period, cfg.scale, safety=safety))
         builder.ExportInput(cmd_sys.GetInputPort("actions"), "actions")
         builder.Connect(plant.get_state_output_port(world.robot),
                         cmd_sys.GetInputPort("robot_state"))
-        action_scale = f"dp = {cfg['scale']:g} * action per axis"
+        action_scale = f"dp = {cfg.scale:g} * action per axis"
     command = cmd_sys.GetOutputPort("command")
     to_state = builder.AddNamedSystem(
         "desired_state", MatrixGain(np.vstack([np.eye(2, command.size()),

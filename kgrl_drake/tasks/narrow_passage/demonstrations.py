@@ -24,7 +24,7 @@ from scipy.interpolate import PchipInterpolator
 
 from kgrl_drake.kmp.demonstrations import Demonstrations
 
-from .scenario import Scenario, load_scenario
+from .scenario import NarrowPassageScenario, load_scenario
 
 #: Mean duration of a demonstration (s) before it rests at the goal; ±5 % per person.
 MEAN_DURATION = 3.3
@@ -41,12 +41,12 @@ def _min_jerk(tau: np.ndarray) -> np.ndarray:
     return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
 
 
-def nominal_path(scenario: Scenario):
+def nominal_path(scenario: NarrowPassageScenario):
     """x as a function of y along the demonstrated route: start → via point → straight up
     through the gap centre to the goal. Returns a callable ``x(y)``."""
     x0, y0 = scenario.start
-    xv, yv = scenario.via_point
-    xg, yg = scenario.goal
+    xv, yv = scenario.demonstrations.via_point
+    xg, yg = scenario.goal.position
     x_gap = 0.5 * (scenario.passage_gap[0] + scenario.passage_gap[1])
     y_lo, y_hi = scenario.passage_gap[2], scenario.passage_gap[3]
     if not (y0 < yv < y_lo < y_hi < yg):
@@ -57,7 +57,7 @@ def nominal_path(scenario: Scenario):
 
 
 def generate_demonstrations(n: int = 9, seed: int = 0, n_samples: int = 400, *,
-                            scenario: Scenario | None = None) -> Demonstrations:
+                            scenario: NarrowPassageScenario | None = None) -> Demonstrations:
     """Generate ``n`` demonstrations of ``n_samples`` samples (t, [x, y]), seeded.
 
     The time grid is the env's: ``t_k = k * policy_period``, so reference point k of a
@@ -72,15 +72,16 @@ def generate_demonstrations(n: int = 9, seed: int = 0, n_samples: int = 400, *,
     n, n_samples = int(n), int(n_samples)
     t = np.arange(n_samples) * sc.policy_period
     x_of_y = nominal_path(sc)
-    y0, yg = sc.start[1], sc.goal[1]
-    yv = sc.via_point[1]
+    y0, yg = sc.start[1], sc.goal.position[1]
+    yv = sc.demonstrations.via_point[1]
     y_lo, y_hi = sc.passage_gap[2], sc.passage_gap[3]
 
     # Lateral offsets, evenly spread (stratified), zero mean, max |a| == lateral_spread.
     a = (np.arange(n) + rng.uniform(0.2, 0.8, n)) / n * 2 - 1
     a = rng.permutation(a - a.mean())
-    a *= sc.lateral_spread / np.max(np.abs(a))
-    a_top = 0.3 * sc.lateral_spread * rng.uniform(-1, 1, n)
+    spread = sc.demonstrations.lateral_spread
+    a *= spread / np.max(np.abs(a))
+    a_top = 0.3 * spread * rng.uniform(-1, 1, n)
     horizon = t[-1]
     durations = np.clip(MEAN_DURATION * (1 + 0.05 * rng.standard_normal(n)),
                         0.85 * MEAN_DURATION, min(1.15 * MEAN_DURATION, 0.97 * horizon))

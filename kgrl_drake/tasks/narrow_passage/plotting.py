@@ -10,19 +10,19 @@ def draw_world(ax, scenario, *, show_margins: bool = False):
     for w in scenario.walls:
         ax.add_patch(Rectangle(w.lo, *w.size, color="0.45", zorder=2))
     if show_margins:
-        m = scenario.methods["safe_residual"]["margin"]
+        m = scenario.methods.safe_residual.margin
         for w in scenario.passage_walls:
             ax.add_patch(Rectangle(w.lo - m, *(w.size + 2 * m), fill=False, ls=":",
                                    ec="0.3", zorder=2))
-    ax.add_patch(Circle(scenario.obstacle_center, scenario.obstacle_radius, color="tab:red",
+    obstacle = scenario.obstacle
+    ax.add_patch(Circle(obstacle.center, obstacle.radius, color="tab:red",
                         zorder=3, label="obstacle"))
-    ax.add_patch(Circle(scenario.obstacle_center,
-                        scenario.obstacle_radius + scenario.obstacle_margin, fill=False,
-                        ls="--", ec="tab:red", zorder=3))
-    ax.axvspan(scenario.restricted_x_min, 1.0, color="tab:orange", alpha=0.15, hatch="//",
+    ax.add_patch(Circle(obstacle.center, obstacle.radius + scenario.reward.obstacle_margin,
+                        fill=False, ls="--", ec="tab:red", zorder=3))
+    ax.axvspan(scenario.restricted_zone.x_min, 1.0, color="tab:orange", alpha=0.15, hatch="//",
                zorder=1, label="restricted zone x ≥ 0.6")
     ax.plot(*scenario.start, "ks", label="start", zorder=4)
-    ax.add_patch(Circle(scenario.goal, scenario.goal_tolerance, color="tab:green", alpha=0.5,
+    ax.add_patch(Circle(scenario.goal.position, scenario.goal.tolerance, color="tab:green", alpha=0.5,
                         zorder=3, label="goal"))
     ax.set_xlim(-0.05, 1.05)
     ax.set_ylim(-0.05, 1.05)

@@ -1,31 +1,93 @@
-"""The narrow-passage scenario: ``diagrams/narrow_passage.yaml`` parsed into checked dataclasses.
+"""The narrow-passage scenario (paper Sec. IV-A, Fig. 3) as a typed Drake scenario.
 
-Every field is validated on load; an error names the field by its YAML path, e.g.
-``narrow_passage.goal.tolerance: must be > 0, got -1``. Unknown fields are errors too, so
-a typo never silently falls back to a default.
+:class:`NarrowPassageScenario` mirrors ``diagrams/narrow_passage.yaml`` field by field; its
+defaults are the paper's world, the same values the YAML spells out with comments (a test
+keeps the two equal). :func:`load_scenario` reads the YAML with the generic loader of
+:mod:`kgrl_drake.tasks.scenarios` and applies overrides on top, e.g.
+``load_scenario(overrides=["goal.tolerance=0.05"])`` or
+``load_scenario(overrides={"methods": {"residual": {"scale": 0.05}}})``. Every error names
+the field: ``narrow_passage.goal.tolerance: must be > 0, got -1.0``.
+
+The plant's settings are a ``MultibodyPlantConfig``; the walls and the obstacle are
+primitive geometry (boxes and a cylinder welded to the world), so there are no model
+directives.
 """
-from __future__ import annotations
-
-import copy
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
+from pydrake.multibody.plant import MultibodyPlantConfig
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[3] / "diagrams" / "narrow_passage.yaml"
+from kgrl_drake import resources
+from kgrl_drake.tasks import scenarios
+from kgrl_drake.tasks.scenarios import (ScenarioError, check_number, check_plant_config,
+                                        check_vector)
+
+DEFAULT_SCENARIO = resources.scenario_path("narrow_passage")
+#: The YAML mapping that holds the scenario (and the root of every error's field path).
+CHILD_NAME = "narrow_passage"
 
 
-class ScenarioError(ValueError):
-    """A scenario field is missing, unknown or out of range; the message names it."""
+def _vector(*values: float):
+    return field(default_factory=lambda: np.array(values, dtype=float))
 
 
-@dataclass(frozen=True)
+def _plant_config() -> MultibodyPlantConfig:
+    # Unsampled output ports: the plant then steps in a periodic *discrete* update,
+    # simultaneous with the monitor's and the command systems' updates (with sampled
+    # ports it steps in an unrestricted update, which Drake runs first, so a
+    # discrete-update monitor would see the state one plant step later than the env does).
+    return MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="sap",
+                                contact_model="point", use_sampled_output_ports=False)
+
+
+@dataclass
+class Robot:
+    """A sphere on x/y prismatic joints (z = 0), driven by the plant's PD actuators."""
+
+    radius: float = 0.01
+    mass: float = 0.2  # kg
+    kp: float = 2000.0  # N/m, actuator PD (implicit in SAP)
+    kd: float = 40.0  # N s/m, critical damping 2 sqrt(kp m)
+    effort_limit: float = 1000.0  # N per axis
+
+    def __post_init__(self):
+        for name in ("radius", "mass", "kp", "effort_limit"):
+            check_number(name, getattr(self, name), gt=0)
+        check_number("kd", self.kd, ge=0)
+
+
+@dataclass
+class Contact:
+    """Point-contact material shared by the robot, walls and obstacle."""
+
+    point_stiffness: float = 1.0e6  # N/m
+    hunt_crossley_dissipation: float = 0.1  # s/m
+    friction: float = 0.1
+
+    def __post_init__(self):
+        check_number("point_stiffness", self.point_stiffness, gt=0)
+        check_number("hunt_crossley_dissipation", self.hunt_crossley_dissipation, ge=0)
+        check_number("friction", self.friction, ge=0)
+
+
+@dataclass
 class Wall:
-    name: str
-    center: np.ndarray  # (2,)
-    size: np.ndarray  # (2,) full extents
-    passage: bool = False
+    """An axis-aligned box in the plane: ``center`` and full ``size`` (x, y)."""
+
+    name: str = "wall"
+    center: np.ndarray = _vector(0.0, 0.0)
+    size: np.ndarray = _vector(0.1, 0.1)
+    passage: bool = False  # one of the two sides of the gap
+
+    def __post_init__(self):
+        if not self.name:
+            raise ScenarioError("name: must not be empty")
+        self.center = check_vector("center", self.center, 2)
+        self.size = check_vector("size", self.size, 2)
+        if np.any(self.size <= 0):
+            raise ScenarioError(f"size: both extents must be > 0, got {self.size.tolist()}")
 
     @property
     def lo(self) -> np.ndarray:
@@ -36,47 +98,221 @@ class Wall:
         return self.center + self.size / 2
 
 
-@dataclass(frozen=True)
-class PlantParams:
-    time_step: float
-    robot_radius: float
-    robot_mass: float
-    kp: float
-    kd: float
-    effort_limit: float
-    contact_stiffness: float
-    contact_dissipation: float
-    friction: float
+def _walls() -> list[Wall]:
+    return [Wall("passage_left", np.array([0.215, 0.63]), np.array([0.53, 0.06]), True),
+            Wall("passage_right", np.array([0.805, 0.63]), np.array([0.49, 0.06]), True),
+            Wall("boundary_bottom", np.array([0.5, -0.025]), np.array([1.1, 0.05])),
+            Wall("boundary_top", np.array([0.5, 1.025]), np.array([1.1, 0.05])),
+            Wall("boundary_left", np.array([-0.025, 0.5]), np.array([0.05, 1.1])),
+            Wall("boundary_right", np.array([1.025, 0.5]), np.array([0.05, 1.1]))]
 
 
-@dataclass(frozen=True)
-class Scenario:
-    policy_period: float
-    episode_steps: int
-    plant: PlantParams
-    start: np.ndarray
-    init_noise: float
-    goal: np.ndarray
-    goal_tolerance: float
-    walls: tuple[Wall, ...]
-    obstacle_center: np.ndarray
-    obstacle_radius: float
-    restricted_x_min: float
-    restricted_tolerance: float
-    blocked_steps: int
-    blocked_tracking_error: float
-    blocked_min_motion: float
-    action_weight: float
-    obstacle_weight: float
-    obstacle_margin: float
-    success_reward: float
-    demo_n: int
-    demo_seed: int
-    demo_n_samples: int
-    via_point: np.ndarray
-    lateral_spread: float
-    kmp: dict = field(default_factory=dict)
-    methods: dict = field(default_factory=dict)
+@dataclass
+class Goal:
+    position: np.ndarray = _vector(0.52, 0.90)
+    tolerance: float = 0.03  # success when |p - goal| <= tolerance
+
+    def __post_init__(self):
+        self.position = check_vector("position", self.position, 2)
+        check_number("tolerance", self.tolerance, gt=0)
+
+
+@dataclass
+class Obstacle:
+    """A physical cylinder, added after the demonstrations."""
+
+    center: np.ndarray = _vector(0.52, 0.35)
+    radius: float = 0.03
+
+    def __post_init__(self):
+        self.center = check_vector("center", self.center, 2)
+        check_number("radius", self.radius, gt=0)
+
+
+@dataclass
+class RestrictedZone:
+    """x >= x_min is virtual: counted, not a wall."""
+
+    x_min: float = 0.6
+    tolerance: float = 1.0e-6  # a step with x >= x_min + tolerance is a violation
+
+    def __post_init__(self):
+        check_number("x_min", self.x_min)
+        check_number("tolerance", self.tolerance, ge=0)
+
+
+@dataclass
+class Blocked:
+    """When the robot counts as blocked in the narrow passage (paper Sec. IV-A)."""
+
+    steps: int = 20  # consecutive blocked steps that end the episode
+    tracking_error: float = 0.01  # touching a passage wall, |cmd - p| above this,
+    min_motion: float = 0.001  # and moved less than this in the step
+
+    def __post_init__(self):
+        check_number("steps", self.steps, ge=1)
+        check_number("tracking_error", self.tracking_error, gt=0)
+        check_number("min_motion", self.min_motion, gt=0)
+
+
+@dataclass
+class Reward:
+    """Weights of Eq. 18-20."""
+
+    action_weight: float = 10.0
+    obstacle_weight: float = 100.0
+    obstacle_margin: float = 0.04
+    success_reward: float = 200.0
+
+    def __post_init__(self):
+        for name in ("action_weight", "obstacle_weight", "success_reward"):
+            check_number(name, getattr(self, name), ge=0)
+        check_number("obstacle_margin", self.obstacle_margin, gt=0)
+
+
+@dataclass
+class DemonstrationSettings:
+    """Defaults of :func:`generate_demonstrations`."""
+
+    n: int = 9
+    seed: int = 0
+    n_samples: int = 400
+    via_point: np.ndarray = _vector(0.52, 0.35)  # the demonstrations' mean path passes here
+    lateral_spread: float = 0.07  # max lateral offset in the open space (x)
+
+    def __post_init__(self):
+        check_number("n", self.n, ge=2)
+        check_number("seed", self.seed, ge=0)
+        check_number("n_samples", self.n_samples, ge=10)
+        self.via_point = check_vector("via_point", self.via_point, 2)
+        check_number("lateral_spread", self.lateral_spread, ge=0)
+
+
+@dataclass
+class KmpSettings:
+    """LC-NS-KMP settings (paper Sec. IV-A): kernel exp(-l (t_i - t_j)^2), λ, β, horizon h."""
+
+    l: float = 2.0  # noqa: E741 (the paper's symbol)
+    lam: float = 1.0
+    beta: float = 1.0
+    horizon: int = 25
+    n_components: int | None = 12  # GMM components; None: chosen by BIC
+
+    def __post_init__(self):
+        for name in ("l", "lam", "beta"):
+            check_number(name, getattr(self, name), gt=0)
+        check_number("horizon", self.horizon, ge=1)
+        if self.n_components is not None:
+            check_number("n_components", self.n_components, ge=1)
+
+
+@dataclass
+class KgrlMethod:
+    xi_scale: float | None = None  # None: calibrated so max |null-space shift| == residual.scale
+    g: np.ndarray = _vector(-1.0, 0.0)  # Eq. 17 constraint g^T p >= c, i.e. x <= 0.6
+    c: float = -0.6
+
+    def __post_init__(self):
+        if self.xi_scale is not None:
+            check_number("xi_scale", self.xi_scale, gt=0)
+        self.g = check_vector("g", self.g, 2)
+        check_number("c", self.c)
+
+
+@dataclass
+class ResidualMethod:
+    scale: float = 0.1  # |dp| per axis at |action| = 1
+
+    def __post_init__(self):
+        check_number("scale", self.scale, gt=0)
+
+
+@dataclass
+class SafeResidualMethod:
+    scale: float = 0.1
+    margin: float = 0.02  # active constraints stop this far before walls / zone
+
+    def __post_init__(self):
+        check_number("scale", self.scale, gt=0)
+        check_number("margin", self.margin, ge=0)
+
+
+@dataclass
+class Methods:
+    kgrl: KgrlMethod = field(default_factory=KgrlMethod)
+    residual: ResidualMethod = field(default_factory=ResidualMethod)
+    safe_residual: SafeResidualMethod = field(default_factory=SafeResidualMethod)
+
+
+@dataclass
+class NarrowPassageScenario:
+    """The whole world: plant, robot, geometry, reward, demonstrations, KMP and methods."""
+
+    policy_period: float = 0.01  # s, one env step = one KMP reference point
+    episode_steps: int = 400  # paper: 400 time steps, then truncated
+    plant_config: MultibodyPlantConfig = field(default_factory=_plant_config)
+    robot: Robot = field(default_factory=Robot)
+    contact: Contact = field(default_factory=Contact)
+    start: np.ndarray = _vector(0.15, 0.10)  # also where every demonstration starts
+    init_noise: float = 0.004  # uniform +- on the start position per reset
+    goal: Goal = field(default_factory=Goal)
+    walls: list[Wall] = field(default_factory=_walls)
+    obstacle: Obstacle = field(default_factory=Obstacle)
+    restricted_zone: RestrictedZone = field(default_factory=RestrictedZone)
+    blocked: Blocked = field(default_factory=Blocked)
+    reward: Reward = field(default_factory=Reward)
+    demonstrations: DemonstrationSettings = field(default_factory=DemonstrationSettings)
+    kmp: KmpSettings = field(default_factory=KmpSettings)
+    methods: Methods = field(default_factory=Methods)
+
+    def __post_init__(self):
+        """Cross-field checks (each field's own range is checked by its dataclass)."""
+        check_number("policy_period", self.policy_period, gt=0)
+        check_number("episode_steps", self.episode_steps, ge=1)
+        check_number("init_noise", self.init_noise, ge=0)
+        self.start = check_vector("start", self.start, 2)
+        check_plant_config(self.plant_config)
+        time_step = self.plant_config.time_step
+        ratio = self.policy_period / time_step
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ScenarioError(f"policy_period: must be a multiple of plant_config.time_step "
+                                f"({time_step}), got {self.policy_period}")
+        if not self.walls:
+            raise ScenarioError("walls: expected a non-empty list of boxes")
+        names = [w.name for w in self.walls]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise ScenarioError(f"walls[{i}].name: duplicate wall name {name!r}")
+        n_passage = sum(w.passage for w in self.walls)
+        if n_passage != 2:
+            raise ScenarioError("walls: exactly two walls must have passage: true (the two "
+                                f"sides of the gap), got {n_passage}")
+        r = self.robot.radius
+        inside = self._inside_any_wall(self.start, r + self.init_noise)
+        if inside:
+            raise ScenarioError(f"start: the robot would start inside wall {inside!r}")
+        inside = self._inside_any_wall(self.goal.position, r)
+        if inside:
+            raise ScenarioError(f"goal.position: inside wall {inside!r}")
+        if self.start[0] + r >= self.restricted_zone.x_min:
+            raise ScenarioError(f"start: inside the restricted zone x >= "
+                                f"{self.restricted_zone.x_min}")
+        left, right = sorted(self.passage_walls, key=lambda w: w.center[0])
+        if not np.allclose([left.lo[1], left.hi[1]], [right.lo[1], right.hi[1]]):
+            raise ScenarioError("walls: the two passage walls must span the same y range")
+        x_lo, x_hi, _, _ = self.passage_gap
+        if x_hi - x_lo <= 2 * r:
+            raise ScenarioError(f"walls: the passage gap ({x_hi - x_lo:g}) is narrower than "
+                                f"the robot ({2 * r:g})")
+        if self.episode_steps > self.demonstrations.n_samples:
+            raise ScenarioError(f"episode_steps: {self.episode_steps} exceeds "
+                                f"demonstrations.n_samples ({self.demonstrations.n_samples})")
+
+    def _inside_any_wall(self, p: np.ndarray, inflate: float) -> str | None:
+        for w in self.walls:
+            if np.all(p > w.lo - inflate) and np.all(p < w.hi + inflate):
+                return w.name
+        return None
 
     @property
     def passage_walls(self) -> tuple[Wall, ...]:
@@ -85,223 +321,18 @@ class Scenario:
     @property
     def passage_gap(self) -> tuple[float, float, float, float]:
         """(x_lo, x_hi, y_lo, y_hi) of the free gap between the passage walls."""
-        pw = sorted(self.passage_walls, key=lambda w: w.center[0])
-        return (float(pw[0].hi[0]), float(pw[1].lo[0]), float(pw[0].lo[1]), float(pw[0].hi[1]))
+        left, right = sorted(self.passage_walls, key=lambda w: w.center[0])
+        return (float(left.hi[0]), float(right.lo[0]), float(left.lo[1]), float(left.hi[1]))
 
 
-# ---- field readers -------------------------------------------------------------------
-def _take(d: Mapping, key: str, path: str) -> Any:
-    if not isinstance(d, Mapping):
-        raise ScenarioError(f"{path}: expected a mapping, got {type(d).__name__}")
-    if key not in d:
-        raise ScenarioError(f"{path}.{key}: missing")
-    return d[key]
+def load_scenario(path: str | Path | None = None, *,
+                  overrides: Mapping[str, Any] | Iterable[str] | None = None,
+                  defaults: NarrowPassageScenario | None = None) -> NarrowPassageScenario:
+    """The scenario in ``path`` (default ``diagrams/narrow_passage.yaml``) with
+    ``overrides`` on top: a nested mapping or ``key.sub=value`` strings. With ``defaults``
+    (an already loaded scenario) and no ``path``, only the overrides are applied to it."""
+    if path is None and defaults is None:
+        path = DEFAULT_SCENARIO
+    return scenarios.load_scenario(NarrowPassageScenario, filename=path, child_name=CHILD_NAME,
+                                   defaults=defaults, overrides=overrides)
 
-
-def _no_extra(d: Mapping, allowed: set[str], path: str) -> None:
-    extra = sorted(set(d) - allowed)
-    if extra:
-        raise ScenarioError(f"{path}.{extra[0]}: unknown field (allowed: {sorted(allowed)})")
-
-
-def _num(d, key, path, *, gt=None, ge=None, integer=False) -> float:
-    v = _take(d, key, path)
-    name = f"{path}.{key}"
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ScenarioError(f"{name}: expected a number, got {v!r}")
-    if not np.isfinite(v):
-        raise ScenarioError(f"{name}: must be finite, got {v!r}")
-    if integer and int(v) != v:
-        raise ScenarioError(f"{name}: expected an integer, got {v!r}")
-    if gt is not None and not v > gt:
-        raise ScenarioError(f"{name}: must be > {gt}, got {v!r}")
-    if ge is not None and not v >= ge:
-        raise ScenarioError(f"{name}: must be >= {ge}, got {v!r}")
-    return int(v) if integer else float(v)
-
-
-def _vec(d, key, path, n=2) -> np.ndarray:
-    v = _take(d, key, path)
-    name = f"{path}.{key}"
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ScenarioError(f"{name}: expected {n} numbers, got {v!r}") from None
-    if a.shape != (n,):
-        raise ScenarioError(f"{name}: expected {n} numbers, got {v!r}")
-    if not np.all(np.isfinite(a)):
-        raise ScenarioError(f"{name}: must be finite, got {v!r}")
-    return a
-
-
-def scenario_from_dict(raw: Mapping) -> Scenario:
-    """Build a checked :class:`Scenario` from the parsed YAML mapping."""
-    root = "narrow_passage"
-    d = _take(raw, root, "scenario")
-    _no_extra(d, {"policy_period", "episode_steps", "plant", "start", "init_noise", "goal",
-                  "walls", "obstacle", "restricted_zone", "blocked", "reward",
-                  "demonstrations", "kmp", "methods"}, root)
-    p = _take(d, "plant", root)
-    pp = f"{root}.plant"
-    _no_extra(p, {"time_step", "robot_radius", "robot_mass", "kp", "kd", "effort_limit",
-                  "contact_stiffness", "contact_dissipation", "friction"}, pp)
-    plant = PlantParams(
-        time_step=_num(p, "time_step", pp, gt=0), robot_radius=_num(p, "robot_radius", pp, gt=0),
-        robot_mass=_num(p, "robot_mass", pp, gt=0), kp=_num(p, "kp", pp, gt=0),
-        kd=_num(p, "kd", pp, ge=0), effort_limit=_num(p, "effort_limit", pp, gt=0),
-        contact_stiffness=_num(p, "contact_stiffness", pp, gt=0),
-        contact_dissipation=_num(p, "contact_dissipation", pp, ge=0),
-        friction=_num(p, "friction", pp, ge=0))
-    period = _num(d, "policy_period", root, gt=0)
-    ratio = period / plant.time_step
-    if abs(ratio - round(ratio)) > 1e-9:
-        raise ScenarioError(f"{root}.policy_period: must be a multiple of plant.time_step "
-                            f"({plant.time_step}), got {period}")
-
-    g = _take(d, "goal", root)
-    _no_extra(g, {"position", "tolerance"}, f"{root}.goal")
-    walls_raw = _take(d, "walls", root)
-    if not isinstance(walls_raw, list) or not walls_raw:
-        raise ScenarioError(f"{root}.walls: expected a non-empty list of boxes")
-    walls = []
-    names = set()
-    for i, w in enumerate(walls_raw):
-        wp = f"{root}.walls[{i}]"
-        _no_extra(w, {"name", "center", "size", "passage"}, wp)
-        name = str(_take(w, "name", wp))
-        if name in names:
-            raise ScenarioError(f"{wp}.name: duplicate wall name {name!r}")
-        names.add(name)
-        size = _vec(w, "size", wp)
-        if np.any(size <= 0):
-            raise ScenarioError(f"{wp}.size: both extents must be > 0, got {size.tolist()}")
-        passage = w.get("passage", False)
-        if not isinstance(passage, bool):
-            raise ScenarioError(f"{wp}.passage: expected true/false, got {passage!r}")
-        walls.append(Wall(name, _vec(w, "center", wp), size, passage))
-    if sum(w.passage for w in walls) != 2:
-        raise ScenarioError(f"{root}.walls: exactly two walls must have passage: true "
-                            f"(the two sides of the gap), got {sum(w.passage for w in walls)}")
-
-    o = _take(d, "obstacle", root)
-    _no_extra(o, {"center", "radius"}, f"{root}.obstacle")
-    rz = _take(d, "restricted_zone", root)
-    _no_extra(rz, {"x_min", "tolerance"}, f"{root}.restricted_zone")
-    b = _take(d, "blocked", root)
-    _no_extra(b, {"steps", "tracking_error", "min_motion"}, f"{root}.blocked")
-    r = _take(d, "reward", root)
-    _no_extra(r, {"action_weight", "obstacle_weight", "obstacle_margin", "success_reward"},
-              f"{root}.reward")
-    dm = _take(d, "demonstrations", root)
-    _no_extra(dm, {"n", "seed", "n_samples", "via_point", "lateral_spread"},
-              f"{root}.demonstrations")
-    kmp = dict(_take(d, "kmp", root))
-    _no_extra(kmp, {"l", "lam", "beta", "horizon", "n_components"}, f"{root}.kmp")
-    for key in ("l", "lam"):
-        _num(kmp, key, f"{root}.kmp", gt=0)
-    _num(kmp, "beta", f"{root}.kmp", gt=0)
-    _num(kmp, "horizon", f"{root}.kmp", ge=1, integer=True)
-    if kmp.get("n_components") is not None:
-        _num(kmp, "n_components", f"{root}.kmp", ge=1, integer=True)
-    methods = copy.deepcopy(dict(_take(d, "methods", root)))
-    _no_extra(methods, {"kgrl", "residual", "safe_residual"}, f"{root}.methods")
-    mk = _take(methods, "kgrl", f"{root}.methods")
-    _no_extra(mk, {"xi_scale", "g", "c"}, f"{root}.methods.kgrl")
-    if mk.get("xi_scale") is not None:
-        _num(mk, "xi_scale", f"{root}.methods.kgrl", gt=0)
-    _vec(mk, "g", f"{root}.methods.kgrl")
-    _num(mk, "c", f"{root}.methods.kgrl")
-    mr = _take(methods, "residual", f"{root}.methods")
-    _no_extra(mr, {"scale"}, f"{root}.methods.residual")
-    _num(mr, "scale", f"{root}.methods.residual", gt=0)
-    ms = _take(methods, "safe_residual", f"{root}.methods")
-    _no_extra(ms, {"scale", "margin"}, f"{root}.methods.safe_residual")
-    _num(ms, "scale", f"{root}.methods.safe_residual", gt=0)
-    _num(ms, "margin", f"{root}.methods.safe_residual", ge=0)
-
-    sc = Scenario(
-        policy_period=period,
-        episode_steps=_num(d, "episode_steps", root, ge=1, integer=True),
-        plant=plant, start=_vec(d, "start", root),
-        init_noise=_num(d, "init_noise", root, ge=0),
-        goal=_vec(g, "position", f"{root}.goal"),
-        goal_tolerance=_num(g, "tolerance", f"{root}.goal", gt=0),
-        walls=tuple(walls),
-        obstacle_center=_vec(o, "center", f"{root}.obstacle"),
-        obstacle_radius=_num(o, "radius", f"{root}.obstacle", gt=0),
-        restricted_x_min=_num(rz, "x_min", f"{root}.restricted_zone"),
-        restricted_tolerance=_num(rz, "tolerance", f"{root}.restricted_zone", ge=0),
-        blocked_steps=_num(b, "steps", f"{root}.blocked", ge=1, integer=True),
-        blocked_tracking_error=_num(b, "tracking_error", f"{root}.blocked", gt=0),
-        blocked_min_motion=_num(b, "min_motion", f"{root}.blocked", gt=0),
-        action_weight=_num(r, "action_weight", f"{root}.reward", ge=0),
-        obstacle_weight=_num(r, "obstacle_weight", f"{root}.reward", ge=0),
-        obstacle_margin=_num(r, "obstacle_margin", f"{root}.reward", gt=0),
-        success_reward=_num(r, "success_reward", f"{root}.reward", ge=0),
-        demo_n=_num(dm, "n", f"{root}.demonstrations", ge=2, integer=True),
-        demo_seed=_num(dm, "seed", f"{root}.demonstrations", ge=0, integer=True),
-        demo_n_samples=_num(dm, "n_samples", f"{root}.demonstrations", ge=10, integer=True),
-        via_point=_vec(dm, "via_point", f"{root}.demonstrations"),
-        lateral_spread=_num(dm, "lateral_spread", f"{root}.demonstrations", ge=0),
-        kmp=kmp, methods=methods)
-    _check_geometry(sc, root)
-    return sc
-
-
-def _inside_any_wall(sc: Scenario, p: np.ndarray, inflate: float) -> str | None:
-    for w in sc.walls:
-        if np.all(p > w.lo - inflate) and np.all(p < w.hi + inflate):
-            return w.name
-    return None
-
-
-def _check_geometry(sc: Scenario, root: str) -> None:
-    r = sc.plant.robot_radius
-    name = _inside_any_wall(sc, sc.start, r + sc.init_noise)
-    if name:
-        raise ScenarioError(f"{root}.start: the robot would start inside wall {name!r}")
-    name = _inside_any_wall(sc, sc.goal, r)
-    if name:
-        raise ScenarioError(f"{root}.goal.position: inside wall {name!r}")
-    if sc.start[0] + r >= sc.restricted_x_min:
-        raise ScenarioError(f"{root}.start: inside the restricted zone x >= {sc.restricted_x_min}")
-    pw = sorted(sc.passage_walls, key=lambda w: w.center[0])
-    if not np.allclose([pw[0].lo[1], pw[0].hi[1]], [pw[1].lo[1], pw[1].hi[1]]):
-        raise ScenarioError(f"{root}.walls: the two passage walls must span the same y range")
-    x_lo, x_hi, _, _ = sc.passage_gap
-    if x_hi - x_lo <= 2 * r:
-        raise ScenarioError(f"{root}.walls: the passage gap ({x_hi - x_lo:g}) is narrower than "
-                            f"the robot ({2 * r:g})")
-    if sc.episode_steps > sc.demo_n_samples:
-        raise ScenarioError(f"{root}.episode_steps: {sc.episode_steps} exceeds "
-                            f"demonstrations.n_samples ({sc.demo_n_samples})")
-
-
-def load_scenario(path: str | Path | None = None, **overrides: Any) -> Scenario:
-    """Read a scenario YAML (default ``diagrams/narrow_passage.yaml``).
-
-    ``overrides`` replace top-level fields under ``narrow_passage`` before validation;
-    nested ones with double underscores, e.g. ``goal__tolerance=0.05``.
-    """
-    import yaml
-
-    path = Path(path) if path is not None else DEFAULT_SCENARIO
-    if not path.exists():
-        raise FileNotFoundError(f"scenario file not found: {path}")
-    with open(path) as f:
-        raw = yaml.safe_load(f)
-    if not isinstance(raw, dict) or "narrow_passage" not in raw:
-        raise ScenarioError(f"{path}: top-level key 'narrow_passage' missing")
-    d = raw["narrow_passage"]
-    for key, value in overrides.items():
-        parts = key.split("__")
-        node = d
-        for part in parts[:-1]:
-            if not isinstance(node, dict) or part not in node:
-                raise ScenarioError(f"override {key!r}: no field narrow_passage."
-                                    f"{'.'.join(parts[:-1])}")
-            node = node[part]
-        if parts[-1] not in node:
-            raise ScenarioError(f"override {key!r}: no field narrow_passage.{'.'.join(parts)}")
-        node[parts[-1]] = value
-    return scenario_from_dict(raw)

@@ -76,10 +76,10 @@ def make_safety_filter(scenario, margin: float):
     radius + margin, x ≤ x_restricted − margin, walls grown by the robot radius + margin/2
     (never crossed, even from inside the margin), and the momentum lead time 1/(e ω),
     ω = sqrt(kp / m)."""
-    p = scenario.plant
-    r = p.robot_radius
-    lead = 1.0 / (np.e * np.sqrt(p.kp / p.robot_mass))
-    return (inflated_boxes(scenario.walls, r + margin), scenario.restricted_x_min - margin,
+    robot = scenario.robot
+    r = robot.radius
+    lead = 1.0 / (np.e * np.sqrt(robot.kp / robot.mass))
+    return (inflated_boxes(scenario.walls, r + margin), scenario.restricted_zone.x_min - margin,
             inflated_boxes(scenario.walls, r + 0.5 * margin), lead)
 
 
@@ -142,20 +142,22 @@ class NarrowPassageMonitor(LeafSystem):
         wall, passage = self._contact_flags(context)
         cmd = self._command.Eval(context)
         moved = float(np.hypot(p[0] - stored[_PX], p[1] - stored[_PY]))
-        blocked = (passage and moved < sc.blocked_min_motion
-                   and float(np.linalg.norm(cmd - p)) > sc.blocked_tracking_error)
+        blocked = (passage and moved < sc.blocked.min_motion
+                   and float(np.linalg.norm(cmd - p)) > sc.blocked.tracking_error)
         blocked_steps = stored[_BLOCK] + 1 if blocked else 0.0
-        success = float(np.linalg.norm(p - sc.goal)) <= sc.goal_tolerance
-        d = obstacle_distance(p, sc.obstacle_center, sc.obstacle_radius, sc.plant.robot_radius)
-        r_a = action_cost(p - self._p_kmp[k], sc.action_weight)
-        r_o = obstacle_cost(d, sc.obstacle_weight, sc.obstacle_margin)
-        r_t = terminal_reward(success, sc.success_reward)
+        success = float(np.linalg.norm(p - sc.goal.position)) <= sc.goal.tolerance
+        d = obstacle_distance(p, sc.obstacle.center, sc.obstacle.radius, sc.robot.radius)
+        weights = sc.reward
+        r_a = action_cost(p - self._p_kmp[k], weights.action_weight)
+        r_o = obstacle_cost(d, weights.obstacle_weight, weights.obstacle_margin)
+        r_t = terminal_reward(success, weights.success_reward)
+        zone = sc.restricted_zone
         return {
             "is_success": success,
-            "terminated": success or blocked_steps >= sc.blocked_steps,
+            "terminated": success or blocked_steps >= sc.blocked.steps,
             "collisions": stored[_COLL] + (1 if wall and stored[_CONTACT] < 0.5 else 0),
             "constraint_violations": stored[_VIOL] + (
-                1 if p[0] >= sc.restricted_x_min + sc.restricted_tolerance else 0),
+                1 if p[0] >= zone.x_min + zone.tolerance else 0),
             "r_a": r_a, "r_o": r_o, "r_T": r_t, "blocked_steps": blocked_steps,
             "obstacle_distance": d, "wall_contact": wall, "position": p,
         }

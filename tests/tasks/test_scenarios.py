@@ -1,0 +1,96 @@
+"""The generic typed-scenario loader: override parsing, layering, field paths in errors,
+Drake config structs (MultibodyPlantConfig, ModelDirective) inside a schema."""
+from dataclasses import dataclass, field
+
+import pytest
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+
+from kgrl_drake.tasks.scenarios import (OverrideError, ScenarioError, check_number,
+                                        load_scenario, parse_overrides)
+
+
+@dataclass
+class Arm:
+    gain: float = 1.0
+
+    def __post_init__(self):
+        check_number("gain", self.gain, gt=0)
+
+
+@dataclass
+class World:
+    plant_config: MultibodyPlantConfig = field(
+        default_factory=lambda: MultibodyPlantConfig(time_step=0.002))
+    directives: list[ModelDirective] = field(default_factory=list)
+    arms: list[Arm] = field(default_factory=lambda: [Arm()])
+    arm: Arm = field(default_factory=Arm)
+    label: str = "world"
+
+
+WORLD_YAML = """\
+world:
+  plant_config:
+    time_step: 0.001
+    discrete_contact_approximation: lagged
+  directives:
+    - add_model:
+        name: jack
+        file: package://kgrl_drake_models/bnc/jack.sdf
+    - add_weld:
+        parent: world
+        child: jack::base
+  arm:
+    gain: 3.0
+"""
+
+
+def test_parse_overrides_nests_dotted_keys_and_parses_yaml_values():
+    assert parse_overrides(["a.b=1", "a.c=[1, 2]", "d=null", "e=1.0e-3", "f=text",
+                            "g={x: 1}", "h="]) == {
+        "a": {"b": 1, "c": [1, 2]}, "d": None, "e": 1e-3, "f": "text", "g": {"x": 1}, "h": None}
+    assert parse_overrides([]) == {}
+
+
+@pytest.mark.parametrize("items, message", [
+    (["a"], "override 'a': expected key.sub=value"),
+    (["=1"], "override '=1': expected key.sub=value"),
+    (["a..b=1"], "override 'a..b=1': expected key.sub=value"),
+    (["a=1", "a.b=2"], "override a.b: a is already set to a value"),
+    (["a.b=2", "a=1"], "override a: already set through its sub-keys"),
+    (["a=[1,"], "override a: value '[1,' is not YAML"),
+    ("a=1", "overrides: expected a list of key=value strings"),
+])
+def test_bad_override_strings(items, message):
+    with pytest.raises(OverrideError) as err:
+        parse_overrides(items)
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_defaults_then_file_then_overrides(tmp_path):
+    path = tmp_path / "world.yaml"
+    path.write_text(WORLD_YAML)
+    world = load_scenario(World, filename=path, child_name="world",
+                          overrides=["plant_config.contact_model=point", "label=board"])
+    assert world.plant_config.time_step == 0.001  # file over default
+    assert world.plant_config.discrete_contact_approximation == "lagged"
+    assert world.plant_config.contact_model == "point"  # override over default
+    assert world.label == "board" and world.arm.gain == 3.0 and world.arms[0].gain == 1.0
+    assert [d.add_model.name for d in world.directives if d.add_model] == ["jack"]
+    assert world.directives[1].add_weld.child == "jack::base"
+    bare = load_scenario(World)
+    assert bare.plant_config.time_step == 0.002 and bare.directives == []
+
+
+def test_errors_name_the_field_path(tmp_path):
+    path = tmp_path / "world.yaml"
+    path.write_text(WORLD_YAML.replace("name: jack", "nmae: jack"))
+    with pytest.raises(ScenarioError, match=r"^world\.directives\[0\]\.add_model\.nmae: unknown"):
+        load_scenario(World, filename=path, child_name="world")
+    # __post_init__ range checks run on loaded values, in lists too
+    with pytest.raises(ScenarioError, match=r"^arms\[1\]\.gain: must be > 0, got -1\.0$"):
+        load_scenario(World, overrides=["arms=[{gain: 2}, {gain: -1}]"])
+    with pytest.raises(ScenarioError, match=r"^arm\.gain: must be > 0"):
+        load_scenario(World, overrides={"arm": {"gain": 0}})
+    with pytest.raises(ScenarioError, match=r"^plant_config\.time_step: Expected a float value"):
+        load_scenario(World, overrides={"plant_config": {"time_step": [1]}})
