@@ -42,11 +42,6 @@ def scenario_path(name: str) -> Path:
     return _file("diagrams", f"{name}.yaml", "scenario")
 
 
-def hyperparams_path(task: str) -> Path:
-    """``hyperparams/<task>.yml``, ``-`` read as ``_`` (``narrow-passage`` → ``narrow_passage.yml``)."""
-    return _file("hyperparams", f"{task.replace('-', '_')}.yml", "hyperparameter file")
-
-
 def benchmark_names() -> list[str]:
     """The benchmarks ``kgrl bench`` can run: ``bench_<name>.py`` → ``name`` (``_`` as ``-``)."""
     return sorted(p.stem[len("bench_"):].replace("_", "-")

@@ -1,5 +1,8 @@
 """``kgrl bench NAME [ARGS...]``: run ``benchmarks/bench_<NAME>.py`` with ARGS.
 
+The scripts ship inside the package (:mod:`kgrl_drake.resources`), so an installed
+``kgrl`` runs them too.
+
 Benchmarks are scripts, not tests: they print a table and write JSON, and measure the
 peer (the authors' library, a replayed demonstration, a baseline method) in the same run.
 """
@@ -7,13 +10,12 @@ from __future__ import annotations
 
 import runpy
 import sys
-from pathlib import Path
 
-BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
+from kgrl_drake import resources
 
 
 def available() -> list[str]:
-    return sorted(p.stem[len("bench_"):].replace("_", "-") for p in BENCH_DIR.glob("bench_*.py"))
+    return resources.benchmark_names()
 
 
 def add_arguments(parser) -> None:
@@ -26,8 +28,9 @@ def forward(argv: list[str]) -> int:
         print("usage: kgrl bench NAME [ARGS...]\navailable: " + ", ".join(available()))
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
-    script = BENCH_DIR / f"bench_{name.replace('-', '_')}.py"
-    if not script.exists():
+    try:
+        script = resources.benchmark_path(name)
+    except FileNotFoundError:
         print(f"kgrl bench: error: unknown benchmark {name!r}; available: {', '.join(available())}",
               file=sys.stderr)
         return 2

@@ -28,6 +28,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from kgrl_drake import resources
+
 METHODS = ("kgrl", "residual", "safe-residual")
 
 #: The narrow-passage TQC settings of paper §IV-A ("learning rate = 0.001, soft update
@@ -61,7 +63,7 @@ ALLOWED_KEYS = TQC_KEYS | EXTRA_KEYS
 #: checkpointing at another interval, is a continuation, not a different experiment.
 RESUMABLE_FIELDS = frozenset({"episodes", "checkpoint_every", "versions"})
 
-HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
+HYPERPARAMS_DIR = resources.data_dir("hyperparams")
 
 
 class ConfigError(ValueError):

@@ -34,6 +34,6 @@ def test_console_script_entry_point():
 def test_bench_reports_script_exit_message(tmp_path, monkeypatch, capsys):
     script = tmp_path / "bench_failing.py"
     script.write_text("import sys\nsys.exit('peer library missing: pip install it')\n")
-    monkeypatch.setattr(bench, "BENCH_DIR", tmp_path)
+    monkeypatch.setattr(bench.resources, "data_dir", lambda folder: tmp_path)
     assert bench.forward(["failing"]) == 1
     assert "peer library missing" in capsys.readouterr().err

@@ -8,7 +8,6 @@ world in ``kgrl_drake.tasks.bnc`` builds its own diagram from the scenario YAML.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial, Box, Cylinder,
@@ -19,11 +18,11 @@ from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, Multibod
 from pydrake.multibody.tree import FixedOffsetFrame, SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
-REPO = Path(__file__).resolve().parents[2]
-PACKAGE_XML = REPO / "models" / "package.xml"
+from kgrl_drake import resources
+
 IIWA_URL = "package://kgrl_drake_models/iiwa14/iiwa14.sdf"
 
-# Tool points straight down near (0.55, 0, 0.34) (drake-notes).
+# Tool points straight down near (0.55, 0, 0.34) (docs/drake-facts.md).
 Q_NOMINAL = np.array([0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0])
 
 TOOL_MASS = 0.3          # kg
@@ -67,7 +66,7 @@ def build_arm(*, time_step: float = 1e-3, tool_mass: float = TOOL_MASS,
     hydro = contact_model != "point"
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    parser.package_map().AddPackageXml(str(resources.models_package_xml()))
     (arm,) = parser.AddModels(url=IIWA_URL)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", arm))
 
