@@ -2,7 +2,7 @@
 
     kgrl bench kmp [--quick] [--json out/bench/kmp.json] [--repeats R] [--episodes E]
 
-Measured in one run, on the same problems, for both libraries (issue 2, section 5):
+Measured in one run, on the same problems, for both libraries:
 
 1. ``full``: a whole trajectory, N = 500 reference points, O = 2, F = 2, one xi at
    t = 3.2 s. Ours: ``lcns_kmp_predict`` (functional API, Drake OSQP, everything built

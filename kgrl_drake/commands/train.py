@@ -1,4 +1,4 @@
-"""``kgrl train``: resumable TQC training of one method on one task (issue 4 §5).
+"""``kgrl train``: resumable TQC training of one method on one task.
 
     kgrl train --task narrow-passage --method kgrl --episodes 100 --seed 0 --out runs/kgrl_s0
 

@@ -1,6 +1,6 @@
 """``DrakeEnv``: a thin gymnasium adapter around a Drake diagram (used by both tasks).
 
-Why not ``pydrake.gym.DrakeGymEnv``? In Drake 1.51.1 (see shared/design/drake-notes.md):
+Why not ``pydrake.gym.DrakeGymEnv``? In Drake 1.51.1 (see ``docs/drake-facts.md``):
 its ``info_handler`` is silently ignored, so ``info`` is always ``{}`` and SB3 never sees
 ``is_success``; ``reset()`` runs ``Initialize()`` before resetting the context, which wipes
 initialization events, and asserts that ``options`` is empty; and its example reports the

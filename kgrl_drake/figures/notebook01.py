@@ -13,8 +13,8 @@ CELLS = [
     ("md", """# LC-NS-KMP: the functional API, the class API, the stepper and Fig. 2
 
 Linearly constrained null-space kernelized movement primitives (Padalkar et al., RA-L 2025,
-Sec. III-B/C), implemented in `kgrl_drake.kmp`. The checked equations are in
-`shared/design/lc-ns-kmp-math.md`; the one correction to the paper is
+Sec. III-B/C), implemented in `kgrl_drake.kmp`. The derivation and its check are in
+`docs/lc-ns-kmp.md`; the one correction to the paper is
 A = (K + γΣ)⁻¹ with γ = λ + β in Eq. (15).
 
 Prediction (Eq. 15): E[η(s*)] = k*Aμ + k*AΣGα + (β/γ)(k̂* − k*AK̂)K̲⁻¹ξ, with α ≥ 0 from the

@@ -1,5 +1,5 @@
-"""KMP, LC-KMP, NS-KMP and LC-NS-KMP: paper Eq. (15) and (16), corrected as in
-``shared/design/lc-ns-kmp-math.md`` (A = (K + gamma Sigma)^{-1}, gamma = lambda + beta).
+"""KMP, LC-KMP, NS-KMP and LC-NS-KMP: paper Eq. (15) and (16), corrected as derived in
+``docs/lc-ns-kmp.md`` (A = (K + gamma Sigma)^{-1}, gamma = lambda + beta).
 
 Prediction (Eq. 15)::
 

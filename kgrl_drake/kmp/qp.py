@@ -22,7 +22,7 @@ its cost with ``UpdateCoefficients`` (no rebuild per solve). Solvers:
 Why the rescaling: Q scales with the demonstrations' covariance (|Q| ~ 1e-4 .. 1e-6 for a
 6D pose reference), while OSQP's infeasibility test ``|Q d| <= eps_dual_inf |d|`` is
 absolute. Unscaled, OSQP reported ``DualInfeasible`` after 50 iterations on feasible
-receding-horizon windows (half of them in the issue-2 benchmark).
+receding-horizon windows (half of them in ``kgrl bench kmp``'s pose windows).
 
 Infeasibility is never taken from a solver status. It is reported only with a
 certificate (:func:`certify_ray`): a ray d >= 0 with Q d ~ 0 and q^T d < 0, checked with

@@ -94,8 +94,8 @@ class RecedingHorizonStepper:
 
     ``solver`` defaults to ``"active-set"`` here (not ``"osqp"`` as in ``LcNsKmp``): the
     exact active-set solver (:func:`kgrl_drake.kmp.active_set.solve_nnqp`, warm-started
-    from the previous step's active set) is what meets the per-step budget of issue 2
-    (median <= 0.25 ms at h = 25; the Drake OSQP program costs a setup per call). It
+    from the previous step's active set) is what meets the per-step budget
+    (median <= 0.25 ms at h = 25, measured by ``kgrl bench kmp``; the Drake OSQP program costs a setup per call). It
     falls back to the Drake OSQP program when it does not converge, and
     ``solver="osqp"`` (or ``"clarabel"``) selects the Drake reference path, which the
     tests compare it against (to 1e-7).

@@ -1,6 +1,6 @@
 """The per-episode table of a training run, ``episodes.csv``, and atomic file writes.
 
-One row per episode, in the columns of issue 4 §5:
+One row per episode, in these columns:
 
 ====================== ===============================================================
 ``episode``            0-based episode index
@@ -31,7 +31,7 @@ from typing import Any, Iterable, Mapping
 COLUMNS = ("episode", "success", "return", "length", "wall_collisions",
            "constraint_violations", "obstacle_cost", "action_cost")
 INT_COLUMNS = frozenset({"episode", "success", "length", "wall_collisions", "constraint_violations"})
-#: Keys every step's ``info`` must carry (the env contract of issue 4 §2).
+#: Keys every step's ``info`` must carry (the contract between the envs and training).
 INFO_KEYS = ("is_success", "collisions", "constraint_violations", "r_a", "r_o")
 
 
@@ -75,7 +75,7 @@ class EpisodeAccumulator:
         missing = [k for k in INFO_KEYS if k not in info]
         if missing:
             raise KeyError(f"env info is missing {', '.join(missing)}; every step's info must "
-                           f"carry {', '.join(INFO_KEYS)} (issue 4 §2)")
+                           f"carry {', '.join(INFO_KEYS)}")
         self.ret += float(reward)
         self.length += 1
         self.obstacle_cost += float(info["r_o"])

@@ -21,7 +21,7 @@ Symbol map (paper → code): p (Eq. of the BNC experiment, the 6D pose in the ta
 Damping computed here is explicit (it uses the sampled state). At 1 ms with the iiwa's
 wrist inertias (~1e-3 kg·m²) a rotational D of ~10 N·m·s/rad is unstable; keep D small and
 rely on the joint damping in the SDF, which SAP integrates implicitly
-(``shared/design/drake-notes.md``). Measured on ``models/iiwa14`` + 0.3 kg tool at
+(``docs/drake-facts.md``). Measured on ``models/iiwa14`` + 0.3 kg tool at
 q_nominal, 1 ms: the task inertia about the tool axis is only 0.001 kg·m² (explicit
 stability needs D·dt/I < 2, helped by the implicit joint damping); D_r = 3 is stable,
 D_r = 8 oscillates. Translational inertias are 5-11 kg, so D_t up to ~2000 N·s/m is safe;
