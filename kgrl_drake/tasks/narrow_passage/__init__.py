@@ -7,7 +7,8 @@
 - :func:`build_diagram` the Drake diagram for ``kgrl`` / ``residual`` / ``safe-residual``;
 - :func:`add_world` only the MultibodyPlant part.
 
-The Drake-dependent names are imported on first use, so importing this package is cheap.
+The diagram builder and the LeafSystems are imported on first use (the scenario schema
+needs only Drake's config structs).
 """
 from .demonstrations import generate_demonstrations
 from .scenario import DEFAULT_SCENARIO, NarrowPassageScenario, load_scenario
