@@ -210,3 +210,21 @@ def test_unknown_method(scenario):
 
     with pytest.raises(ValueError, match="method"):
         build_diagram("dagger", scenario)
+
+
+def test_env_keyword_overrides_go_through_the_scenario_loader(scenario):
+    """``make_env(..., **overrides)``: nested mappings of top-level fields, as
+    ``env_kwargs.methods.residual.scale=0.05`` parses; unknown or bad fields are named."""
+    from kgrl_drake.envs import make_env
+
+    env = make_env("narrow-passage", "residual", methods={"residual": {"scale": 0.05}},
+                   init_noise=0.0)
+    assert env.unwrapped.scenario.methods.residual.scale == 0.05
+    assert env.unwrapped.scenario.methods.safe_residual.scale == 0.1  # siblings kept
+    assert env.unwrapped.action_scale == "dp = 0.05 * action per axis"
+    again = make_env("narrow-passage", "residual", scenario=env.unwrapped.scenario,
+                     episode_steps=50)
+    assert again.unwrapped.scenario.episode_steps == 50
+    assert again.unwrapped.scenario.init_noise == 0.0
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.methods\.residual\.scael: unknown"):
+        make_env("narrow-passage", "residual", methods={"residual": {"scael": 0.05}})
