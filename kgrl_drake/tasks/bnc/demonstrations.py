@@ -56,7 +56,7 @@ def generate_demonstrations(n: int = 5, seed: int = 0, n_samples: int = 400, *,
 
     Returns ``Demonstrations`` with s = t (M, n_samples) and eta = p (M, n_samples, 6) in
     each demonstration's last frame. Raises RuntimeError if a demonstration fails to lock
-    (it would not be a demonstration of the task).
+    or collides (it would not be a demonstration of the task).
     """
     from kgrl_drake.tasks.bnc.episode import run_episode
     from kgrl_drake.tasks.bnc.policies import PoseTrajectorySource
@@ -71,9 +71,9 @@ def generate_demonstrations(n: int = 5, seed: int = 0, n_samples: int = 400, *,
         result = run_episode(scenario, policy=PoseTrajectorySource(times, poses), nominal=True,
                              duration=float(times[-1]), start_pose=poses[0],
                              log_period=log_period)
-        if not result["locked"]:
-            raise RuntimeError(f"demonstration {m} (seed {seed}) did not lock; "
-                               f"lock status {result['final_lock_status']}")
+        if not result["locked"] or result["collision"]:
+            raise RuntimeError(f"demonstration {m} (seed {seed}) did not lock without a "
+                               f"collision; lock status {result['final_lock_status']}")
         t_log, p_log = result["log_times"], in_last_frame(result["log_poses"])
         s = np.linspace(0.0, float(times[-1]), int(n_samples))
         S.append(s)

@@ -7,7 +7,7 @@ lugs enter the axial slots at a_z = −90° and reach the slots' closed end at a
 1. approach: from a random start above the board to a hover 10 mm above the seat (the
    sleeve mouth 3 mm above the jack), twisted to the slot entry;
 2. land: down onto the jack's top face, where a person's hand puts it — not on the
-   axis — and press lightly;
+   axis — slowing down before contact, and press lightly;
 3. feel the way in: slide along the top face to the axis until the sleeve drops over
    the jack, then push down the axis to just past the seat;
 4. lock: turn a_z from −90° to just past 0° along the circumferential slot, then hold.
@@ -83,9 +83,11 @@ def scripted_waypoints(seed: int | np.random.Generator = 0, *, variation: bool =
     d = lateral(hover_sigma)
     go(1.0 * speed(), [d[0], d[1], HOVER_Z, ENTRY_TWIST, 0.0, 0.0])
     go(0.2 + pause(), poses[-1])
-    # 2. land on the jack's top face, off the axis by the hand's error.
+    # 2. land on the jack's top face, off the axis by the hand's error: quickly to just
+    # above it, then slowly into contact.
     d = lateral(landing_sigma)
-    go(0.4 * speed(), [d[0], d[1], LAND_Z, ENTRY_TWIST, 0.0, 0.0])
+    go(0.25 * speed(), [d[0], d[1], LAND_Z - 0.001, ENTRY_TWIST, 0.0, 0.0])
+    go(0.35 * speed(), [d[0], d[1], LAND_Z, ENTRY_TWIST, 0.0, 0.0])
     go(0.1 + pause(0.1), poses[-1])
     # 3. slide onto the axis, then push down it to just past the seat.
     go(0.4 * speed(), [0.0, 0.0, SLIDE_Z, ENTRY_TWIST, 0.0, 0.0])

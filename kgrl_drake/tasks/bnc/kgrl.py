@@ -70,7 +70,7 @@ class KgrlSettings:
     xi_scale: list[float] = field(default_factory=lambda: [0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
     solver: str = "osqp"
     settle_time: float = 1.0
-    tracking_tolerance: float = 0.0005
+    tracking_tolerance: float = 0.001
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
 
     def __post_init__(self) -> None:
