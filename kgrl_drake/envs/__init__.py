@@ -1,13 +1,22 @@
 """Gymnasium envs of kgrl_drake: the narrow-passage study with the three action wirings of
 the paper (KGRL, residual RL, safe residual RL), and KGRL on the BNC insertion.
 
-    from kgrl_drake.envs import make_env
-    env = make_env("narrow-passage", "kgrl", seed=0)
+One registry, keyed by gymnasium id. Importing this package registers
 
-Importing this package registers the gymnasium ids ``kgrl/NarrowPassage-KGRL-v0``,
-``kgrl/NarrowPassage-Residual-v0``, ``kgrl/NarrowPassage-SafeResidual-v0`` and
-``kgrl/Bnc-KGRL-v0`` (``gymnasium.make(id, seed=..., scenario=..., **overrides)``).
-pydrake is imported only when an env is built.
+=================================== ================== ===============
+id                                  task               method
+=================================== ================== ===============
+``kgrl/NarrowPassage-KGRL-v0``      ``narrow-passage`` ``kgrl``
+``kgrl/NarrowPassage-Residual-v0``  ``narrow-passage`` ``residual``
+``kgrl/NarrowPassage-SafeResidual-v0`` ``narrow-passage`` ``safe-residual``
+``kgrl/Bnc-KGRL-v0``                ``bnc``            ``kgrl``
+=================================== ================== ===============
+
+``gymnasium.make(id, seed=..., scenario=..., **overrides)`` builds one (wrapped by
+gymnasium's checkers); :func:`make_env` ``(task, method)`` is the documented shortcut and
+returns the env itself. The tasks and each task's methods are read off this table
+(:func:`methods`), so nothing else keeps a list of them. pydrake is imported only when an
+env is built.
 
 Both tasks share :class:`kgrl_drake.envs.drake_env.DrakeEnv`, the thin adapter.
 """
@@ -15,8 +24,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-TASKS = ("narrow-passage", "bnc")
-METHODS = ("kgrl", "residual", "safe-residual")
+#: (task, method) -> gymnasium id: the registry's one table.
 ENV_IDS = {
     ("narrow-passage", "kgrl"): "kgrl/NarrowPassage-KGRL-v0",
     ("narrow-passage", "residual"): "kgrl/NarrowPassage-Residual-v0",
@@ -25,43 +33,64 @@ ENV_IDS = {
 }
 _ENTRY_POINTS = {"narrow-passage": "kgrl_drake.envs.narrow_passage:NarrowPassageEnv",
                  "bnc": "kgrl_drake.envs.bnc:make_bnc_env"}
+#: The tasks, in registry order.
+TASKS = tuple(dict.fromkeys(task for task, _ in ENV_IDS))
 
 
-def _normalise(task: str, method: str) -> tuple[str, str]:
-    t = str(task).lower().replace("_", "-")
-    m = str(method).lower().replace("_", "-")
+class UnknownTaskError(ValueError):
+    """A task, method or env id that is not in the registry; the message lists the known ones."""
+
+
+def _normalise(name: str) -> str:
+    return str(name).lower().replace("_", "-")
+
+
+def methods(task: str) -> tuple[str, ...]:
+    """The methods registered for ``task`` (e.g. ``("kgrl",)`` for ``"bnc"``)."""
+    t = _normalise(task)
     if t not in TASKS:
-        raise ValueError(f"task: expected one of {TASKS}, got {task!r}")
-    if m not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    return t, m
+        raise UnknownTaskError(f"task: unknown task {task!r}; known tasks: {', '.join(TASKS)}")
+    return tuple(m for (tt, m) in ENV_IDS if tt == t)
+
+
+def env_id(task: str, method: str) -> str:
+    """The gymnasium id of ``task`` with ``method``; names the bad field otherwise."""
+    t, m = _normalise(task), _normalise(method)
+    allowed = methods(t)
+    if m not in allowed:
+        raise UnknownTaskError(f"method: task {t!r} has methods {', '.join(allowed)}, "
+                               f"got {method!r}")
+    return ENV_IDS[(t, m)]
+
+
+def task_and_method(gym_id: str) -> tuple[str, str]:
+    """The ``(task, method)`` of one of this package's gymnasium ids."""
+    for key, value in ENV_IDS.items():
+        if value == gym_id:
+            return key
+    raise UnknownTaskError(f"env: unknown id {gym_id!r}; known ids: {', '.join(ENV_IDS.values())}")
 
 
 def make_env(task: str, method: str, *, seed: int | None = None, scenario=None,
              **overrides) -> gym.Env:
-    """Build the env for ``task`` and ``method``.
+    """Build the env for ``task`` and ``method`` from its registry entry (unwrapped).
 
     ``seed`` seeds the first ``reset()`` and the action space; ``scenario`` is a scenario
     YAML path or loaded Scenario (default: the task's YAML in ``diagrams/``); ``overrides``
-    replace scenario fields (nested with ``__``).
+    replace scenario fields.
     """
-    t, m = _normalise(task, method)
-    if t == "narrow-passage":
-        from .narrow_passage import NarrowPassageEnv
-
-        return NarrowPassageEnv(m, scenario=scenario, seed=seed, **overrides)
-    from .bnc import make_bnc_env
-
-    return make_bnc_env(m, seed=seed, scenario=scenario, **overrides)
+    spec = gym.spec(env_id(task, method))
+    factory = gym.envs.registration.load_env_creator(spec.entry_point)
+    return factory(**spec.kwargs, seed=seed, scenario=scenario, **overrides)
 
 
 def _register() -> None:
-    for (task, method), env_id in ENV_IDS.items():
-        if env_id in gym.registry:
-            continue
-        gym.register(id=env_id, entry_point=_ENTRY_POINTS[task], kwargs={"method": method})
+    for (task, method), gym_id in ENV_IDS.items():
+        if gym_id not in gym.registry:
+            gym.register(id=gym_id, entry_point=_ENTRY_POINTS[task], kwargs={"method": method})
 
 
 _register()
 
-__all__ = ["make_env", "ENV_IDS", "TASKS", "METHODS"]
+__all__ = ["make_env", "env_id", "methods", "task_and_method", "ENV_IDS", "TASKS",
+           "UnknownTaskError"]

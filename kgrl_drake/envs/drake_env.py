@@ -1,6 +1,6 @@
 """``DrakeEnv``: a thin gymnasium adapter around a Drake diagram (used by both tasks).
 
-Why not ``pydrake.gym.DrakeGymEnv``? In Drake 1.51.1 (see shared/design/drake-notes.md):
+Why not ``pydrake.gym.DrakeGymEnv``? In Drake 1.51.1:
 its ``info_handler`` is silently ignored, so ``info`` is always ``{}`` and SB3 never sees
 ``is_success``; ``reset()`` runs ``Initialize()`` before resetting the context, which wipes
 initialization events, and asserts that ``options`` is empty; and its example reports the
@@ -19,9 +19,15 @@ three means re-implementing ``step``/``reset`` anyway, so this adapter does just
 Episode semantics: one ``step`` advances the Simulator by ``time_step`` (one policy
 period). ``terminated`` comes from the diagram; ``truncated`` is True when
 ``max_episode_steps`` steps have passed without termination (a time limit is never
-reported as terminated). ``reset`` restores the diagram's default context (time 0, all
-discrete state such as counters and the KMP step index), lets ``reset_state`` randomise
-it from ``self.np_random``, then calls ``Simulator.Initialize()``.
+reported as terminated). A simulator exception ends the episode: the Context is
+half-advanced, so ``step`` raises until the next ``reset``. ``reset`` restores the
+diagram's default context (time 0, all discrete state such as counters and the KMP step
+index), lets ``reset_state`` randomise it from ``self.np_random``, then calls
+``Simulator.Initialize()``.
+
+Episode columns: a subclass declares ``episode_columns``, CSV column name → (info key,
+reduction over the episode's steps, one of ``last``, ``sum``, ``max``, ``mean``), which
+the training's ``episodes.csv`` adds after ``episode, success, return, length``.
 
 Simulators and MultibodyPlants don't pickle: with SubprocVecEnv each worker must build its
 own env (pass a factory such as ``lambda: make_env(...)``).
@@ -34,11 +40,17 @@ import gymnasium as gym
 import numpy as np
 
 
+class SimulationError(RuntimeError):
+    """The Simulator raised during ``step``; the episode is over and needs ``reset()``."""
+
+
 class DrakeEnv(gym.Env):
     """Gymnasium env over a Drake diagram with ``actions``/``observations``/``reward``/``info``
     ports. See the module docstring for the contract."""
 
     metadata = {"render_modes": []}
+    #: CSV column -> (info key, reduction); see the module docstring.
+    episode_columns: dict[str, tuple[str, str]] = {}
 
     def __init__(self, diagram, *, action_space: gym.spaces.Box,
                  observation_space: gym.spaces.Box, time_step: float, max_episode_steps: int,
@@ -133,8 +145,16 @@ class DrakeEnv(gym.Env):
 
     def step(self, action):
         if self._needs_reset:
-            raise RuntimeError("step: call reset() first (the episode has ended or never began)")
-        a = np.asarray(action, dtype=float).reshape(self.action_space.shape)
+            raise RuntimeError("step: call reset() first (the episode has ended, its "
+                               "simulation failed, or it never began)")
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"action: must be numbers, got {action!r} ({err})") from None
+        if a.size != self.action_space.shape[0]:
+            raise ValueError(f"action: expected shape {self.action_space.shape}, got "
+                             f"shape {a.shape}")
+        a = a.reshape(self.action_space.shape)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action: must be finite, got {a}")
         a = np.clip(a, self.action_space.low, self.action_space.high)
@@ -142,8 +162,11 @@ class DrakeEnv(gym.Env):
         try:
             self._simulator.AdvanceTo((self._steps + 1) * self.time_step)
         except RuntimeError as err:
-            raise RuntimeError(f"simulation failed at step {self._steps} "
-                               f"(t = {self._context.get_time():.4f} s): {err}") from err
+            # The Context is half-advanced; continuing from it would be garbage.
+            self._needs_reset = True
+            raise SimulationError(f"simulation failed at step {self._steps} "
+                                  f"(t = {self._context.get_time():.4f} s): {err}; "
+                                  f"call reset() to start a new episode") from err
         self._steps += 1
         obs = self._observation()
         reward = float(self._reward_port.Eval(self._context)[0])

@@ -50,6 +50,17 @@ class NarrowPassageEnv(DrakeEnv):
     ``load_scenario``), e.g. ``init_noise=0.0`` or ``methods__residual__scale=0.05``.
     """
 
+    #: The columns of ``episodes.csv`` after ``episode, success, return, length``:
+    #: wall contact events and restricted-zone steps (cumulative counters, so the last
+    #: step's value), and the episode sums of the obstacle (Eq. 19) and action (Eq. 18)
+    #: reward terms (≤ 0; Fig. 5 shows them falling towards 0).
+    episode_columns = {
+        "wall_collisions": ("collisions", "last"),
+        "constraint_violations": ("constraint_violations", "last"),
+        "obstacle_cost": ("r_o", "sum"),
+        "action_cost": ("r_a", "sum"),
+    }
+
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, **overrides):
         from kgrl_drake.tasks.narrow_passage.builder import build_diagram, normalise_method

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -107,10 +106,10 @@ class Demonstrations:
         suffix = path.suffix.lower()
         if suffix not in (".npz", ".csv"):
             raise ValueError(f"path: unsupported suffix {path.suffix!r}; use .npz or .csv")
+        from kgrl_drake.fileio import atomic_path
+
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-        os.close(fd)
-        try:
+        with atomic_path(path) as tmp:
             if suffix == ".npz":
                 np.savez(tmp, s=self.s, eta=self.eta, names=np.array(self.names),
                          input_name=np.array(self.input_name))
@@ -122,10 +121,6 @@ class Demonstrations:
                         for n in range(self.n_samples):
                             w.writerow([m, repr(float(self.s[m, n])),
                                         *(repr(float(v)) for v in self.eta[m, n])])
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         return path
 
     @classmethod
