@@ -41,13 +41,14 @@ class UnknownTaskError(ValueError):
     """A task, method or env id that is not in the registry; the message lists the known ones."""
 
 
-def _normalise(name: str) -> str:
+def normalise(name: str) -> str:
+    """Lower case, ``_`` → ``-`` (``Safe_Residual`` → ``safe-residual``)."""
     return str(name).lower().replace("_", "-")
 
 
 def methods(task: str) -> tuple[str, ...]:
     """The methods registered for ``task`` (e.g. ``("kgrl",)`` for ``"bnc"``)."""
-    t = _normalise(task)
+    t = normalise(task)
     if t not in TASKS:
         raise UnknownTaskError(f"task: unknown task {task!r}; known tasks: {', '.join(TASKS)}")
     return tuple(m for (tt, m) in ENV_IDS if tt == t)
@@ -55,7 +56,7 @@ def methods(task: str) -> tuple[str, ...]:
 
 def env_id(task: str, method: str) -> str:
     """The gymnasium id of ``task`` with ``method``; names the bad field otherwise."""
-    t, m = _normalise(task), _normalise(method)
+    t, m = normalise(task), normalise(method)
     allowed = methods(t)
     if m not in allowed:
         raise UnknownTaskError(f"method: task {t!r} has methods {', '.join(allowed)}, "

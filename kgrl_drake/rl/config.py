@@ -1,34 +1,45 @@
-"""TQC hyperparameters from YAML, ``key=value`` overrides, and the resolved run config.
+"""Hyperparameters in rl-baselines3-zoo's format, ``--set`` overrides, and the run config.
 
-The YAML layout follows rl-baselines3-zoo: one file per task (``hyperparams/<task>.yml``,
-``-`` in the task name becomes ``_``), one top-level section per method, and YAML anchors
-for what the methods share. A section holds keyword arguments of
-``sb3_contrib.TQC`` plus ``env_kwargs`` (passed to the env factory)::
+A hyperparameters file maps gymnasium ids to sections, as the zoo's
+``hyperparams/<algo>.yml`` do (``python -m rl_zoo3.train --algo tqc --env ID -conf FILE``
+reads it)::
 
-    common: &common
+    kgrl/NarrowPassage-KGRL-v0: &narrow_passage
+      n_timesteps: !!float 4e4     # the zoo's budget in env steps
+      policy: MlpPolicy
       learning_rate: 1.0e-3
       ...
-    kgrl: *common
-    residual: *common
+      env_kwargs: {}               # passed to the env factory
+    kgrl/NarrowPassage-Residual-v0: *narrow_passage
 
-Top-level keys that are not methods (``common`` above) are ignored; they exist for the
-anchors. Overrides use dotted keys and YAML values: ``--set batch_size=128``,
-``--set policy_kwargs.net_arch=[64,64]``, ``--set env_kwargs.max_steps=100``.
+A section holds ``n_timesteps``, ``env_kwargs`` and keyword arguments of the algorithm
+(``sb3_contrib.TQC`` by default; :mod:`kgrl_drake.rl.algos`), which the algorithm checks
+itself. A custom task's section is keyed by its task string; as in the zoo, a ``default``
+section is used when the env's key is missing.
+
+A run's ``config.yaml`` is itself such a file: its env's section holds the hyperparameters
+as trained (overrides applied), and a ``run`` section the rest (task, method, seed, the
+scenario and its hash, versions). Passing it back with ``--hyperparams`` reproduces the
+run's hyperparameters.
 
 This module imports neither torch nor SB3, so the CLI can parse and validate quickly.
 """
 from __future__ import annotations
 
 import copy
+import hashlib
 import importlib.metadata
-import math
+import json
 import platform
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 
-METHODS = ("kgrl", "residual", "safe-residual")
+from kgrl_drake.fileio import atomic_write_text
+from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError
+from kgrl_drake.rl.envs import EnvRef, resolve_env
+from kgrl_drake.rl.overrides import coerce_numbers, merge, parse_overrides
 
 #: The narrow-passage TQC settings of paper §IV-A ("learning rate = 0.001, soft update
 #: coefficient = 0.02, discount factor = 0.99, training frequency = 8, gradient steps = 8,
@@ -44,22 +55,18 @@ PAPER_TQC_NARROW_PASSAGE = {
     "policy_kwargs": {"net_arch": [256, 256]},
 }
 
-#: Keyword arguments of ``sb3_contrib.TQC.__init__`` that a YAML section may set. Objects
-#: (``action_noise``, ``replay_buffer_class``) and run plumbing (``env``, ``seed``,
-#: ``tensorboard_log``, ``verbose``) are not settable here; the seed is the run's seed.
-TQC_KEYS = frozenset({
-    "policy", "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau",
-    "gamma", "train_freq", "gradient_steps", "replay_buffer_kwargs",
-    "optimize_memory_usage", "n_steps", "ent_coef", "target_update_interval",
-    "target_entropy", "top_quantiles_to_drop_per_net", "use_sde", "sde_sample_freq",
-    "use_sde_at_warmup", "stats_window_size", "policy_kwargs", "device",
-})
-EXTRA_KEYS = frozenset({"env_kwargs"})
-ALLOWED_KEYS = TQC_KEYS | EXTRA_KEYS
-
+#: Zoo section keys that are not algorithm arguments and that kgrl train uses.
+RUN_KEYS = frozenset({"n_timesteps", "env_kwargs"})
+#: Zoo section keys that kgrl train does not implement (one env, no wrappers).
+UNSUPPORTED_ZOO_KEYS = frozenset({"n_envs", "normalize", "frame_stack", "env_wrapper",
+                                  "vec_env_wrapper", "callback", "monitor_kwargs",
+                                  "eval_env_kwargs", "normalize_kwargs"})
 #: Config fields that may change between a run and its resumption: training longer, or
 #: checkpointing at another interval, is a continuation, not a different experiment.
-RESUMABLE_FIELDS = frozenset({"episodes", "checkpoint_every", "versions"})
+#: ``env_id`` is a function of task and method, which are compared.
+RESUMABLE_FIELDS = frozenset({"episodes", "checkpoint_every", "versions", "hyperparams_source",
+                              "overrides", "env_id"})
+REQUIRED_RUN_FIELDS = ("task", "method", "algo", "seed")
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
 
@@ -86,212 +93,112 @@ def default_hyperparams_path(task: str) -> Path:
     return HYPERPARAMS_DIR / f"{task.replace('-', '_')}.yml"
 
 
-def _coerce_numbers(value: Any) -> Any:
-    """YAML 1.1 reads ``1e-3`` as a string; turn numeric strings into floats.
-
-    Tuples become lists, so that the resolved config is plain YAML.
-    """
-    if isinstance(value, Mapping):
-        return {k: _coerce_numbers(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_coerce_numbers(v) for v in value]
-    if isinstance(value, str):
-        try:
-            number = float(value)
-        except ValueError:
-            return value
-        return number if math.isfinite(number) else value
-    return value
-
-
-def load_hyperparams(path: str | Path, method: str) -> dict[str, Any]:
-    """The section for ``method`` of the YAML file at ``path``, validated."""
-    path = Path(path)
+def _read_yaml(path: Path, what: str) -> Any:
+    if path.is_dir():
+        raise ConfigError(f"{what} {path} is a folder, not a YAML file")
     if not path.is_file():
-        raise FileNotFoundError(f"hyperparams file {path} does not exist")
+        raise FileNotFoundError(f"{what} {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ConfigError(f"hyperparams file {path} is not valid YAML: {err}") from err
+        return yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ConfigError(f"{what} {path} is not valid YAML ({first})") from None
+
+
+def load_hyperparams(path: str | Path, key: str) -> dict[str, Any]:
+    """The section ``key`` (else ``default``) of the zoo-format file at ``path``, checked."""
+    path = Path(path)
+    data = _read_yaml(path, "hyperparams file")
     if not isinstance(data, dict):
-        raise ConfigError(f"hyperparams file {path} must map method names to sections, "
+        raise ConfigError(f"hyperparams file {path} must map env ids to sections, "
                           f"got {type(data).__name__}")
-    if method not in data:
-        sections = ", ".join(k for k in data if k in METHODS) or "none"
-        raise ConfigError(f"hyperparams file {path} has no section for method {method!r} "
-                          f"(method sections: {sections})")
-    section = data[method]
+    name = key if key in data else "default" if "default" in data else None
+    if name is None:
+        sections = ", ".join(str(k) for k in data if k != "run") or "none"
+        raise ConfigError(f"hyperparams file {path} has no section for {key!r} "
+                          f"(sections: {sections})")
+    return check_section(data[name], f"{path} [{name}]")
+
+
+def check_section(section: Any, source: str) -> dict[str, Any]:
+    """The zoo keys of a section, checked; algorithm arguments are left to the algorithm."""
     if not isinstance(section, dict):
-        raise ConfigError(f"hyperparams file {path}: section {method!r} must be a mapping, "
-                          f"got {type(section).__name__}")
-    section = _coerce_numbers(copy.deepcopy(section))
-    validate_hyperparams(section, source=f"{path} [{method}]")
+        raise ConfigError(f"{source}: the section must be a mapping, got {type(section).__name__}")
+    section = coerce_numbers(copy.deepcopy(section))
+    unsupported = sorted(set(section) & UNSUPPORTED_ZOO_KEYS)
+    if unsupported:
+        raise ConfigError(f"{source}: {unsupported[0]}: not supported by kgrl train "
+                          "(one env, no wrappers)")
+    if "n_timesteps" not in section:
+        raise ConfigError(f"{source}: n_timesteps: missing (the zoo's training budget in env steps)")
+    steps = section["n_timesteps"]
+    if isinstance(steps, bool) or not isinstance(steps, (int, float)) or steps < 1 or steps != int(steps):
+        raise ConfigError(f"{source}: n_timesteps: must be a positive whole number, got {steps!r}")
+    section["n_timesteps"] = int(steps)
+    env_kwargs = section.setdefault("env_kwargs", {})
+    if env_kwargs is None:
+        section["env_kwargs"] = {}
+    elif not isinstance(env_kwargs, dict):
+        raise ConfigError(f"{source}: env_kwargs: must be a mapping, got {env_kwargs!r}")
+    section.setdefault("policy", "MlpPolicy")
     return section
 
 
-def parse_overrides(items: list[str] | Mapping[str, Any] | None) -> dict[str, Any]:
-    """``["a=1", "policy_kwargs.net_arch=[64,64]"]`` → ``{"a": 1, "policy_kwargs": {...}}``.
-
-    A mapping is taken as already parsed (dotted keys are still expanded).
-    """
-    if items is None:
-        return {}
-    pairs: list[tuple[str, Any]] = []
-    if isinstance(items, Mapping):
-        pairs = list(items.items())
-    else:
-        for item in items:
-            key, sep, raw = str(item).partition("=")
-            key = key.strip()
-            if not sep or not key:
-                raise ConfigError(f"override {item!r} must look like key=value "
-                                  "(e.g. --set batch_size=128)")
-            try:
-                value = yaml.safe_load(raw) if raw.strip() else None
-            except yaml.YAMLError as err:
-                raise ConfigError(f"override {key}: value {raw!r} is not valid YAML: {err}") from err
-            pairs.append((key, value))
-    nested: dict[str, Any] = {}
-    for key, value in pairs:
-        parts = key.split(".")
-        node = nested
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"override {key}: {part!r} is set to a value and a mapping")
-            node = child
-        node[parts[-1]] = _coerce_numbers(value)
-    return nested
-
-
-def merge(base: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """Deep merge: mappings merge key by key, anything else replaces."""
-    out = copy.deepcopy(base)
-    for key, value in overrides.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
+def algo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """Algorithm constructor keywords of a section: everything but the zoo's run keys and
+    ``policy`` (passed first), with zoo conventions applied (``train_freq: [8, step]``)."""
+    kwargs = {k: copy.deepcopy(v) for k, v in hyperparams.items()
+              if k not in RUN_KEYS and k != "policy"}
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    kwargs.setdefault("device", "cpu")
+    return kwargs
 
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def validate_hyperparams(hp: Mapping[str, Any], source: str = "hyperparams") -> None:
-    """Raise :class:`ConfigError` naming the first bad key or value."""
-    unknown = sorted(set(hp) - ALLOWED_KEYS)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key {unknown[0]!r}"
-                          + (f" (and {', '.join(map(repr, unknown[1:]))})" if unknown[1:] else "")
-                          + f"; allowed keys: {', '.join(sorted(ALLOWED_KEYS))}")
-
-    def bad(key: str, what: str) -> ConfigError:
-        return ConfigError(f"{source}: {key} must be {what}, got {hp[key]!r}")
-
-    for key in ("learning_rate",):
-        if key in hp and not (isinstance(hp[key], (int, float)) and not isinstance(hp[key], bool)
-                              and math.isfinite(hp[key]) and hp[key] > 0):
-            raise bad(key, "a positive number (schedules are not supported)")
-    for key in ("tau", "gamma"):
-        if key in hp and not (isinstance(hp[key], (int, float)) and not isinstance(hp[key], bool)
-                              and 0 < hp[key] <= 1):
-            raise bad(key, "a number in (0, 1]")
-    for key in ("buffer_size", "batch_size", "n_steps", "target_update_interval"):
-        if key in hp and not (_is_int(hp[key]) and hp[key] > 0):
-            raise bad(key, "a positive integer")
-    for key in ("learning_starts", "top_quantiles_to_drop_per_net"):
-        if key in hp and not (_is_int(hp[key]) and hp[key] >= 0):
-            raise bad(key, "a non-negative integer")
-    if "gradient_steps" in hp and not (_is_int(hp["gradient_steps"])
-                                       and (hp["gradient_steps"] > 0 or hp["gradient_steps"] == -1)):
-        raise bad("gradient_steps", "a positive integer, or -1 (as many as env steps)")
-    if "train_freq" in hp:
-        freq = hp["train_freq"]
-        ok = _is_int(freq) and freq > 0
-        if isinstance(freq, (list, tuple)) and len(freq) == 2:
-            ok = _is_int(freq[0]) and freq[0] > 0 and freq[1] == "step"
-        if not ok:
-            raise bad("train_freq", "a positive integer of env steps (or [n, 'step']; "
-                      "episode units would break checkpointing at episode boundaries)")
-    if "ent_coef" in hp:
-        ent = hp["ent_coef"]
-        ok = (isinstance(ent, (int, float)) and not isinstance(ent, bool) and ent > 0)
-        if isinstance(ent, str):
-            ok = ent == "auto"
-            if ent.startswith("auto_"):
-                try:
-                    ok = float(ent[5:]) > 0
-                except ValueError:
-                    ok = False
-        if not ok:
-            raise bad("ent_coef", "'auto', 'auto_<initial value>' or a positive number")
-    for key in ("policy_kwargs", "env_kwargs", "replay_buffer_kwargs"):
-        if key in hp and hp[key] is not None and not isinstance(hp[key], dict):
-            raise bad(key, "a mapping")
-    net_arch = (hp.get("policy_kwargs") or {}).get("net_arch")
-    if net_arch is not None:
-        ok = isinstance(net_arch, list) and all(_is_int(n) and n > 0 for n in net_arch)
-        if isinstance(net_arch, dict):
-            ok = all(isinstance(v, list) and all(_is_int(n) and n > 0 for n in v)
-                     for v in net_arch.values()) and set(net_arch) <= {"pi", "qf"}
-        if not ok:
-            raise ConfigError(f"{source}: policy_kwargs.net_arch must be a list of positive "
-                              f"layer sizes (or {{pi: [...], qf: [...]}}), got {net_arch!r}")
-    if "policy" in hp and hp["policy"] != "MlpPolicy":
-        raise bad("policy", "'MlpPolicy' (the envs have flat Box observations)")
-
-
-def resolve_config(task: str, method: str, seed: int, *, episodes: int | None = None,
+def resolve_config(task: str, method: str | None, seed: int, *, episodes: int | None = None,
                    hyperparams: str | Path | Mapping[str, Any] | None = None,
                    overrides: list[str] | Mapping[str, Any] | None = None,
-                   checkpoint_every: int | None = None) -> dict[str, Any]:
-    """The full config of a run: task, method, seed and the merged hyperparameters.
+                   checkpoint_every: int | None = None, algo: str = DEFAULT_ALGO) -> dict[str, Any]:
+    """The full config of a run: the env, seed, algorithm and merged hyperparameters.
 
-    ``hyperparams`` is a YAML path (its ``method`` section is used), a mapping (taken as
-    the section itself), or None for :func:`default_hyperparams_path` of ``task``.
+    ``task`` is a gymnasium id (``method`` then None or the id's method), a task name or a
+    custom task (:func:`~kgrl_drake.rl.envs.resolve_env`). ``hyperparams`` is a zoo-format
+    YAML path, a mapping (the section itself), or None for the task's file in
+    ``hyperparams/``.
     """
-    if not isinstance(task, str) or not task:
-        raise ConfigError(f"task must be a non-empty string, got {task!r}")
-    if method not in METHODS:
-        raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    ref = resolve_env(task, method)
+    if algo not in ALGOS:
+        raise AlgoError(f"algo: unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")
     if not _is_int(seed) or seed < 0:
-        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
     if episodes is not None and not (_is_int(episodes) and episodes > 0):
-        raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
+        raise ConfigError(f"episodes: must be a positive integer, got {episodes!r}")
     if checkpoint_every is not None and not (_is_int(checkpoint_every) and checkpoint_every > 0):
-        raise ConfigError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
-    if hyperparams is None:
-        path = default_hyperparams_path(task)
-        if not path.is_file():
-            raise FileNotFoundError(
-                f"no hyperparams for task {task!r}: {path} does not exist; pass --hyperparams FILE")
-        section, source = load_hyperparams(path, method), str(path)
-    elif isinstance(hyperparams, Mapping):
-        section = _coerce_numbers(copy.deepcopy(dict(hyperparams)))
-        validate_hyperparams(section, source="hyperparams")
-        source = "<mapping>"
-    else:
-        section, source = load_hyperparams(hyperparams, method), str(Path(hyperparams))
+        raise ConfigError(f"checkpoint_every: must be a positive integer, got {checkpoint_every!r}")
+    section, source = _section(ref, hyperparams)
     parsed = parse_overrides(overrides)
-    merged = merge(section, parsed)
-    validate_hyperparams(merged, source="hyperparams after --set overrides" if parsed else source)
-    merged.setdefault("policy", "MlpPolicy")
-    merged.setdefault("env_kwargs", {})
-    config: dict[str, Any] = {
-        "task": task,
-        "method": method,
-        "seed": seed,
-        "hyperparams": merged,
-        "hyperparams_source": source,
-        "overrides": parsed,
-    }
-    if episodes is not None:
-        config["episodes"] = episodes
-    if checkpoint_every is not None:
-        config["checkpoint_every"] = checkpoint_every
-    return config
+    merged = check_section(merge(section, parsed),
+                           "hyperparams after --set overrides" if parsed else source)
+    return {"env_id": ref.env_id, "task": ref.task, "method": ref.method, "algo": algo,
+            "seed": seed, "episodes": episodes, "checkpoint_every": checkpoint_every,
+            "hyperparams": merged, "hyperparams_source": source, "overrides": parsed}
+
+
+def _section(ref: EnvRef, hyperparams) -> tuple[dict[str, Any], str]:
+    if isinstance(hyperparams, Mapping):
+        return check_section(dict(hyperparams), "hyperparams"), "<mapping>"
+    if hyperparams is None:
+        if ref.env_id is None:
+            raise ConfigError(f"hyperparams: the custom task {ref.task!r} has no default "
+                              "file; pass --hyperparams FILE")
+        path = default_hyperparams_path(ref.task)
+    else:
+        path = Path(hyperparams)
+    return load_hyperparams(path, ref.hyperparams_key), str(path)
 
 
 def collect_versions() -> dict[str, str]:
@@ -304,6 +211,33 @@ def collect_versions() -> dict[str, str]:
         except importlib.metadata.PackageNotFoundError:
             versions[dist] = "not installed"
     return versions
+
+
+def plain_data(value: Any) -> Any:
+    """Dataclasses, numpy arrays and scalars, tuples → plain YAML/JSON data."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain_data(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): plain_data(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_data(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return plain_data(value.tolist())
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+def scenario_record(env: Any) -> tuple[Any, str | None]:
+    """The env's scenario (``env.unwrapped.scenario``) as plain data, and its SHA-256."""
+    scenario = getattr(getattr(env, "unwrapped", env), "scenario", None)
+    if scenario is None:
+        return None, None
+    data = plain_data(scenario)
+    digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+    return data, digest
 
 
 def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
@@ -322,12 +256,10 @@ def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
 def config_differences(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list[tuple[str, Any, Any]]:
     """``(dotted field, saved value, new value)`` for every field that differs, sorted.
 
-    Fields in :data:`RESUMABLE_FIELDS` and ``hyperparams_source`` (the same settings may
-    come from another file) are not compared.
+    Fields in :data:`RESUMABLE_FIELDS` are not compared.
     """
-    skip = RESUMABLE_FIELDS | {"hyperparams_source", "overrides"}
-    a = _flatten({k: v for k, v in saved.items() if k not in skip})
-    b = _flatten({k: v for k, v in now.items() if k not in skip})
+    a = _flatten({k: v for k, v in saved.items() if k not in RESUMABLE_FIELDS})
+    b = _flatten({k: v for k, v in now.items() if k not in RESUMABLE_FIELDS})
     missing = object()
     diffs = []
     for field in sorted(set(a) | set(b)):
@@ -344,18 +276,36 @@ def check_resume_config(saved: Mapping[str, Any], now: Mapping[str, Any], run_di
         raise ConfigMismatchError(Path(run_dir), diffs)
 
 
-def save_config(config: Mapping[str, Any], path: Path) -> None:
-    """Write ``config`` as YAML, atomically."""
-    from kgrl_drake.rl.episodes import atomic_write_text
+def config_document(config: Mapping[str, Any]) -> dict[str, Any]:
+    """``config.yaml``'s layout: ``{<env's section key>: hyperparams, "run": the rest}``."""
+    key = config["env_id"] or config["task"]
+    return {key: dict(config["hyperparams"]),
+            "run": {k: v for k, v in config.items() if k != "hyperparams"}}
 
-    atomic_write_text(path, yaml.safe_dump(dict(config), sort_keys=False, default_flow_style=None))
+
+def save_config(config: Mapping[str, Any], path: Path) -> None:
+    """Write ``config`` as a zoo-format YAML with a ``run`` section, atomically."""
+    text = yaml.safe_dump(config_document(config), sort_keys=False, default_flow_style=None)
+    atomic_write_text(path, text)
 
 
 def load_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.yaml``, back in the flat form :func:`resolve_config` returns."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"{path} does not exist (is {path.parent} a `kgrl train` run folder?)")
-    data = yaml.safe_load(path.read_text())
-    if not isinstance(data, dict) or not {"task", "method", "seed", "hyperparams"} <= set(data):
-        raise ConfigError(f"{path} is not a kgrl run config (needs task, method, seed, hyperparams)")
-    return data
+    data = _read_yaml(path, "run config")
+    run = data.get("run") if isinstance(data, dict) else None
+    if not isinstance(run, dict):
+        raise ConfigError(f"{path}: run: missing (not a kgrl run config)")
+    missing = [f for f in REQUIRED_RUN_FIELDS if f not in run]
+    if missing:
+        raise ConfigError(f"{path}: run.{missing[0]}: missing")
+    if not _is_int(run["seed"]) or run["seed"] < 0:
+        raise ConfigError(f"{path}: run.seed: must be a non-negative integer, got {run['seed']!r}")
+    key = run.get("env_id") or run["task"]
+    if not isinstance(key, str) or key not in data:
+        raise ConfigError(f"{path}: {key!r}: the run's hyperparameter section is missing")
+    config = dict(run)
+    config["hyperparams"] = check_section(data[key], f"{path} [{key}]")
+    return config

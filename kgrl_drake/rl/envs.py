@@ -1,29 +1,46 @@
-"""Task name → gymnasium env, and the wrapper that makes episode resets resumable.
+"""Which env a run trains on, and the wrapper that makes episode resets resumable.
 
-A task is resolved in this order:
+:func:`resolve_env` turns what the user named into an :class:`EnvRef`:
 
-1. a name given to :func:`register_task` in this process;
-2. ``"package.module:factory"``: the module is imported and ``factory`` called, the way
-   gymnasium's ``entry_point`` works. This is how the tests train on a small env of
-   their own through the real ``kgrl train`` command, and how a user adds a task
-   without touching this package;
-3. anything else goes to ``kgrl_drake.envs.make_env(task, method, seed=..., **env_kwargs)``
-   (``"narrow-passage"``, ``"bnc"``).
+1. one of the registry's gymnasium ids (``kgrl/NarrowPassage-KGRL-v0``; see
+   :mod:`kgrl_drake.envs`): its task and method are read off the registry;
+2. a registry task (``narrow-passage``, ``bnc``) and one of its methods;
+3. a name given to :func:`register_task` in this process, or ``"package.module:factory"``
+   (imported the way gymnasium's ``entry_point`` is): a custom env, for the tests' small
+   env or a user's own task. The method is passed to the factory, which checks it.
 
-Every factory has the signature ``factory(method, *, seed=None, **env_kwargs) -> gym.Env``
-(``make_env`` takes the task first).
+Anything else is an unknown task. Every factory has the signature
+``factory(method, *, seed=None, **env_kwargs) -> gym.Env``.
 """
 from __future__ import annotations
 
 import copy
 import importlib
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
 
+from kgrl_drake import envs as registry
+
 EnvFactory = Callable[..., gym.Env]
 _TASKS: dict[str, EnvFactory] = {}
+
+
+@dataclass(frozen=True)
+class EnvRef:
+    """A resolved env: the registry's task and method and their gymnasium id, or a custom
+    task (``env_id`` None) with the method its factory is given."""
+
+    task: str
+    method: str
+    env_id: str | None
+
+    @property
+    def hyperparams_key(self) -> str:
+        """The key of this env's section in a zoo-format hyperparameters file."""
+        return self.env_id or self.task
 
 
 def register_task(name: str, factory: EnvFactory) -> None:
@@ -33,11 +50,35 @@ def register_task(name: str, factory: EnvFactory) -> None:
     _TASKS[name] = factory
 
 
+def resolve_env(task: str, method: str | None = None) -> EnvRef:
+    """Resolve ``task`` (a gymnasium id, a task name, or a custom task) and ``method``."""
+    if not isinstance(task, str) or not task:
+        raise registry.UnknownTaskError(f"task: must be a non-empty string, got {task!r}")
+    if task in registry.ENV_IDS.values():
+        t, m = registry.task_and_method(task)
+        if method is not None and registry.normalise(method) != m:
+            raise registry.UnknownTaskError(f"method: {task} is method {m!r}, got {method!r}")
+        return EnvRef(t, m, task)
+    if registry.normalise(task) in registry.TASKS:
+        if method is None:
+            raise registry.UnknownTaskError(
+                f"method: task {task!r} needs one of {', '.join(registry.methods(task))}")
+        gym_id = registry.env_id(task, method)
+        return EnvRef(*registry.task_and_method(gym_id), gym_id)
+    if task in _TASKS or ":" in task:
+        if method is None:
+            raise registry.UnknownTaskError(f"method: the custom task {task!r} needs a method")
+        return EnvRef(task, str(method), None)
+    raise registry.UnknownTaskError(
+        f"task: unknown task {task!r}; known: {', '.join(registry.TASKS)}, the ids "
+        f"{', '.join(registry.ENV_IDS.values())}, or module:factory for your own env")
+
+
 def resolve_factory(task: str) -> EnvFactory:
-    """The env factory for ``task`` (see the module docstring for the lookup order)."""
+    """The env factory of a custom task or of a registry task."""
     if task in _TASKS:
         return _TASKS[task]
-    if ":" in task:
+    if ":" in task and task not in registry.ENV_IDS.values():
         module_name, _, attr = task.partition(":")
         try:
             module = importlib.import_module(module_name)
@@ -49,9 +90,8 @@ def resolve_factory(task: str) -> EnvFactory:
         return factory
 
     def make(method: str, *, seed: int | None = None, **env_kwargs: Any) -> gym.Env:
-        from kgrl_drake.envs import make_env
-
-        return make_env(task, method, seed=seed, **env_kwargs)
+        ref = resolve_env(task, method)
+        return registry.make_env(ref.task, ref.method, seed=seed, **env_kwargs)
 
     return make
 
@@ -59,7 +99,8 @@ def resolve_factory(task: str) -> EnvFactory:
 def make_task_env(task: str, method: str, *, seed: int | None = None,
                   env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """Build the env of ``task`` for ``method``; checks that it is a gymnasium Env."""
-    env = resolve_factory(task)(method, seed=seed, **dict(env_kwargs or {}))
+    ref = resolve_env(task, method)
+    env = resolve_factory(ref.env_id or ref.task)(ref.method, seed=seed, **dict(env_kwargs or {}))
     if not isinstance(env, gym.Env):
         raise TypeError(f"task {task!r} factory returned {type(env).__name__}, not a gymnasium.Env")
     return env
@@ -71,14 +112,13 @@ class ResumableResets(gym.Wrapper):
     The first reset's seed (SB3 passes the run's seed) starts a generator; every reset
     then calls ``env.reset(seed=k)`` with the next ``k`` it draws. Each episode's initial
     state is therefore a function of the run's seed and the episode's position alone,
-    whatever the env does with its RNG between resets (a constructor seed it still holds,
-    extra generators, draws during ``step``): gymnasium's contract that ``reset(seed=k)``
-    is reproducible is all that is needed.
+    whatever the env does with its RNG between resets: gymnasium's contract that
+    ``reset(seed=k)`` is reproducible is all that is needed.
 
     SB3's vectorized env resets an episode inside the ``step`` that ends the previous one,
     so when a checkpoint is written at that episode boundary the next episode has already
     been drawn. :attr:`pre_reset_rng_state` is the generator's state from *before* that
-    draw; restoring it on resume makes the resumed run reset into the same episode.
+    draw; :meth:`restore_pre_reset_state` makes the next reset repeat that episode.
     """
 
     def __init__(self, env: gym.Env):
@@ -86,13 +126,16 @@ class ResumableResets(gym.Wrapper):
         self._episodes = np.random.default_rng()
         self.pre_reset_rng_state: Any = None
         self.last_reset_seed: int | None = None
+        self.last_reset_obs: Any = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._episodes = np.random.default_rng(seed)
         self.pre_reset_rng_state = copy.deepcopy(self._episodes.bit_generator.state)
         self.last_reset_seed = int(self._episodes.integers(0, 2**31 - 1))
-        return self.env.reset(seed=self.last_reset_seed, options=options)
+        obs, info = self.env.reset(seed=self.last_reset_seed, options=options)
+        self.last_reset_obs = np.array(obs, copy=True)
+        return obs, info
 
     def restore_pre_reset_state(self, state: Any) -> None:
         """Set the generator so that the next unseeded reset repeats the recorded one."""

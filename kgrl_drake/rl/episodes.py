@@ -1,139 +1,173 @@
-"""The per-episode table of a training run, ``episodes.csv``, and atomic file writes.
+"""The per-episode table of a training run, ``episodes.csv``, from the env's declared columns.
 
-One row per episode, in the columns of issue 4 §5:
+Every table starts with
 
-====================== ===============================================================
-``episode``            0-based episode index
-``success``            1 if ``info["is_success"]`` at the episode's last step, else 0
-``return``             sum of rewards r_t = r_a + r_o + r_T (Eq. 18)
-``length``             number of steps
-``wall_collisions``    ``info["collisions"]`` at the last step (the env counts wall
-                       contact events cumulatively within the episode)
-``constraint_violations`` ``info["constraint_violations"]`` at the last step (steps with
-                       x ≥ 0.6, cumulative within the episode)
-``obstacle_cost``      sum of ``info["r_o"]`` over the episode (Eq. 19; ≤ 0, 0 is best)
-``action_cost``        sum of ``info["r_a"]`` over the episode (Eq. 18; ≤ 0, 0 is best)
-====================== ===============================================================
+=========== ==========================================================================
+``episode`` 0-based episode index
+``success`` 1 if ``info["is_success"]`` at the episode's last step, else 0
+``return``  sum of the rewards
+``length``  number of steps
+=========== ==========================================================================
 
-The costs are kept as the env reports them (negative rewards), so "falls towards 0" in
-the paper's Fig. 5 reads directly off the column.
+followed by the env's own columns, in order. An env declares them on its unwrapped
+instance as ``episode_columns: dict[str, tuple[str, str]]``: column name → (info key,
+reduction over the episode's steps), the reduction one of ``last``, ``sum``, ``max``,
+``mean``. The narrow passage, for instance, declares ``wall_collisions`` (last of
+``collisions``), ``constraint_violations`` (last), ``obstacle_cost`` (sum of ``r_o``,
+Eq. 19) and ``action_cost`` (sum of ``r_a``, Eq. 18).
+
+Integers are written as integers and floats with ``repr`` (which round-trips exactly), so
+a re-read table equals the written one and equal runs give byte-identical files.
 """
 from __future__ import annotations
 
 import csv
 import io
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-COLUMNS = ("episode", "success", "return", "length", "wall_collisions",
-           "constraint_violations", "obstacle_cost", "action_cost")
-INT_COLUMNS = frozenset({"episode", "success", "length", "wall_collisions", "constraint_violations"})
-#: Keys every step's ``info`` must carry (the env contract of issue 4 §2).
-INFO_KEYS = ("is_success", "collisions", "constraint_violations", "r_a", "r_o")
+from kgrl_drake.fileio import atomic_write_text
+
+BASE_COLUMNS = ("episode", "success", "return", "length")
+REDUCTIONS = ("last", "sum", "max", "mean")
+ColumnSpec = Mapping[str, tuple[str, str]]
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file in the same folder, then rename over ``path``.
-
-    A kill mid-write leaves the previous file intact (``os.replace`` is atomic on POSIX).
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+class EpisodeColumnsError(ValueError):
+    """An env's ``episode_columns`` declaration, or a step's info, does not fit it."""
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
+def episode_columns(env: Any) -> dict[str, tuple[str, str]]:
+    """The validated ``episode_columns`` of ``env.unwrapped`` (empty if it declares none)."""
+    declared = getattr(getattr(env, "unwrapped", env), "episode_columns", None) or {}
+    if not isinstance(declared, Mapping):
+        raise EpisodeColumnsError(f"episode_columns: must map column names to (info key, "
+                                  f"reduction), got {type(declared).__name__}")
+    columns: dict[str, tuple[str, str]] = {}
+    for name, entry in declared.items():
+        if not isinstance(name, str) or not name or name in BASE_COLUMNS:
+            raise EpisodeColumnsError(f"episode_columns: bad column name {name!r} (a non-empty "
+                                      f"string other than {', '.join(BASE_COLUMNS)})")
+        if not (isinstance(entry, (tuple, list)) and len(entry) == 2 and isinstance(entry[0], str)
+                and entry[1] in REDUCTIONS):
+            raise EpisodeColumnsError(f"episode_columns[{name!r}]: must be (info key, one of "
+                                      f"{', '.join(REDUCTIONS)}), got {entry!r}")
+        columns[name] = (entry[0], entry[1])
+    return columns
+
+
+def column_names(columns: ColumnSpec) -> tuple[str, ...]:
+    return BASE_COLUMNS + tuple(columns)
+
+
+def _number(value: Any) -> int | float:
+    """Booleans and integers stay integers; everything else becomes a float."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, int):
+        return value
+    if hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "biu":
+        return int(value)
+    return float(value)
 
 
 class EpisodeAccumulator:
-    """Sums one episode's step data into a row of :data:`COLUMNS`."""
+    """Reduces one episode's steps into a row of :func:`column_names`."""
 
-    def __init__(self) -> None:
+    def __init__(self, columns: ColumnSpec) -> None:
+        self.columns = dict(columns)
         self.reset()
 
     def reset(self) -> None:
         self.ret = 0.0
         self.length = 0
-        self.obstacle_cost = 0.0
-        self.action_cost = 0.0
+        self._values: dict[str, list[int | float]] = {name: [] for name in self.columns}
 
     def add_step(self, reward: float, info: Mapping[str, Any]) -> None:
-        missing = [k for k in INFO_KEYS if k not in info]
-        if missing:
-            raise KeyError(f"env info is missing {', '.join(missing)}; every step's info must "
-                           f"carry {', '.join(INFO_KEYS)} (issue 4 §2)")
+        for name, (key, _) in self.columns.items():
+            if key not in info:
+                raise EpisodeColumnsError(f"info: missing key {key!r}, which the env's "
+                                          f"episode_columns[{name!r}] reduces")
+            self._values[name].append(_number(info[key]))
         self.ret += float(reward)
         self.length += 1
-        self.obstacle_cost += float(info["r_o"])
-        self.action_cost += float(info["r_a"])
 
     def finish(self, episode: int, last_info: Mapping[str, Any]) -> dict[str, Any]:
-        row = {
-            "episode": int(episode),
-            "success": int(bool(last_info["is_success"])),
-            "return": self.ret,
-            "length": self.length,
-            "wall_collisions": int(last_info["collisions"]),
-            "constraint_violations": int(last_info["constraint_violations"]),
-            "obstacle_cost": self.obstacle_cost,
-            "action_cost": self.action_cost,
-        }
+        row: dict[str, Any] = {"episode": int(episode),
+                               "success": int(bool(last_info.get("is_success", False))),
+                               "return": self.ret, "length": self.length}
+        for name, (_, reduction) in self.columns.items():
+            values = self._values[name]
+            if reduction == "last":
+                row[name] = values[-1]
+            elif reduction == "sum":
+                row[name] = sum(values)
+            elif reduction == "max":
+                row[name] = max(values)
+            else:
+                row[name] = sum(values) / len(values)
         self.reset()
         return row
 
 
-def rows_to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
+def _cell(value: Any) -> str:
+    value = _number(value)
+    return str(value) if isinstance(value, int) else repr(value)
+
+
+def rows_to_csv(rows: Iterable[Mapping[str, Any]], names: Iterable[str]) -> str:
+    names = tuple(names)
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(names)
     for row in rows:
-        # repr() round-trips floats exactly, so a re-read table equals the written one.
-        writer.writerow({k: (repr(float(row[k])) if k not in INT_COLUMNS else int(row[k]))
-                         for k in COLUMNS})
+        writer.writerow([_cell(row[k]) for k in names])
     return buf.getvalue()
 
 
-def write_episodes(path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
-    """Rewrite ``episodes.csv`` atomically with ``rows``."""
-    atomic_write_text(path, rows_to_csv(rows))
+def write_episodes(path: Path, rows: Iterable[Mapping[str, Any]], names: Iterable[str]) -> None:
+    """Rewrite ``episodes.csv`` atomically with ``rows`` in the columns ``names``."""
+    atomic_write_text(path, rows_to_csv(rows, names))
+
+
+def _parse(cell: str) -> int | float:
+    try:
+        return int(cell)
+    except ValueError:
+        return float(cell)
 
 
 def read_episodes(path: Path) -> list[dict[str, Any]]:
-    """Rows of an ``episodes.csv``, typed; raises naming a missing column."""
+    """Rows of an ``episodes.csv``, typed; a bad cell is named by line and column."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist")
     with path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+        reader = csv.reader(f)
+        header = next(reader, None)
+        missing = [c for c in BASE_COLUMNS if c not in (header or [])]
         if missing:
             raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
         rows = []
         for line, raw in enumerate(reader, start=2):
-            try:
-                rows.append({k: (int(raw[k]) if k in INT_COLUMNS else float(raw[k]))
-                             for k in COLUMNS})
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"{path}:{line}: bad value ({err})") from err
+            if len(raw) != len(header):
+                raise ValueError(f"{path}:{line}: {len(raw)} cells for {len(header)} columns")
+            row = {}
+            for name, cell in zip(header, raw):
+                try:
+                    row[name] = _parse(cell)
+                except ValueError:
+                    raise ValueError(f"{path}:{line}: column {name}: not a number: "
+                                     f"{cell!r}") from None
+            rows.append(row)
     return rows
 
 
-def summarize(rows: list[Mapping[str, Any]]) -> dict[str, float]:
-    """Success rate, means of return/length/costs and totals of collisions/violations."""
+def summarize(rows: list[Mapping[str, Any]], columns: ColumnSpec | None = None) -> dict[str, Any]:
+    """Success rate, return and length, and each declared column: the total of counted
+    columns (reduction ``last``/``max``, e.g. collisions), the mean of summed or averaged
+    ones (e.g. costs). Without ``columns``, integer columns are totalled, others averaged."""
     n = len(rows)
     if n == 0:
         return {"episodes": 0}
@@ -141,18 +175,16 @@ def summarize(rows: list[Mapping[str, Any]]) -> dict[str, float]:
     def mean(key: str) -> float:
         return sum(float(r[key]) for r in rows) / n
 
-    def std(key: str) -> float:
-        m = mean(key)
-        return math.sqrt(sum((float(r[key]) - m) ** 2 for r in rows) / n)
-
-    return {
-        "episodes": n,
-        "success_rate": mean("success"),
-        "return_mean": mean("return"),
-        "return_std": std("return"),
-        "length_mean": mean("length"),
-        "wall_collisions_total": int(sum(r["wall_collisions"] for r in rows)),
-        "constraint_violations_total": int(sum(r["constraint_violations"] for r in rows)),
-        "obstacle_cost_mean": mean("obstacle_cost"),
-        "action_cost_mean": mean("action_cost"),
-    }
+    out: dict[str, Any] = {
+        "episodes": n, "success_rate": mean("success"), "return_mean": mean("return"),
+        "return_std": math.sqrt(sum((float(r["return"]) - mean("return")) ** 2 for r in rows) / n),
+        "length_mean": mean("length")}
+    names = list(columns) if columns is not None else [k for k in rows[0] if k not in BASE_COLUMNS]
+    for name in names:
+        counted = (columns[name][1] in ("last", "max") if columns is not None
+                   else all(isinstance(r[name], int) for r in rows))
+        if counted:
+            out[f"{name}_total"] = sum(r[name] for r in rows)
+        else:
+            out[f"{name}_mean"] = mean(name)
+    return out

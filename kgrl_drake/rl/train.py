@@ -1,150 +1,140 @@
-"""Resumable TQC training, counted in episodes (paper §IV-A, Algorithm 1's outer loop).
+"""Resumable training on SB3's own loop, counted in episodes (paper §IV, Algorithm 1's outer loop).
 
-:func:`train` runs SB3-contrib's TQC with the run's hyperparameters on the task's env
-for one method. The three methods (``kgrl``, ``residual``, ``safe-residual``) get the
-same TQC settings; only the env's action wiring differs.
+:func:`train` builds the run's env and algorithm (TQC with the paper's settings by
+default) and calls ``model.learn(..., reset_num_timesteps=False)`` with
+:class:`~kgrl_drake.rl.callbacks.EpisodeBoundaries`, which writes the per-episode table,
+takes checkpoints at episode boundaries and stops after the last episode. The three
+methods of a task get the same settings; only the env's action wiring differs.
 
-The loop is SB3's off-policy ``learn()`` unrolled one env step at a time: collect a step
-(stored in the replay buffer), and after every ``train_freq`` steps, once
-``num_timesteps > learning_starts``, run ``gradient_steps`` updates. It is the same
-schedule as ``TQC.learn``, but it lets a checkpoint land exactly at an episode boundary,
-after the terminal transition is stored and before the next action is chosen. A
-checkpoint holds the model and optimizers, the replay buffer, the Python/NumPy/torch and
-action-space RNG states, the env's RNG state from before the next episode's reset, the
-number of steps since the last update, and the episode rows so far. Resuming restores all
-of it, so a killed and resumed run continues the uninterrupted one (the tests check that
-its ``episodes.csv`` is identical).
+A rerun on the same folder resumes from the newest intact checkpoint (a damaged one is
+reported and skipped) and continues exactly where the uninterrupted run would be: its
+``episodes.csv`` is byte-identical (the tests kill a run with SIGKILL to check it).
 
-Outputs in the run folder: ``config.yaml`` (resolved config + versions),
-``episodes.csv`` (:mod:`kgrl_drake.rl.episodes`), ``tb/`` (TensorBoard),
-``checkpoints/``, ``progress.json`` and, when done, ``model.zip``.
+Outputs in the run folder: ``config.yaml`` (zoo-format hyperparameters + the run's
+settings, scenario and versions; written once the run has started), ``episodes.csv``
+(:mod:`kgrl_drake.rl.episodes`), ``monitor.csv`` (SB3's Monitor, with the task's info
+keys), ``tb/`` (TensorBoard: SB3's ``rollout/``, ``time/``, ``train/`` tags and the
+episode columns as ``episode/<column>``), ``checkpoints/``, ``progress.json`` and, when
+done, ``model.zip``.
 """
 from __future__ import annotations
 
+import contextlib
 import json
-import random
-import time
+import shutil
+import sys
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
-import numpy as np
-
+from kgrl_drake.fileio import atomic_path, atomic_write_text
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.config import (TQC_KEYS, check_resume_config, collect_versions, load_config,
-                                  resolve_config, save_config)
-from kgrl_drake.rl.episodes import EpisodeAccumulator, atomic_write_text, summarize, write_episodes
+from kgrl_drake.rl.algos import DEFAULT_ALGO, algo_class, check_kwargs
+from kgrl_drake.rl.config import (ConfigError, algo_kwargs, check_resume_config, collect_versions,
+                                  load_config, resolve_config, save_config,
+                                  scenario_record)
 from kgrl_drake.rl.envs import ResumableResets, make_task_env
+from kgrl_drake.rl.episodes import (column_names, episode_columns, read_episodes, summarize,
+                                    write_episodes)
 
 DEFAULT_CHECKPOINT_EVERY = 5
-TB_LOG_NAME = "TQC"
+#: ``learn()``'s step budget when the run is counted in episodes: the callback stops it.
+EPISODE_RUN_BUDGET = 2**40
+#: Kept for benchmarks/bench_narrow_passage.py: the algorithm's keyword arguments.
+tqc_kwargs = algo_kwargs
 
 
-def tqc_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """TQC constructor keyword arguments from a resolved hyperparameter section."""
-    kwargs = {k: v for k, v in hyperparams.items() if k in TQC_KEYS and k != "policy"}
-    if isinstance(kwargs.get("train_freq"), list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    kwargs.setdefault("device", "cpu")
-    return kwargs
-
-
-def _make_callback():
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class EpisodeRecorder(BaseCallback):
-        """Sums each episode's rewards and cost terms from the step infos."""
-
-        def __init__(self) -> None:
-            super().__init__(verbose=0)
-            self.acc = EpisodeAccumulator()
-            self.finished: list[dict[str, Any]] = []
-
-        def _on_step(self) -> bool:
-            info = self.locals["infos"][0]
-            self.acc.add_step(float(self.locals["rewards"][0]), info)
-            if bool(self.locals["dones"][0]):
-                self.finished.append(self.acc.finish(-1, info))  # numbered by train()
-            return True
-
-    return EpisodeRecorder()
-
-
-def _capture_rngs(model, resets: ResumableResets) -> dict[str, Any]:
-    import torch
-
-    return {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-        "action_space": model.action_space.np_random.bit_generator.state,
-        "env_pre_reset": resets.pre_reset_rng_state,
-    }
-
-
-def _restore_rngs(model, resets: ResumableResets, rngs: Mapping[str, Any]) -> None:
-    import torch
-
-    random.setstate(rngs["python"])
-    np.random.set_state(rngs["numpy"])
-    torch.set_rng_state(rngs["torch"])
-    model.action_space.np_random.bit_generator.state = rngs["action_space"]
-    resets.restore_pre_reset_state(rngs["env_pre_reset"])
-
-
-def train(task: str, method: str, episodes: int, seed: int, out_dir: str | Path,
-          hyperparams: str | Path | Mapping[str, Any] | None = None,
-          overrides: list[str] | Mapping[str, Any] | None = None, progress: bool = True,
-          checkpoint_every: int | None = None, keep_checkpoints: int = 2) -> Path:
-    """Train TQC for ``episodes`` episodes into ``out_dir``; resume if it holds a run.
-
-    Args:
-        task: ``"narrow-passage"``, ``"bnc"``, a :func:`~kgrl_drake.rl.envs.register_task`
-            name, or ``"module:factory"``.
-        method: ``"kgrl"``, ``"residual"`` or ``"safe-residual"``.
-        episodes: total episodes of the run (a resumed run trains the missing ones; a
-            larger number than before extends it).
-        seed: seeds Python, NumPy, torch, the action space and the env's first reset.
-        out_dir: the run folder.
-        hyperparams: YAML path, a mapping (the section itself), or None for
-            ``hyperparams/<task>.yml``.
-        overrides: ``["key=value", ...]`` or a mapping, dotted keys for nesting.
-        progress: show a tqdm bar over episodes.
-        checkpoint_every: episodes between checkpoints (default 5); the last episode is
-            always checkpointed.
-
-    Returns:
-        ``out_dir`` as a Path.
-
-    Raises:
-        ConfigMismatchError: ``out_dir`` holds a run with other settings (names the
-            differing fields).
-    """
-    out_dir = Path(out_dir)
-    every = DEFAULT_CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
-    config = resolve_config(task, method, seed, episodes=episodes, hyperparams=hyperparams,
-                            overrides=overrides, checkpoint_every=every)
-    config["versions"] = collect_versions()
-    config_path = out_dir / "config.yaml"
-    if config_path.exists():
-        check_resume_config(load_config(config_path), config, out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lock = _lock_run_dir(out_dir)
-    try:
-        save_config(config, config_path)
-        return _train_locked(config, out_dir, progress, every, keep_checkpoints)
-    finally:
-        lock.close()
+class RunDirError(ValueError):
+    """``--out`` cannot hold this run (a file, an unwritable folder, a foreign folder)."""
 
 
 class RunDirInUseError(RuntimeError):
     """Another process is training into the same run folder."""
 
 
+def _stderr(message: str) -> None:
+    print(f"kgrl train: {message}", file=sys.stderr, flush=True)
+
+
+def train(task: str, method: str | None, episodes: int | None, seed: int, out_dir: str | Path,
+          hyperparams: str | Path | Mapping[str, Any] | None = None,
+          overrides: list[str] | Mapping[str, Any] | None = None, progress: bool = True,
+          checkpoint_every: int | None = None, keep_checkpoints: int = 2,
+          algo: str = DEFAULT_ALGO, log: Callable[[str], None] | None = None) -> Path:
+    """Train for ``episodes`` episodes into ``out_dir``; resume if it holds the same run.
+
+    Args:
+        task: a gymnasium id (``kgrl/NarrowPassage-KGRL-v0``; ``method`` None), a task
+            (``narrow-passage``, ``bnc``), a :func:`~kgrl_drake.rl.envs.register_task`
+            name, or ``"module:factory"``.
+        method: ``kgrl``, ``residual`` or ``safe-residual`` (those the task registers).
+        episodes: total episodes of the run (a resumed run trains the missing ones, a
+            larger number extends it, a smaller one is a no-op); None trains the
+            section's ``n_timesteps`` env steps, as the zoo does.
+        seed: seeds Python, NumPy, torch, the action space and the env's first reset.
+        out_dir: the run folder.
+        hyperparams: zoo-format YAML path (a run's ``config.yaml`` too), a mapping (the
+            section itself), or None for the task's file in ``hyperparams/``.
+        overrides: ``["key.sub=value", ...]`` or a mapping.
+        progress: show a tqdm bar over episodes.
+        checkpoint_every: episodes between checkpoints (default 5); the last episode is
+            always checkpointed.
+        algo: a name in :data:`kgrl_drake.rl.algos.ALGOS`.
+        log: where notes go (resumed from which checkpoint, a damaged one skipped);
+            default stderr.
+
+    Raises:
+        ConfigMismatchError: ``out_dir`` holds a run with other settings (names the
+            differing fields).
+        RunDirError, RunDirInUseError: ``out_dir`` cannot be used.
+    """
+    log = log or _stderr
+    out_dir = Path(out_dir)
+    every = DEFAULT_CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
+    config = resolve_config(task, method, seed, episodes=episodes, hyperparams=hyperparams,
+                            overrides=overrides, checkpoint_every=every, algo=algo)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RunDirError(f"out: {out_dir} is a file, not a run folder")
+    config_path = out_dir / "config.yaml"
+    saved = load_config(config_path) if config_path.exists() else None
+    if saved is not None:
+        # The settings known before the env is built; the scenario is compared later.
+        later = ("scenario", "scenario_sha256", "episode_columns")
+        check_resume_config({k: v for k, v in saved.items() if k not in later}, config, out_dir)
+        done = _episodes_done(out_dir)
+        if episodes is not None and done >= episodes:
+            _finish_from_checkpoint(out_dir, done)
+            log(f"{out_dir} already has {done} episodes (asked for {episodes}): nothing to "
+                "train, nothing changed")
+            return out_dir
+    elif ckpt.list_checkpoints(out_dir / "checkpoints"):
+        raise RunDirError(f"out: {out_dir} holds checkpoints but no config.yaml; "
+                          "use a new --out")
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunDirError(f"out: cannot create {out_dir} ({err.strerror})") from None
+    lock = _lock_run_dir(out_dir)
+    started: list[bool] = []
+    try:
+        return _train_locked(config, saved, out_dir, progress, every, keep_checkpoints, log,
+                             started)
+    except BaseException:
+        if created and not started:  # a refused first run leaves nothing behind
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    finally:
+        lock.close()
+
+
 def _lock_run_dir(out_dir: Path):
     """An exclusive lock on the run folder (released by the OS if the process is killed)."""
     import fcntl
 
-    handle = (out_dir / ".lock").open("w")
+    try:
+        handle = (out_dir / ".lock").open("w")
+    except OSError as err:
+        raise RunDirError(f"out: cannot write in {out_dir} ({err.strerror})") from None
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -153,131 +143,166 @@ def _lock_run_dir(out_dir: Path):
     return handle
 
 
-def _train_locked(config: dict[str, Any], out_dir: Path, progress: bool, every: int,
-                  keep_checkpoints: int) -> Path:
+def _episodes_done(out_dir: Path) -> int:
+    """Episodes in the newest checkpoint that verifies (0 if none)."""
+    for episode, path in reversed(ckpt.list_checkpoints(out_dir / "checkpoints")):
+        if ckpt.verify(path) is None:
+            return episode
+    return 0
+
+
+def _finish_from_checkpoint(out_dir: Path, done: int) -> None:
+    """A run killed after its last checkpoint but before ``model.zip``: copy it out."""
+    final = out_dir / "model.zip"
+    if not final.is_file():
+        with atomic_path(final) as tmp:
+            shutil.copyfile(out_dir / "checkpoints" / ckpt.checkpoint_name(done) / "model.zip", tmp)
+
+
+def _tensorboard_logger(folder: Path, purge_step: int | None):
+    """SB3's Logger with a TensorBoard writer that hides events from ``purge_step`` on.
+
+    A resumed run redoes the steps after its checkpoint; ``SummaryWriter(purge_step=)``
+    makes TensorBoard drop the killed run's events for them, so no episode shows twice.
+    """
+    from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
+    from torch.utils.tensorboard import SummaryWriter
+
+    class ResumedTensorBoard(TensorBoardOutputFormat):
+        def __init__(self) -> None:  # SB3's __init__ opens a writer without purge_step
+            self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge_step)
+            self._is_closed = False
+
+    return Logger(str(folder), [ResumedTensorBoard()])
+
+
+def _monitor_keys(columns: Mapping[str, tuple[str, str]]) -> tuple[str, ...]:
+    """Monitor records the last step's info: ``is_success`` and the counted columns."""
+    keys = ["is_success"] + [key for key, reduction in columns.values() if reduction == "last"]
+    return tuple(dict.fromkeys(keys))
+
+
+def _truncate_monitor(path: Path, episodes: int) -> None:
+    """Keep Monitor's two header lines and the first ``episodes`` rows."""
+    if path.is_file():
+        lines = path.read_text().splitlines(keepends=True)
+        atomic_write_text(path, "".join(lines[:2 + episodes]))
+
+
+def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir: Path,
+                  progress: bool, every: int, keep: int, log: Callable[[str], None],
+                  started: list[bool]) -> Path:
     import torch
-    from sb3_contrib import TQC
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
     from stable_baselines3.common.vec_env import DummyVecEnv
     from tqdm.auto import tqdm
 
-    task, method, seed, episodes = config["task"], config["method"], config["seed"], config["episodes"]
+    from kgrl_drake.rl.callbacks import EpisodeBoundaries, elapsed_clock, restore_rngs, resume
 
     # One thread: reproducible reductions, and two runs can share two cores.
     torch.set_num_threads(1)
-    hp = config["hyperparams"]
-    resets_box: list[ResumableResets] = []
+    hp, seed, episodes = config["hyperparams"], config["seed"], config["episodes"]
+    cls = algo_class(config["algo"])
+    kwargs = algo_kwargs(hp)
+    check_kwargs(cls, kwargs, f"hyperparams [{config['env_id'] or config['task']}]")
+    env = make_task_env(config["task"], config["method"], seed=seed, env_kwargs=hp["env_kwargs"])
+    columns = episode_columns(env)
+    scenario, digest = scenario_record(env)
+    config = {**config, "episode_columns": {k: list(v) for k, v in columns.items()},
+              "scenario": scenario, "scenario_sha256": digest, "versions": collect_versions()}
+    if saved is not None:
+        check_resume_config(saved, config, out_dir)
+    resets = ResumableResets(env)
 
-    def make() -> Any:
-        env = ResumableResets(make_task_env(task, method, seed=seed, env_kwargs=hp["env_kwargs"]))
-        resets_box.append(env)
-        return Monitor(env)
-
-    venv = DummyVecEnv([make])
-    resets = resets_box[0]
     ckpt_root = out_dir / "checkpoints"
     ckpt.remove_stale_temporaries(ckpt_root)
-    latest = ckpt.latest_checkpoint(ckpt_root)
-    callback = _make_callback()
-    csv_path = out_dir / "episodes.csv"
-    max_steps = getattr(venv.envs[0].spec, "max_episode_steps", None) or 1000
-    budget = episodes * max_steps
+    device = kwargs["device"]
 
-    if latest is None:
-        model = TQC(hp["policy"], venv, seed=seed, tensorboard_log=str(out_dir / "tb"),
-                    verbose=0, **tqc_kwargs(hp))
-        rows: list[dict[str, Any]] = []
-        steps_in_chunk = 0
-        wall_before = 0.0
-        model._setup_learn(budget, callback, reset_num_timesteps=True, tb_log_name=TB_LOG_NAME)
+    def load(path: Path):
+        model = cls.load(path / "model.zip", device=device)
+        model.load_replay_buffer(path / "replay_buffer.pkl")
+        return model, ckpt.load_state(path)
+
+    found = ckpt.newest_intact(ckpt_root, load, log) if saved is not None else None
+    rows: list[dict[str, Any]] = list(found[1][1]["rows"]) if found else []
+    monitor_path = out_dir / "monitor.csv"
+    tb_dir = out_dir / "tb"
+    if found:
+        _truncate_monitor(monitor_path, len(rows))
     else:
-        state = ckpt.load_state(latest)
-        model = TQC.load(latest / "model.zip", env=venv, device=tqc_kwargs(hp)["device"],
-                         tensorboard_log=str(out_dir / "tb"))
-        model.load_replay_buffer(latest / "replay_buffer.pkl")
-        venv._reset_seeds()  # load() re-seeded the env; the resumed episode must not be.
-        _restore_rngs(model, resets, state["rngs"])
-        model._last_obs = venv.reset()
-        model._last_episode_starts = np.ones((1,), dtype=bool)
-        if not np.allclose(model._last_obs, state["last_obs"], rtol=0, atol=1e-12):
-            raise RuntimeError(
-                f"cannot resume {out_dir}: the env's reset is not reproducible from its RNG "
-                f"state (first obs {model._last_obs[0]} vs saved {state['last_obs'][0]}); the "
-                f"env must draw its randomness from env.np_random or implement "
-                f"get_rng_state()/set_rng_state()")
-        rows = list(state["rows"])
-        steps_in_chunk = int(state["steps_in_chunk"])
+        shutil.rmtree(tb_dir, ignore_errors=True)
+    venv = DummyVecEnv([lambda: Monitor(resets, filename=str(monitor_path),
+                                        info_keywords=_monitor_keys(columns),
+                                        override_existing=found is None)])
+    step = None
+    if found is None:
+        try:
+            model = cls(hp["policy"], venv, seed=seed, verbose=0, **kwargs)
+        except (TypeError, ValueError, AssertionError, KeyError) as err:
+            raise ConfigError(f"hyperparams: {cls.__name__} rejected them: {err}") from None
+        model.set_logger(_tensorboard_logger(tb_dir, None))
+        wall_before = 0.0
+    else:
+        path, (model, state) = found
+        model.set_logger(_tensorboard_logger(tb_dir, model.num_timesteps))
+        restore_rngs(model, resets, state["rngs"])
+        model.set_env(venv, force_reset=True)
+        step = state["step"]
+        resume(model, step)
         wall_before = float(state["wall_time_s"])
-        model._setup_learn(budget, callback, reset_num_timesteps=False, tb_log_name=TB_LOG_NAME)
-    write_episodes(csv_path, rows)  # drops rows a killed run wrote after its checkpoint
+        log(f"resuming {out_dir} from checkpoints/{path.name} (episode {len(rows)}, "
+            f"{model.num_timesteps} steps)")
 
-    one_step = TrainFreq(1, TrainFrequencyUnit.STEP)
-    freq = model.train_freq.frequency
-    started = time.perf_counter()
-
-    def wall_time() -> float:
-        return wall_before + time.perf_counter() - started
+    save_config(config, out_dir / "config.yaml")
+    started.append(True)
+    csv_path = out_dir / "episodes.csv"
+    names = column_names(columns)
+    write_episodes(csv_path, rows, names)  # drops rows a killed run wrote after its checkpoint
+    wall_time = elapsed_clock(wall_before)
+    bar = tqdm(total=episodes, initial=len(rows), unit="ep", dynamic_ncols=True,
+               desc=f"{config['method']} seed {seed}", disable=not progress)
 
     def write_progress(finished: bool) -> None:
         atomic_write_text(out_dir / "progress.json", json.dumps({
             "episodes_done": len(rows), "episodes": episodes, "num_timesteps": model.num_timesteps,
             "wall_time_s": wall_time(), "finished": finished}, indent=1))
 
-    bar = tqdm(total=episodes, initial=min(len(rows), episodes), unit="ep",
-               desc=f"{method} seed {seed}", disable=not progress, dynamic_ncols=True)
+    def on_episode(row: dict[str, Any]) -> None:
+        bar.update(1)
+        recent = rows[-10:]
+        bar.set_postfix(success10=f"{sum(r['success'] for r in recent) / len(recent):.2f}",
+                        ret=f"{row['return']:.1f}")
+        if len(rows) % every == 0:
+            write_progress(finished=False)
+
+    callback = EpisodeBoundaries(columns=columns, rows=rows, episodes=episodes, csv_path=csv_path,
+                                 checkpoint_root=ckpt_root, checkpoint_every=every,
+                                 keep_checkpoints=keep, resets=resets, on_episode=on_episode,
+                                 wall_time=wall_time, resumed_step=step)
+    budget = EPISODE_RUN_BUDGET if episodes is not None else hp["n_timesteps"] - model.num_timesteps
     try:
-        while len(rows) < episodes:
-            model.collect_rollouts(venv, callback=callback, train_freq=one_step,
-                                   replay_buffer=model.replay_buffer,
-                                   action_noise=model.action_noise,
-                                   learning_starts=model.learning_starts, log_interval=None)
-            steps_in_chunk += 1
-            if steps_in_chunk == freq:
-                steps_in_chunk = 0
-                if model.num_timesteps > model.learning_starts:
-                    gradient_steps = model.gradient_steps if model.gradient_steps >= 0 else freq
-                    if gradient_steps > 0:
-                        model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
-            for row in callback.finished:
-                row["episode"] = len(rows)
-                rows.append(row)
-                for key in ("success", "return", "length", "wall_collisions",
-                            "constraint_violations", "obstacle_cost", "action_cost"):
-                    model.logger.record(f"episode/{key}", row[key])
-                model.logger.dump(step=model.num_timesteps)
-                write_episodes(csv_path, rows)
-                bar.update(1)
-                recent = rows[-10:]
-                bar.set_postfix(success10=f"{sum(r['success'] for r in recent) / len(recent):.2f}",
-                                ret=f"{row['return']:.1f}")
-                if len(rows) % every == 0 or len(rows) == episodes:
-                    state = {"rows": rows, "steps_in_chunk": steps_in_chunk,
-                             "rngs": _capture_rngs(model, resets),
-                             "last_obs": np.array(model._last_obs, copy=True),
-                             "wall_time_s": wall_time(), "episodes": len(rows)}
-                    ckpt.save_checkpoint(ckpt_root, len(rows), model, state, keep=keep_checkpoints)
-                    write_progress(finished=False)
-            callback.finished.clear()
+        if budget > 0:
+            model.learn(total_timesteps=budget, callback=callback, log_interval=1,
+                        reset_num_timesteps=False)
     finally:
         bar.close()
-        model.logger.close()
+        with contextlib.suppress(Exception):
+            model.logger.close()
         venv.close()
-
-    tmp_model = out_dir / ".model.tmp.zip"
-    model.save(tmp_model)
-    tmp_model.replace(out_dir / "model.zip")
+    with atomic_path(out_dir / "model.zip") as tmp:
+        model.save(tmp)
     write_progress(finished=True)
     return out_dir
 
 
 def run_summary(out_dir: str | Path) -> dict[str, Any]:
-    """Summary of a run folder's ``episodes.csv`` plus its progress record."""
-    from kgrl_drake.rl.episodes import read_episodes
-
+    """Summary of a run folder's ``episodes.csv`` (by its declared columns) and progress."""
     out_dir = Path(out_dir)
-    summary = summarize(read_episodes(out_dir / "episodes.csv"))
+    config = load_config(out_dir / "config.yaml")
+    columns = {k: tuple(v) for k, v in (config.get("episode_columns") or {}).items()}
+    summary = summarize(read_episodes(out_dir / "episodes.csv"), columns)
     progress_path = out_dir / "progress.json"
     if progress_path.is_file():
-        summary["wall_time_s"] = json.loads(progress_path.read_text())["wall_time_s"]
+        with contextlib.suppress(ValueError, KeyError):
+            summary["wall_time_s"] = json.loads(progress_path.read_text())["wall_time_s"]
     return summary

@@ -28,6 +28,13 @@ RESTRICTED_X = 0.06
 
 class ToyPassageEnv(gym.Env):
     metadata = {"render_modes": []}
+    #: The narrow passage's columns (see kgrl_drake.rl.episodes).
+    episode_columns = {
+        "wall_collisions": ("collisions", "last"),
+        "constraint_violations": ("constraint_violations", "last"),
+        "obstacle_cost": ("r_o", "sum"),
+        "action_cost": ("r_a", "sum"),
+    }
 
     def __init__(self, method: str = "kgrl", max_steps: int = 40, start_noise: float = 0.02):
         if method not in ("kgrl", "residual", "safe-residual"):

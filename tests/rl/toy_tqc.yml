@@ -1,5 +1,7 @@
-# Small TQC settings for the toy env of the RL tests (fast, not the paper's).
-common: &common
+# Small TQC settings for the toy env of the RL tests (fast, not the paper's), in the zoo
+# format; a custom task's section is found by its task string, else "default".
+default:
+  n_timesteps: 4000
   learning_rate: 1.0e-3
   tau: 0.02
   gamma: 0.99
@@ -12,6 +14,3 @@ common: &common
   policy_kwargs:
     net_arch: [32, 32]
     n_quantiles: 5
-kgrl: *common
-residual: *common
-safe-residual: *common
