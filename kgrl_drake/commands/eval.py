@@ -4,6 +4,7 @@ Writes ``DIR/eval.json`` and ``DIR/eval_episodes.csv`` and prints the summary.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -17,20 +18,20 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    from kgrl_drake.rl.episodes import summary_table
     from kgrl_drake.rl.evaluate import evaluate
 
-    result = evaluate(args.run_dir, episodes=args.episodes, deterministic=args.deterministic,
-                      seed=args.seed)
-    s = result["summary"]
+    try:
+        result = evaluate(args.run_dir, episodes=args.episodes, deterministic=args.deterministic,
+                          seed=args.seed)
+    except OSError as err:
+        if isinstance(err, FileNotFoundError):
+            raise
+        print(f"kgrl eval: error: {err.strerror or err} ({err.filename})", file=sys.stderr)
+        return 1
     mode = "deterministic" if args.deterministic else "stochastic"
-    print(f"kgrl eval: {result['method']} on {result['task']}, {result['model']}, "
-          f"{s['episodes']} {mode} episodes, seed {result['seed']}")
-    print(f"  success rate           {s['success_rate']:.3f}")
-    print(f"  return                 {s['return_mean']:.2f} ± {s['return_std']:.2f}")
-    print(f"  length (mean)          {s['length_mean']:.1f}")
-    print(f"  wall collisions        {s['wall_collisions_total']}")
-    print(f"  constraint violations  {s['constraint_violations_total']}")
-    print(f"  obstacle cost (mean)   {s['obstacle_cost_mean']:.3f}")
-    print(f"  action cost (mean)     {s['action_cost_mean']:.3f}")
+    print(f"kgrl eval: {result['method']} on {result['env_id'] or result['task']}, "
+          f"{result['model']}, {result['episodes']} {mode} episodes, seed {result['seed']}")
+    print(summary_table(result["summary"]))
     print(f"  wrote {Path(args.run_dir) / 'eval.json'}")
     return 0

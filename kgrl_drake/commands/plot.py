@@ -5,6 +5,7 @@ std over the seeds (DIRs) of one method.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -22,6 +23,14 @@ def main(args) -> int:
     from kgrl_drake.rl.plot import plot_runs
 
     out = args.out if args.out is not None else args.run_dirs[0].parent / "plots"
-    for path in plot_runs(args.run_dirs, out, smooth=args.smooth):
+    try:
+        paths = plot_runs(args.run_dirs, out, smooth=args.smooth)
+    except OSError as err:
+        if isinstance(err, FileNotFoundError):
+            raise
+        print(f"kgrl plot: error: cannot write {err.filename or out}: {err.strerror or err}",
+              file=sys.stderr)
+        return 1
+    for path in paths:
         print(f"wrote {path}")
     return 0

@@ -188,3 +188,22 @@ def summarize(rows: list[Mapping[str, Any]], columns: ColumnSpec | None = None) 
         else:
             out[f"{name}_mean"] = mean(name)
     return out
+
+
+def summary_table(summary: Mapping[str, Any]) -> str:
+    """A :func:`summarize` result as aligned ``name  value`` lines, for people."""
+    if not summary.get("episodes"):
+        return "  episodes               0"
+    lines = [("episodes", f"{summary['episodes']}"),
+             ("success rate", f"{summary['success_rate']:.3f}"),
+             ("return", f"{summary['return_mean']:.2f} ± {summary['return_std']:.2f}"),
+             ("length (mean)", f"{summary['length_mean']:.1f}")]
+    for key, value in summary.items():
+        if key.endswith("_total"):
+            lines.append((f"{key[:-6].replace('_', ' ')} (total)", f"{value}"))
+        elif key.endswith("_mean") and key not in ("return_mean", "length_mean"):
+            lines.append((f"{key[:-5].replace('_', ' ')} (mean)", f"{value:.3f}"))
+    if "wall_time_s" in summary:
+        lines.append(("wall time", f"{summary['wall_time_s']:.1f} s"))
+    width = max(len(name) for name, _ in lines) + 2
+    return "\n".join(f"  {name:<{width}}{value}" for name, value in lines)

@@ -1,95 +1,144 @@
-"""Hyperparameter YAML loading, overrides, validation and resume-config comparison."""
+"""Zoo-format hyperparameters, overrides, the run config and its comparison on resume."""
 from __future__ import annotations
 
-import inspect
+import argparse
 
 import pytest
 import yaml
 
+from kgrl_drake.envs import ENV_IDS, UnknownTaskError
 from kgrl_drake.rl import config as cfg
-from rl_helpers import TOY_YAML
+from kgrl_drake.rl.algos import ALGOS, AlgoError, algo_class, check_kwargs
+from kgrl_drake.rl.overrides import OverrideError, parse_overrides
+from rl_helpers import TOY_TASK, TOY_YAML
+
+NP_IDS = [i for (task, _), i in ENV_IDS.items() if task == "narrow-passage"]
 
 
-def test_narrow_passage_yaml_has_the_paper_settings_identical_for_all_methods():
+def test_narrow_passage_yaml_is_keyed_by_id_with_the_paper_settings_identical_for_all():
     path = cfg.default_hyperparams_path("narrow-passage")
     assert path.name == "narrow_passage.yml"
-    sections = {m: cfg.load_hyperparams(path, m) for m in cfg.METHODS}
-    for method, hp in sections.items():
+    assert set(yaml.safe_load(path.read_text())) == set(NP_IDS)
+    sections = {i: cfg.load_hyperparams(path, i) for i in NP_IDS}
+    for env_id, hp in sections.items():
         for key, value in cfg.PAPER_TQC_NARROW_PASSAGE.items():
             if key == "policy_kwargs":
-                assert hp[key]["net_arch"] == value["net_arch"], method
+                assert hp[key]["net_arch"] == value["net_arch"], env_id
             else:
-                assert hp[key] == value, (method, key)
-        for key in ("learning_starts", "batch_size", "buffer_size"):
-            assert isinstance(hp[key], int), (method, key)
-    assert sections["kgrl"] == sections["residual"] == sections["safe-residual"]
+                assert hp[key] == value, (env_id, key)
+        assert hp["n_timesteps"] == 40_000 and isinstance(hp["n_timesteps"], int)
+    assert len({yaml.safe_dump(s) for s in sections.values()}) == 1
 
 
-def test_bnc_yaml_has_the_paper_settings():
-    hp = cfg.load_hyperparams(cfg.default_hyperparams_path("bnc"), "kgrl")
+def test_bnc_yaml_has_only_the_bnc_id_with_the_paper_settings():
+    path = cfg.default_hyperparams_path("bnc")
+    assert list(yaml.safe_load(path.read_text())) == [ENV_IDS[("bnc", "kgrl")]]
+    hp = cfg.load_hyperparams(path, "kgrl/Bnc-KGRL-v0")
     assert (hp["tau"], hp["gamma"], hp["ent_coef"], hp["learning_rate"]) == (0.01, 0.995, "auto_0.1", 1e-3)
 
 
-def test_settable_keys_are_real_tqc_arguments():
+@pytest.mark.parametrize("path", sorted(cfg.HYPERPARAMS_DIR.glob("*.yml")), ids=lambda p: p.name)
+def test_rl_zoo3_reads_every_section_and_the_rest_are_tqc_arguments(path, tmp_path):
+    """rl-baselines3-zoo's own loader (ExperimentManager, what `rl_zoo3.train -conf` runs)."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    for env_id in yaml.safe_load(path.read_text()):
+        manager = ExperimentManager(argparse.Namespace(), "tqc", env_id, str(tmp_path),
+                                    eval_freq=-1, config=str(path), verbose=0, device="cpu")
+        hyperparams, _ = manager.read_hyperparameters()
+        kwargs = manager._preprocess_hyperparams(hyperparams)[0]
+        assert manager.n_timesteps == cfg.load_hyperparams(path, env_id)["n_timesteps"]
+        check_kwargs(algo_class("tqc"), {k: v for k, v in kwargs.items() if k != "policy"}, env_id)
+
+
+def test_rl_zoo3_builds_the_tqc_model_of_a_narrow_passage_id(tmp_path):
+    from rl_zoo3.exp_manager import ExperimentManager
     from sb3_contrib import TQC
 
-    params = set(inspect.signature(TQC.__init__).parameters)
-    assert cfg.TQC_KEYS <= params
+    path = cfg.default_hyperparams_path("narrow-passage")
+    manager = ExperimentManager(argparse.Namespace(), "tqc", "kgrl/NarrowPassage-Residual-v0",
+                                str(tmp_path), eval_freq=-1, config=str(path), verbose=0,
+                                device="cpu")
+    model, _ = manager.setup_experiment()
+    assert isinstance(model, TQC) and model.tau == 0.02 and model.gradient_steps == 8
+
+
+def test_algorithms_come_from_the_algos_table():
+    assert algo_class("tqc").__name__ == "TQC" and "tqc" in ALGOS
+    with pytest.raises(AlgoError, match="algo: unknown algorithm 'ppo'"):
+        algo_class("ppo")
+    with pytest.raises(AlgoError, match="learning_rat: not a TQC argument"):
+        check_kwargs(algo_class("tqc"), {"learning_rat": 1e-3}, "x")
+    with pytest.raises(AlgoError, match="seed: not a TQC argument"):
+        check_kwargs(algo_class("tqc"), {"seed": 1}, "x")  # the run's seed, not a hyperparameter
 
 
 def test_overrides_parse_nest_and_merge():
-    parsed = cfg.parse_overrides(["batch_size=64", "policy_kwargs.net_arch=[8, 8]",
-                                  "learning_rate=5e-4", "ent_coef=auto_0.5", "env_kwargs.max_steps=12"])
+    parsed = parse_overrides(["batch_size=64", "policy_kwargs.net_arch=[8, 8]",
+                              "learning_rate=5e-4", "ent_coef=auto_0.5", "env_kwargs.max_steps=12"])
     assert parsed == {"batch_size": 64, "policy_kwargs": {"net_arch": [8, 8]},
                       "learning_rate": 5e-4, "ent_coef": "auto_0.5", "env_kwargs": {"max_steps": 12}}
-    config = cfg.resolve_config("toy", "kgrl", 3, hyperparams=TOY_YAML,
+    config = cfg.resolve_config(TOY_TASK, "kgrl", 3, hyperparams=TOY_YAML,
                                 overrides=["policy_kwargs.net_arch=[8,8]", "batch_size=16"])
     hp = config["hyperparams"]
     assert hp["policy_kwargs"] == {"net_arch": [8, 8], "n_quantiles": 5}  # merged, not replaced
     assert hp["batch_size"] == 16 and hp["gamma"] == 0.99
-    assert config["task"] == "toy" and config["method"] == "kgrl" and config["seed"] == 3
+    assert (config["task"], config["method"], config["seed"], config["env_id"]) == (TOY_TASK, "kgrl", 3, None)
 
 
-def test_yaml_1e3_string_is_read_as_a_number(tmp_path):
-    path = tmp_path / "h.yml"
-    path.write_text("kgrl:\n  learning_rate: 1e-3\n  ent_coef: auto\n")
-    assert yaml.safe_load(path.read_text())["kgrl"]["learning_rate"] == "1e-3"  # why we coerce
-    assert cfg.load_hyperparams(path, "kgrl") == {"learning_rate": 1e-3, "ent_coef": "auto"}
-
-
-@pytest.mark.parametrize("text, method, match", [
-    ("kgrl:\n  learning_rat: 0.001\n", "kgrl", "unknown key 'learning_rat'"),
-    ("kgrl:\n  tau: 2.0\n", "kgrl", "tau must be a number in \\(0, 1\\]"),
-    ("kgrl:\n  batch_size: 0\n", "kgrl", "batch_size must be a positive integer"),
-    ("kgrl:\n  train_freq: [1, episode]\n", "kgrl", "train_freq"),
-    ("kgrl:\n  ent_coef: sometimes\n", "kgrl", "ent_coef"),
-    ("kgrl:\n  policy_kwargs: {net_arch: [256, -1]}\n", "kgrl", "policy_kwargs.net_arch"),
-    ("kgrl:\n  tau: 0.02\n", "residual", "no section for method 'residual'"),
-    ("- just\n- a list\n", "kgrl", "must map method names"),
+@pytest.mark.parametrize("items, match", [
+    (["batch_size"], "override 'batch_size': must look like key.sub=value"),
+    (["a..b=1"], "must look like key.sub=value"),
+    (["a=[1,"], "override a: value '\\[1,' is not YAML"),
+    (["a=1", "a.b=2"], "override a.b: 'a' is given both a value and fields"),
 ])
-def test_bad_hyperparams_name_the_field(tmp_path, text, method, match):
+def test_bad_overrides_name_the_key(items, match):
+    with pytest.raises(OverrideError, match=match):
+        parse_overrides(items)
+
+
+def test_ids_tasks_and_methods_resolve_from_the_registry():
+    a = cfg.resolve_config("kgrl/NarrowPassage-SafeResidual-v0", None, 0)
+    b = cfg.resolve_config("narrow-passage", "safe-residual", 0)
+    assert a == b and a["env_id"] == "kgrl/NarrowPassage-SafeResidual-v0"
+    assert a["hyperparams_source"].endswith("narrow_passage.yml")
+    assert cfg.resolve_config("bnc", "kgrl", 0)["hyperparams"]["tau"] == 0.01
+    with pytest.raises(UnknownTaskError, match="task: unknown task 'foo'"):
+        cfg.resolve_config("foo", "kgrl", 0)
+    with pytest.raises(UnknownTaskError, match="method: task 'bnc' has methods kgrl, got 'residual'"):
+        cfg.resolve_config("bnc", "residual", 0)
+    with pytest.raises(UnknownTaskError, match="method: kgrl/Bnc-KGRL-v0 is method 'kgrl'"):
+        cfg.resolve_config("kgrl/Bnc-KGRL-v0", "residual", 0)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("default:\n  tau: 0.02\n", "n_timesteps: missing"),
+    ("default:\n  n_timesteps: -3\n", "n_timesteps: must be a positive whole number"),
+    ("default:\n  n_timesteps: 10\n  n_envs: 4\n", "n_envs: not supported"),
+    ("default:\n  n_timesteps: 10\n  env_kwargs: 3\n", "env_kwargs: must be a mapping"),
+    ("other/Env-v0:\n  n_timesteps: 10\n", "has no section for 'toy_env:make_toy_env'"),
+    ("- just\n- a list\n", "must map env ids to sections"),
+    ("default: [1\n", "is not valid YAML"),
+])
+def test_bad_hyperparams_files_name_the_field(tmp_path, text, match):
     path = tmp_path / "bad.yml"
     path.write_text(text)
     with pytest.raises(cfg.ConfigError, match=match):
-        cfg.load_hyperparams(path, method)
+        cfg.resolve_config(TOY_TASK, "kgrl", 0, hyperparams=path)
 
 
-def test_bad_overrides_and_arguments_name_the_field():
-    with pytest.raises(cfg.ConfigError, match="override 'batch_size' must look like key=value"):
-        cfg.parse_overrides(["batch_size"])
-    with pytest.raises(cfg.ConfigError, match="gamma must be"):
-        cfg.resolve_config("toy", "kgrl", 0, hyperparams=TOY_YAML, overrides=["gamma=1.5"])
-    with pytest.raises(cfg.ConfigError, match="method must be one of"):
-        cfg.resolve_config("toy", "ppo", 0, hyperparams=TOY_YAML)
-    with pytest.raises(cfg.ConfigError, match="seed must be"):
-        cfg.resolve_config("toy", "kgrl", -1, hyperparams=TOY_YAML)
-    with pytest.raises(FileNotFoundError, match="no hyperparams for task 'nowhere'"):
-        cfg.resolve_config("nowhere", "kgrl", 0)
+def test_bad_arguments_name_the_field():
+    with pytest.raises(cfg.ConfigError, match="seed: must be"):
+        cfg.resolve_config(TOY_TASK, "kgrl", -1, hyperparams=TOY_YAML)
+    with pytest.raises(cfg.ConfigError, match="hyperparams: the custom task 'toy_env:make_toy_env' has no default"):
+        cfg.resolve_config(TOY_TASK, "kgrl", 0)
+    with pytest.raises(AlgoError, match="algo: unknown algorithm"):
+        cfg.resolve_config(TOY_TASK, "kgrl", 0, hyperparams=TOY_YAML, algo="sac2")
 
 
 def test_config_differences_name_fields_and_ignore_resumable_ones():
-    a = cfg.resolve_config("toy", "kgrl", 0, hyperparams=TOY_YAML, episodes=5, checkpoint_every=2)
-    b = cfg.resolve_config("toy", "kgrl", 0, hyperparams=TOY_YAML, episodes=50, checkpoint_every=7,
+    a = cfg.resolve_config(TOY_TASK, "kgrl", 0, hyperparams=TOY_YAML, episodes=5, checkpoint_every=2)
+    b = cfg.resolve_config(TOY_TASK, "kgrl", 0, hyperparams=TOY_YAML, episodes=50, checkpoint_every=7,
                            overrides=["policy_kwargs.net_arch=[16,16]", "tau=0.05"])
     diffs = cfg.config_differences(a, b)
     assert [d[0] for d in diffs] == ["hyperparams.policy_kwargs.net_arch", "hyperparams.tau"]
@@ -99,8 +148,29 @@ def test_config_differences_name_fields_and_ignore_resumable_ones():
         cfg.check_resume_config(a, b, "somewhere")
 
 
-def test_mapping_hyperparams_with_tuples_resolve_to_plain_yaml(tmp_path):
-    config = cfg.resolve_config("toy", "kgrl", 0, hyperparams={"train_freq": (8, "step"), "tau": "2e-2"})
-    assert config["hyperparams"]["train_freq"] == [8, "step"] and config["hyperparams"]["tau"] == 0.02
+def test_saved_config_is_a_zoo_file_and_round_trips(tmp_path):
+    config = cfg.resolve_config("narrow-passage", "kgrl", 2, episodes=3,
+                                overrides=["train_freq=[8, step]", "tau=2e-2"])
     cfg.save_config(config, tmp_path / "config.yaml")
-    assert cfg.load_config(tmp_path / "config.yaml")["hyperparams"]["train_freq"] == [8, "step"]
+    doc = yaml.safe_load((tmp_path / "config.yaml").read_text())
+    assert set(doc) == {"kgrl/NarrowPassage-KGRL-v0", "run"}
+    assert doc["kgrl/NarrowPassage-KGRL-v0"]["train_freq"] == [8, "step"]
+    assert cfg.load_config(tmp_path / "config.yaml") == config
+    # passed back as --hyperparams it gives the run's hyperparameters
+    again = cfg.resolve_config("narrow-passage", "kgrl", 2, hyperparams=tmp_path / "config.yaml")
+    assert again["hyperparams"] == config["hyperparams"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[1, 2]\n", "run: missing"),
+    ("run: {task: x, method: kgrl, algo: tqc}\n", "run.seed: missing"),
+    ("run: {task: x, method: kgrl, algo: tqc, seed: -1}\n", "run.seed: must be"),
+    ("run: {task: x, method: kgrl, algo: tqc, seed: 0}\n", "'x': the run's hyperparameter section is missing"),
+    ("run: {task: x\n", "is not valid YAML"),
+    ("\x00\x01binary", "is not valid YAML"),
+])
+def test_malformed_run_config_names_the_field(tmp_path, text, match):
+    path = tmp_path / "config.yaml"
+    path.write_text(text)
+    with pytest.raises(cfg.ConfigError, match=match):
+        cfg.load_config(path)
