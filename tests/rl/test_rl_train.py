@@ -1,6 +1,7 @@
 """Training on the toy env through the real code paths: CSV, seeding, resume, config checks."""
 from __future__ import annotations
 
+import csv
 import json
 import signal
 import subprocess
@@ -11,23 +12,31 @@ import yaml
 
 from kgrl_drake import cli
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.config import ConfigMismatchError
-from kgrl_drake.rl.episodes import COLUMNS, atomic_write_text, read_episodes
-from kgrl_drake.rl.train import train
+from kgrl_drake.rl.config import ConfigError, ConfigMismatchError
+from kgrl_drake.rl.episodes import read_episodes
+from kgrl_drake.rl.train import RunDirError, train
 from rl_helpers import REPO, TOY_TASK, TOY_YAML, kgrl_cmd, subprocess_env
 
 FAST = dict(hyperparams=TOY_YAML, progress=False)
+HEADER = ("episode,success,return,length,wall_collisions,constraint_violations,obstacle_cost,"
+          "action_cost")
 
 
 def _run(out, method="kgrl", episodes=6, seed=0, **kw):
     return train(TOY_TASK, method, episodes, seed, out, **{**FAST, **kw})
 
 
+def _tb_scalars(run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    return events
+
+
 def test_outputs_columns_and_contents(tmp_path):
     out = _run(tmp_path / "run", method="residual", episodes=6, checkpoint_every=4)
-    text = (out / "episodes.csv").read_text().splitlines()
-    assert text[0] == ",".join(COLUMNS) == ("episode,success,return,length,wall_collisions,"
-                                            "constraint_violations,obstacle_cost,action_cost")
+    assert (out / "episodes.csv").read_text().splitlines()[0] == HEADER
     rows = read_episodes(out / "episodes.csv")
     assert [r["episode"] for r in rows] == list(range(6))
     for r in rows:
@@ -35,31 +44,39 @@ def test_outputs_columns_and_contents(tmp_path):
         assert r["obstacle_cost"] <= 0 and r["action_cost"] < 0
         # return = Σ(r_a + r_o + r_T) with r_T = 200 on success only (Eq. 18-20)
         assert r["return"] == pytest.approx(r["obstacle_cost"] + r["action_cost"] + 200 * r["success"])
-    config = yaml.safe_load((out / "config.yaml").read_text())
-    assert (config["task"], config["method"], config["seed"]) == (TOY_TASK, "residual", 0)
-    assert config["hyperparams"]["train_freq"] == 8 and config["hyperparams"]["gradient_steps"] == 8
-    assert {"torch", "stable-baselines3", "sb3-contrib", "drake"} <= set(config["versions"])
+    doc = yaml.safe_load((out / "config.yaml").read_text())
+    run = doc["run"]
+    assert (run["task"], run["method"], run["seed"], run["algo"]) == (TOY_TASK, "residual", 0, "tqc")
+    assert doc[TOY_TASK]["train_freq"] == 8 and doc[TOY_TASK]["gradient_steps"] == 8
+    assert run["episode_columns"]["obstacle_cost"] == ["r_o", "sum"]
+    assert {"torch", "stable-baselines3", "sb3-contrib", "drake"} <= set(run["versions"])
     assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [4, 6]
     assert (out / "model.zip").is_file()
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-    events = EventAccumulator(str(next((out / "tb").iterdir())))
-    events.Reload()
-    assert {"episode/success", "episode/obstacle_cost", "train/critic_loss"} <= set(events.Tags()["scalars"])
+    # SB3's Monitor CSV with the task's info keys, one row per episode
+    with (out / "monitor.csv").open() as f:
+        assert f.readline().startswith("#")
+        monitor = list(csv.DictReader(f))
+    assert list(monitor[0]) == ["r", "l", "t", "is_success", "collisions", "constraint_violations"]
+    assert [int(m["l"]) for m in monitor] == [r["length"] for r in rows]
+    # SB3's standard TensorBoard tags beside the episode columns
+    events = _tb_scalars(out)
+    tags = set(events.Tags()["scalars"])
+    assert {"rollout/ep_rew_mean", "rollout/success_rate", "time/fps", "train/critic_loss",
+            "episode/success", "episode/obstacle_cost", "episode/wall_collisions"} <= tags
     assert [e.value for e in events.Scalars("episode/success")] == [r["success"] for r in rows]
     progress = json.loads((out / "progress.json").read_text())
     assert progress["finished"] and progress["episodes_done"] == 6
-    # learning happened: the model took gradient steps after learning_starts
     from sb3_contrib import TQC
-    assert TQC.load(out / "model.zip")._n_updates > 0
+    assert TQC.load(out / "model.zip")._n_updates > 0  # learning happened
 
 
 def test_same_seed_same_csv_other_seed_differs(tmp_path):
     a = _run(tmp_path / "a", method="residual", episodes=5, seed=7)
     b = _run(tmp_path / "b", method="residual", episodes=5, seed=7)
     c = _run(tmp_path / "c", method="residual", episodes=5, seed=8)
-    csv = lambda d: (d / "episodes.csv").read_text()  # noqa: E731
-    assert csv(a) == csv(b)
-    assert csv(a) != csv(c)
+    csv_text = lambda d: (d / "episodes.csv").read_text()  # noqa: E731
+    assert csv_text(a) == csv_text(b)
+    assert csv_text(a) != csv_text(c)
 
 
 def test_extending_a_finished_run_equals_an_uninterrupted_one(tmp_path):
@@ -68,8 +85,8 @@ def test_extending_a_finished_run_equals_an_uninterrupted_one(tmp_path):
     part = _run(tmp_path / "part", episodes=4, seed=3, checkpoint_every=3)
     assert len(read_episodes(part / "episodes.csv")) == 4
     # The boundary falls mid update-chunk (train_freq 8), so the resumed run must also
-    # restore the steps since the last update to stay on SB3's schedule.
-    assert ckpt.load_state(part / "checkpoints" / "ep_000004")["steps_in_chunk"] != 0
+    # continue the chunk to stay on SB3's schedule.
+    assert ckpt.load_state(part / "checkpoints" / "ep_000004")["step"]["chunk_steps"] % 8 != 0
     _run(part, episodes=9, seed=3, checkpoint_every=3)
     assert (part / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
 
@@ -87,6 +104,7 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     deadline = time.monotonic() + 90
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
+    time.sleep(0.3)  # let it write a few episodes past the checkpoint
     proc.send_signal(signal.SIGKILL)
     stderr = proc.communicate(timeout=30)[1].decode()
     assert proc.returncode == -signal.SIGKILL, f"training ended on its own before the kill: {stderr}"
@@ -100,6 +118,26 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     # ...and they are the episodes an uninterrupted run produces.
     ref = _run(tmp_path / "ref", method="residual", episodes=episodes, seed=seed, checkpoint_every=3)
     assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
+    # TensorBoard holds every episode once, at the uninterrupted run's steps
+    steps = [e.step for e in _tb_scalars(out).Scalars("episode/success")]
+    assert steps == [e.step for e in _tb_scalars(ref).Scalars("episode/success")]
+    assert len(steps) == episodes
+
+
+@pytest.mark.parametrize("damaged", ["model.zip", "replay_buffer.pkl", "state.pkl"])
+def test_a_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path, damaged):
+    ref = _run(tmp_path / "ref", episodes=8, seed=4, checkpoint_every=2)
+    out = _run(tmp_path / "run", episodes=6, seed=4, checkpoint_every=2)
+    path = out / "checkpoints" / "ep_000006" / damaged
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # truncated
+    notes = []
+    _run(out, episodes=8, seed=4, checkpoint_every=2, log=notes.append)
+    assert any(f"checkpoint ep_000006 is damaged: {damaged}" in n for n in notes)
+    assert any("from checkpoints/ep_000004 (episode 4" in n for n in notes)
+    assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
+    # a checkpoint that verifies but cannot be read is skipped too
+    state = ckpt.load_state(out / "checkpoints" / "ep_000008")
+    assert state["episodes"] == 8
 
 
 def test_resume_with_other_config_is_refused_naming_the_field(tmp_path, capsys):
@@ -116,30 +154,124 @@ def test_resume_with_other_config_is_refused_naming_the_field(tmp_path, capsys):
     assert (out / "episodes.csv").read_text() == before  # nothing saved was touched
 
 
+def test_saved_config_reproduces_the_run_as_hyperparams(tmp_path):
+    a = _run(tmp_path / "a", episodes=3, seed=2, overrides=["batch_size=16", "tau=0.05"])
+    b = train(TOY_TASK, "kgrl", 3, 2, tmp_path / "b", hyperparams=a / "config.yaml", progress=False)
+    assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
+    doc = yaml.safe_load((b / "config.yaml").read_text())
+    assert doc[TOY_TASK]["tau"] == 0.05 and doc["run"]["overrides"] == {}
+
+
+def test_the_scenario_and_its_hash_are_recorded(tmp_path):
+    from kgrl_drake.rl.config import scenario_record
+    from toy_env import ToyPassageEnv
+
+    class WithScenario(ToyPassageEnv):
+        scenario = {"goal": [0.0, 1.0], "noise": 0.02}
+
+    data, digest = scenario_record(WithScenario())
+    assert data == {"goal": [0.0, 1.0], "noise": 0.02} and len(digest) == 64
+    assert scenario_record(ToyPassageEnv()) == (None, None)
+
+
 def test_stale_rows_after_the_checkpoint_are_dropped(tmp_path):
     """Rows a killed run wrote after its last checkpoint are redone, not kept."""
+    import shutil
+
+    from kgrl_drake.fileio import atomic_write_text
+
     out = _run(tmp_path / "run", episodes=4, seed=3, checkpoint_every=2)
     rows = (out / "episodes.csv").read_text().splitlines()
-    import shutil
     shutil.rmtree(out / "checkpoints" / "ep_000004")  # as if killed after episode 3's row
     (out / "model.zip").unlink()
     atomic_write_text(out / "episodes.csv", "\n".join(rows[:4] + ["3,0,1.0,1,0,0,0.0,-0.1"]) + "\n")
     _run(out, episodes=4, seed=3, checkpoint_every=2)
     assert (out / "episodes.csv").read_text().splitlines() == rows
+    assert len((out / "monitor.csv").read_text().splitlines()) == 2 + 4  # header + 4 episodes
 
 
-def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path, monkeypatch):
-    path = tmp_path / "episodes.csv"
-    atomic_write_text(path, "old\n")
-    import kgrl_drake.rl.episodes as episodes_module
+def test_fewer_episodes_than_done_is_a_said_no_op(tmp_path):
+    out = _run(tmp_path / "run", episodes=3, seed=0)
+    before = {p.name: p.read_bytes() for p in (out / "config.yaml", out / "episodes.csv")}
+    notes = []
+    _run(out, episodes=2, seed=0, log=notes.append)
+    assert notes == [f"{out} already has 3 episodes (asked for 2): nothing to train, nothing changed"]
+    assert {p.name: p.read_bytes() for p in (out / "config.yaml", out / "episodes.csv")} == before
 
-    def boom(src, dst):
-        raise OSError("disk full")
-    monkeypatch.setattr(episodes_module.os, "replace", boom)
-    with pytest.raises(OSError):
-        atomic_write_text(path, "new\n")
-    assert path.read_text() == "old\n"
-    assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+
+def test_a_refused_first_run_leaves_no_config(tmp_path, capsys):
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match=r"ent_coef: TQC rejects 'sometimes'"):
+        _run(out, episodes=1, overrides=["ent_coef=sometimes"])
+    assert not out.exists()
+    with pytest.raises(ValueError, match="method must be kgrl, residual or safe-residual"):
+        _run(out, method="bogus", episodes=1)
+    assert not out.exists()
+    # the corrected command is accepted
+    assert len(read_episodes(_run(out, episodes=1) / "episodes.csv")) == 1
+
+
+def test_cli_ends_with_a_table_or_json_and_names_an_unknown_task(tmp_path, capsys):
+    base = ["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "2",
+            "--hyperparams", str(TOY_YAML), "--no-progress"]
+    assert cli.main([*base, "--out", str(tmp_path / "a")]) == 0
+    printed = capsys.readouterr().out
+    assert "success rate" in printed and "wall collisions (total)" in printed
+    assert "{" not in printed
+    assert cli.main([*base, "--out", str(tmp_path / "a"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    assert cli.main(["train", "--task", "foo", "--method", "kgrl", "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("kgrl train: error: task: unknown task 'foo'") and len(err.splitlines()) == 1
+
+
+def test_cli_refuses_an_out_that_is_a_file_and_a_malformed_config(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    args = ["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "1",
+            "--hyperparams", str(TOY_YAML), "--no-progress"]
+    assert cli.main([*args, "--out", str(tmp_path / "file")]) == 2
+    assert "out: " in capsys.readouterr().err and (tmp_path / "file").read_text() == "x"
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("run: [1, 2\n")
+    assert cli.main([*args, "--out", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "config.yaml is not valid YAML" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_write_failure_while_checkpointing_is_one_line_and_keeps_older_checkpoints(
+        tmp_path, capsys, monkeypatch):
+    out = _run(tmp_path / "run", episodes=2, seed=0, checkpoint_every=2)
+    import kgrl_drake.rl.checkpoint as module
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(module.pickle, "dump", full)
+    code = cli.main(["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "4",
+                     "--seed", "0", "--out", str(out), "--hyperparams", str(TOY_YAML),
+                     "--checkpoint-every", "2", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 1 and "No space left on device" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 2  # the resume note + error
+    assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [2]
+    assert ckpt.verify(out / "checkpoints" / "ep_000002") is None
+    assert not [p for p in (out / "checkpoints").iterdir() if p.name.startswith(".tmp_")]
+
+
+def test_a_read_only_out_folder_is_one_line_error_for_a_non_root_user():
+    from rl_helpers import as_unprivileged_user, world_readable_dir
+
+    root = world_readable_dir()
+    (root / "ro").mkdir(mode=0o555)
+    (root / "ro").chmod(0o555)
+    for out in (root / "ro", root / "ro" / "run"):
+        proc = as_unprivileged_user(kgrl_cmd(
+            "train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "1", "--out", str(out),
+            "--hyperparams", str(TOY_YAML), "--no-progress"), home=root)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.startswith(f"kgrl train: error: out: cannot ") and "Permission denied" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    assert list((root / "ro").iterdir()) == []
 
 
 def test_a_run_folder_in_use_is_refused(tmp_path):
@@ -154,3 +286,10 @@ def test_a_run_folder_in_use_is_refused(tmp_path):
         held.close()
     _run(out, episodes=2)  # free again
     assert len(read_episodes(out / "episodes.csv")) == 2
+
+
+def test_checkpoints_without_a_config_are_not_adopted(tmp_path):
+    out = _run(tmp_path / "run", episodes=2, checkpoint_every=1)
+    (out / "config.yaml").unlink()
+    with pytest.raises(RunDirError, match="holds checkpoints but no config.yaml"):
+        _run(out, episodes=3)
