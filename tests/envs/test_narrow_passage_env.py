@@ -4,9 +4,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from kgrl_drake.envs import ENV_IDS, make_env
+from kgrl_drake.envs import ENV_IDS, UnknownTaskError, env_id, make_env, methods
 
-METHODS = ["kgrl", "residual", "safe-residual"]
+METHODS = list(methods("narrow-passage"))
 INFO_KEYS = {"is_success", "collisions", "constraint_violations", "r_a", "r_o", "r_T"}
 
 
@@ -59,10 +59,63 @@ def test_registered_ids():
 
 
 def test_make_env_errors():
-    with pytest.raises(ValueError, match="task"):
+    with pytest.raises(UnknownTaskError, match="task: unknown task 'maze'"):
         make_env("maze", "kgrl")
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(UnknownTaskError, match="method: task 'narrow-passage' has methods"):
         make_env("narrow-passage", "ppo")
+    with pytest.raises(UnknownTaskError, match="method: task 'bnc' has methods kgrl, got 'residual'"):
+        make_env("bnc", "residual")
+
+
+def test_tasks_and_methods_come_from_the_registry():
+    assert METHODS == ["kgrl", "residual", "safe-residual"]
+    assert methods("bnc") == ("kgrl",)
+    assert env_id("Narrow_Passage", "Safe_Residual") == "kgrl/NarrowPassage-SafeResidual-v0"
+    spec = gym.spec(env_id("narrow-passage", "residual"))
+    assert spec.kwargs == {"method": "residual"}
+    assert spec.entry_point == "kgrl_drake.envs.narrow_passage:NarrowPassageEnv"
+
+
+def test_episode_columns_are_declared_on_the_env(envs):
+    assert envs["kgrl"].unwrapped.episode_columns == {
+        "wall_collisions": ("collisions", "last"),
+        "constraint_violations": ("constraint_violations", "last"),
+        "obstacle_cost": ("r_o", "sum"), "action_cost": ("r_a", "sum")}
+
+
+def test_a_wrong_action_is_reported_as_action(envs):
+    env = envs["kgrl"]
+    env.reset(seed=0)
+    for bad in (np.zeros(3), np.zeros((2, 2)), "left", [np.nan, 0.0]):
+        with pytest.raises(ValueError, match="^action: "):
+            env.step(bad)
+    env.step(np.zeros((1, 2), np.float32))  # the right size in another shape is fine
+
+
+def test_a_simulator_failure_requires_reset(envs):
+    from kgrl_drake.envs.drake_env import SimulationError
+
+    env = envs["residual"]
+    env.reset(seed=0)
+    real = env.unwrapped._simulator
+
+    class Failing:
+        def AdvanceTo(self, t):
+            raise RuntimeError("MultibodyPlant: discrete update failed")
+
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    env.unwrapped._simulator = Failing()
+    try:
+        with pytest.raises(SimulationError, match="simulation failed at step 0.*call reset"):
+            env.step(np.zeros(2, np.float32))
+    finally:
+        env.unwrapped._simulator = real
+    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
+        env.step(np.zeros(2, np.float32))  # the half-advanced state is not continued
+    env.reset(seed=0)
+    assert env.step(np.zeros(2, np.float32))[0].shape == (3,)
 
 
 def test_info_keys_and_reward_is_the_sum_of_terms(envs):

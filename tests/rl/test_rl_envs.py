@@ -1,25 +1,77 @@
-"""Task resolution and resumable resets (the toy env is checked like a real one)."""
+"""Env resolution (registry ids, tasks, custom tasks), episode columns, resumable resets."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from kgrl_drake.rl.envs import ResumableResets, make_task_env, register_task
+from kgrl_drake.envs import UnknownTaskError
+from kgrl_drake.rl.envs import EnvRef, ResumableResets, make_task_env, register_task, resolve_env
+from kgrl_drake.rl.episodes import (EpisodeAccumulator, EpisodeColumnsError, column_names,
+                                    episode_columns, read_episodes, rows_to_csv, summarize)
 from rl_helpers import TOY_TASK
 from toy_env import ToyPassageEnv
 
 
-def test_toy_env_passes_gymnasium_checks_and_keeps_the_info_contract():
+def test_toy_env_passes_gymnasium_checks_and_declares_its_columns():
     env = make_task_env(TOY_TASK, "residual", env_kwargs={"max_steps": 7})
     check_env(env.unwrapped)
-    env.reset(seed=0)
-    for _ in range(7):
-        _, _, terminated, truncated, info = env.step(env.action_space.sample())
-        assert {"is_success", "collisions", "constraint_violations", "r_a", "r_o", "r_T"} <= set(info)
-        if terminated or truncated:
-            break
-    assert truncated or terminated
+    assert list(episode_columns(env)) == ["wall_collisions", "constraint_violations",
+                                          "obstacle_cost", "action_cost"]
+
+
+def test_resolve_env_from_ids_tasks_and_custom_tasks():
+    assert resolve_env("kgrl/NarrowPassage-Residual-v0") == EnvRef(
+        "narrow-passage", "residual", "kgrl/NarrowPassage-Residual-v0")
+    assert resolve_env("Narrow_Passage", "Safe_Residual").env_id == "kgrl/NarrowPassage-SafeResidual-v0"
+    assert resolve_env(TOY_TASK, "kgrl") == EnvRef(TOY_TASK, "kgrl", None)
+    assert resolve_env(TOY_TASK, "kgrl").hyperparams_key == TOY_TASK
+    with pytest.raises(UnknownTaskError, match="task: unknown task 'foo'"):
+        resolve_env("foo", "kgrl")
+    with pytest.raises(UnknownTaskError, match="method: task 'narrow-passage' needs one of"):
+        resolve_env("narrow-passage")
+
+
+def test_episode_columns_reduce_as_declared_and_round_trip_exactly():
+    columns = {"hits": ("collisions", "last"), "peak": ("force", "max"),
+               "mean_force": ("force", "mean"), "cost": ("r_o", "sum")}
+    acc = EpisodeAccumulator(columns)
+    steps = [(1.0, {"collisions": 0, "force": 2.0, "r_o": -0.1}),
+             (2.5, {"collisions": 1, "force": 5.0, "r_o": 0.0}),
+             (0.5, {"collisions": 1, "force": 1.0, "r_o": -0.2, "is_success": True})]
+    for reward, info in steps:
+        acc.add_step(reward, info)
+    row = acc.finish(0, steps[-1][1])
+    assert row == {"episode": 0, "success": 1, "return": 4.0, "length": 3, "hits": 1,
+                   "peak": 5.0, "mean_force": pytest.approx(8 / 3), "cost": pytest.approx(-0.3)}
+    text = rows_to_csv([row], column_names(columns))
+    assert text.splitlines()[0] == "episode,success,return,length,hits,peak,mean_force,cost"
+    assert text.splitlines()[1].startswith("0,1,4.0,3,1,5.0,")
+    summary = summarize([row], columns)
+    assert summary["hits_total"] == 1 and summary["peak_total"] == 5.0
+    assert summary["cost_mean"] == pytest.approx(-0.3)
+    with pytest.raises(EpisodeColumnsError, match="info: missing key 'force'"):
+        acc.add_step(0.0, {"collisions": 0, "r_o": 0.0})
+
+
+def test_read_episodes_names_the_bad_cell(tmp_path):
+    path = tmp_path / "episodes.csv"
+    path.write_text("episode,success,return,length\n0,1,2.0,3\n1,1,oops,3\n")
+    with pytest.raises(ValueError, match=r"episodes.csv:3: column return: not a number: 'oops'"):
+        read_episodes(path)
+
+
+@pytest.mark.parametrize("declared, match", [
+    ({"return": ("r", "sum")}, "bad column name 'return'"),
+    ({"x": ("r", "median")}, r"episode_columns\['x'\]: must be \(info key, one of"),
+    ([("x", "r")], "must map column names"),
+])
+def test_bad_episode_column_declarations_are_named(declared, match):
+    class Env(ToyPassageEnv):
+        episode_columns = declared
+
+    with pytest.raises(EpisodeColumnsError, match=match):
+        episode_columns(Env())
 
 
 def test_resumable_resets_replay_the_next_episode_from_the_saved_state():
@@ -34,6 +86,7 @@ def test_resumable_resets_replay_the_next_episode_from_the_saved_state():
     other.restore_pre_reset_state(state)
     again, _ = other.reset()
     np.testing.assert_array_equal(again, first)
+    np.testing.assert_array_equal(other.last_reset_obs, first)
 
 
 def test_task_resolution_errors_and_registration():

@@ -1,6 +1,10 @@
 """`kgrl train` on the real narrow-passage env (Drake): a couple of short episodes."""
 from __future__ import annotations
 
+import pytest
+import yaml
+
+from kgrl_drake.rl.config import ConfigMismatchError, load_config
 from kgrl_drake.rl.episodes import read_episodes
 from kgrl_drake.rl.train import train
 
@@ -18,6 +22,15 @@ def test_resume_on_the_real_env_reproduces_the_uninterrupted_run(tmp_path):
     rows = read_episodes(ref / "episodes.csv")
     assert [r["length"] for r in rows] == [25, 25]  # env_kwargs reached the scenario
     assert all(r["obstacle_cost"] <= 0 and r["action_cost"] <= 0 for r in rows)
+    run = load_config(ref / "config.yaml")
+    assert run["env_id"] == "kgrl/NarrowPassage-Residual-v0"
+    assert run["scenario"]["episode_steps"] == 25 and len(run["scenario_sha256"]) == 64
+    # a run whose saved scenario differs is not resumed
+    doc = yaml.safe_load((part / "config.yaml").read_text())
+    doc["run"]["scenario"]["episode_steps"] = 30
+    (part / "config.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigMismatchError, match="scenario.episode_steps: saved 30, now 25"):
+        train("narrow-passage", "residual", 3, 0, part, **kw)
 
 
 def test_kgrl_random_exploration_is_successful_and_safe(tmp_path):

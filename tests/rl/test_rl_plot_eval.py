@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from kgrl_drake import cli
 from kgrl_drake.rl.episodes import read_episodes
-from kgrl_drake.rl.plot import load_runs, mean_std, plot_runs
+from kgrl_drake.rl.plot import PlotError, figure, load_runs, mean_std, panels, plot_runs
 from kgrl_drake.rl.train import train
 from rl_helpers import TOY_TASK, TOY_YAML
 
@@ -17,7 +18,7 @@ from rl_helpers import TOY_TASK, TOY_YAML
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     dirs = []
-    for method, seed, episodes in [("kgrl", 0, 4), ("kgrl", 1, 3), ("residual", 0, 4)]:
+    for method, seed, episodes in [("kgrl", 0, 4), ("kgrl", 1, 3), ("residual", 0, 4), ("residual", 1, 1)]:
         dirs.append(train(TOY_TASK, method, episodes, seed, root / f"{method}_{seed}",
                           hyperparams=TOY_YAML, progress=False))
     return dirs
@@ -32,10 +33,30 @@ def test_mean_std_over_ragged_seeds():
     np.testing.assert_allclose(smooth, [0.0, 1.0, 3.0])
 
 
-def test_runs_are_grouped_by_the_method_in_their_config(runs):
-    grouped = load_runs(runs)
+def test_runs_are_grouped_by_method_and_panels_follow_the_declared_columns(runs):
+    grouped, reductions = load_runs(runs)
     assert sorted(grouped) == ["kgrl", "residual"]
     assert [len(r["success"]) for r in grouped["kgrl"]] == [4, 3]
+    assert panels(reductions) == (["success", "obstacle_cost", "action_cost", "return"],
+                                  ["wall_collisions", "constraint_violations"])
+
+
+def test_one_run_given_twice_is_not_two_seeds(runs, tmp_path):
+    with pytest.raises(PlotError, match="is given twice"):
+        load_runs([runs[0], runs[0].parent / ".." / runs[0].parent.name / runs[0].name])
+    copy = tmp_path / "copy"
+    shutil.copytree(runs[0], copy)
+    with pytest.raises(PlotError, match=f"repeats {runs[0]}"):
+        load_runs([runs[0], copy])
+
+
+def test_a_one_episode_run_is_drawn_as_points(runs):
+    grouped, reductions = load_runs([runs[3]])
+    fig = figure(grouped, panels(reductions)[0], "t")
+    for ax in fig.axes:
+        if ax.get_visible():
+            (line,) = ax.lines
+            assert len(line.get_xdata()) == 1 and line.get_marker() not in ("None", None, "")
 
 
 def test_plot_writes_fig5_and_fig6_pngs(runs, tmp_path, capsys):
@@ -51,16 +72,47 @@ def test_plot_writes_fig5_and_fig6_pngs(runs, tmp_path, capsys):
         plot_runs([tmp_path], tmp_path / "x")
 
 
+def test_plot_and_eval_errors_are_one_line(runs, tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    assert cli.main(["plot", str(runs[0]), "--out", str(tmp_path / "file")]) == 2
+    assert "out: " in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    shutil.copytree(runs[0], bad)
+    (bad / "config.yaml").write_text("run: {task: [\n")
+    for command in (["plot", str(bad), "--out", str(tmp_path / "p")], ["eval", str(bad)]):
+        assert cli.main(command) == 2
+        err = capsys.readouterr().err
+        assert "config.yaml is not valid YAML" in err and len(err.strip().splitlines()) == 1
+
+
+def test_plot_into_a_read_only_folder_is_one_line_for_a_non_root_user(runs):
+    from rl_helpers import as_unprivileged_user, kgrl_cmd, world_readable_dir
+
+    root = world_readable_dir()
+    run = root / "run"
+    shutil.copytree(runs[3], run)
+    for path in [run, *run.rglob("*")]:
+        path.chmod(0o755 if path.is_dir() else 0o644)
+    (root / "ro").mkdir()
+    (root / "ro").chmod(0o555)
+    proc = as_unprivileged_user(kgrl_cmd("plot", str(run), "--out", str(root / "ro")), home=root)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.startswith("kgrl plot: error: cannot write") and "Permission denied" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
 def test_eval_writes_a_summary_of_fresh_episodes(runs, capsys):
     run = runs[2]
     assert cli.main(["eval", str(run), "--episodes", "3", "--deterministic"]) == 0
     printed = capsys.readouterr().out
     assert "success rate" in printed and "3 deterministic episodes" in printed
+    assert "obstacle cost (mean)" in printed
     result = json.loads((run / "eval.json").read_text())
     assert result["method"] == "residual" and result["episodes"] == 3 and result["deterministic"]
     assert result["seed"] == 100_000
     rows = read_episodes(run / "eval_episodes.csv")
     assert [r["episode"] for r in rows] == [0, 1, 2]
+    assert list(rows[0]) == list(read_episodes(run / "episodes.csv")[0])
     assert result["summary"]["success_rate"] == pytest.approx(np.mean([r["success"] for r in rows]))
     # deterministic policy + seeded env: the evaluation repeats exactly
     assert cli.main(["eval", str(run), "--episodes", "3", "--deterministic"]) == 0
