@@ -36,6 +36,10 @@ from kgrl_drake.rl.envs import ResumableResets
 from kgrl_drake.rl.episodes import EpisodeAccumulator, column_names, write_episodes
 
 
+class NotResumableError(ValueError):
+    """The env's reset does not repeat from its RNG state, so a run cannot be resumed."""
+
+
 def capture_rngs(model, resets: ResumableResets) -> dict[str, Any]:
     import torch
 
@@ -91,7 +95,7 @@ class EpisodeBoundaries(BaseCallback):
         if self.resumed_step is not None:
             expected = self.resumed_step["new_obs"][0]
             if not np.allclose(self.resets.last_reset_obs, expected, rtol=0, atol=1e-12):
-                raise RuntimeError(
+                raise NotResumableError(
                     f"cannot resume: the env's reset is not reproducible from its RNG state "
                     f"(first obs {self.resets.last_reset_obs} vs saved {expected}); the env must "
                     f"draw its randomness from env.np_random")

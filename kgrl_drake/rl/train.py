@@ -115,13 +115,16 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
     except OSError as err:
         raise RunDirError(f"out: cannot create {out_dir} ({err.strerror})") from None
     lock = _lock_run_dir(out_dir)
-    started: list[bool] = []
     try:
-        return _train_locked(config, saved, out_dir, progress, every, keep_checkpoints, log,
-                             started)
+        return _train_locked(config, saved, out_dir, progress, every, keep_checkpoints, log)
     except BaseException:
-        if created and not started:  # a refused first run leaves nothing behind
-            shutil.rmtree(out_dir, ignore_errors=True)
+        # A first run that was refused or failed before its first checkpoint leaves no
+        # config.yaml behind, so the corrected command is not refused as a mismatch.
+        if saved is None and not ckpt.list_checkpoints(out_dir / "checkpoints"):
+            if created:
+                shutil.rmtree(out_dir, ignore_errors=True)
+            else:
+                config_path.unlink(missing_ok=True)
         raise
     finally:
         lock.close()
@@ -210,8 +213,7 @@ def _truncate_monitor(path: Path, episodes: int) -> None:
 
 
 def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir: Path,
-                  progress: bool, every: int, keep: int, log: Callable[[str], None],
-                  started: list[bool]) -> Path:
+                  progress: bool, every: int, keep: int, log: Callable[[str], None]) -> Path:
     import torch
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -271,8 +273,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
         log(f"resuming {out_dir} from checkpoints/{path.name} (episode {len(rows)}, "
             f"{model.num_timesteps} steps)")
 
-    save_config(config, out_dir / "config.yaml")
-    started.append(True)
+    save_config(config, out_dir / "config.yaml")  # the run has started
     csv_path = out_dir / "episodes.csv"
     names = column_names(columns)
     write_episodes(csv_path, rows, names)  # drops rows a killed run wrote after its checkpoint

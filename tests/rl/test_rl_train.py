@@ -207,8 +207,25 @@ def test_a_refused_first_run_leaves_no_config(tmp_path, capsys):
     with pytest.raises(ValueError, match="method must be kgrl, residual or safe-residual"):
         _run(out, method="bogus", episodes=1)
     assert not out.exists()
+    with pytest.raises(RuntimeError, match="simulated crash"):  # fails after it started
+        _run(out, episodes=3, overrides=["env_kwargs.fail_after=50"])
+    assert not out.exists()
+    out.mkdir()  # a folder the user made stays, without a config
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        _run(out, episodes=3, overrides=["env_kwargs.fail_after=50"])
+    assert out.is_dir() and not (out / "config.yaml").exists()
     # the corrected command is accepted
     assert len(read_episodes(_run(out, episodes=1) / "episodes.csv")) == 1
+
+
+def test_without_episodes_the_zoo_budget_n_timesteps_is_trained(tmp_path):
+    out = train(TOY_TASK, "kgrl", None, 0, tmp_path / "run", hyperparams=TOY_YAML, progress=False,
+                overrides=["n_timesteps=100"], checkpoint_every=1)
+    rows = read_episodes(out / "episodes.csv")
+    from sb3_contrib import TQC
+    steps = TQC.load(out / "model.zip").num_timesteps
+    assert 100 <= steps < 100 + 8  # as learn(100) does: whole train_freq chunks of 8 steps
+    assert sum(r["length"] for r in rows) <= steps < sum(r["length"] for r in rows) + 40
 
 
 def test_cli_ends_with_a_table_or_json_and_names_an_unknown_task(tmp_path, capsys):

@@ -36,12 +36,15 @@ class ToyPassageEnv(gym.Env):
         "action_cost": ("r_a", "sum"),
     }
 
-    def __init__(self, method: str = "kgrl", max_steps: int = 40, start_noise: float = 0.02):
+    def __init__(self, method: str = "kgrl", max_steps: int = 40, start_noise: float = 0.02,
+                 fail_after: int | None = None):
         if method not in ("kgrl", "residual", "safe-residual"):
             raise ValueError(f"method must be kgrl, residual or safe-residual, got {method!r}")
         self.method = method
         self.max_steps = int(max_steps)
         self.start_noise = float(start_noise)
+        self.fail_after = fail_after  # raise in the step after this many steps (a crash)
+        self.total_steps = 0
         self.observation_space = gym.spaces.Box(-2.0, 2.0, shape=(3,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.p = np.zeros(2)
@@ -64,6 +67,9 @@ class ToyPassageEnv(gym.Env):
         return self._obs(), {}
 
     def step(self, action):
+        self.total_steps += 1
+        if self.fail_after is not None and self.total_steps > self.fail_after:
+            raise RuntimeError("toy env: simulated crash")
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
         in_passage = PASSAGE[0] - 0.05 <= self.p[1] <= PASSAGE[1] + 0.05
         if self.method == "kgrl":
