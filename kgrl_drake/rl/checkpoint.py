@@ -132,8 +132,9 @@ def newest_intact(root: Path, load: Callable[[Path], Any],
                   log: Callable[[str], None]) -> tuple[Path, Any] | None:
     """The newest checkpoint that verifies and that ``load`` can read, with what it read.
 
-    Damaged checkpoints on the way are reported through ``log`` and deleted (a resumed run
-    rewrites those episodes). None if no checkpoint is intact.
+    Damaged checkpoints on the way are reported through ``log`` and moved aside to
+    ``damaged_ep_...`` (kept for inspection, no longer a checkpoint; the resumed run
+    redoes their episodes). None if no checkpoint is intact.
     """
     for _, path in reversed(list_checkpoints(root)):
         problem = verify(path)
@@ -142,6 +143,9 @@ def newest_intact(root: Path, load: Callable[[Path], Any],
                 return path, load(path)
             except Exception as err:  # noqa: BLE001 - any unreadable part disqualifies it
                 problem = f"it cannot be loaded ({type(err).__name__}: {err})"
-        log(f"checkpoint {path.name} is damaged: {problem}; falling back to an older one")
-        shutil.rmtree(path, ignore_errors=True)
+        aside = path.with_name(f"damaged_{path.name}")
+        shutil.rmtree(aside, ignore_errors=True)
+        os.replace(path, aside)
+        log(f"checkpoint {path.name} is damaged: {problem}; moved aside to {aside.name}, "
+            "falling back to an older one")
     return None

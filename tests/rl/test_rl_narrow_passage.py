@@ -33,10 +33,18 @@ def test_resume_on_the_real_env_reproduces_the_uninterrupted_run(tmp_path):
         train("narrow-passage", "residual", 3, 0, part, **kw)
 
 
-def test_kgrl_random_exploration_is_successful_and_safe(tmp_path):
-    """Two full KGRL episodes of TQC's random warm-up actions: the paper's Fig. 5/6 start."""
-    out = train("narrow-passage", "kgrl", 2, 0, tmp_path / "kgrl", progress=False,
-                overrides=["learning_starts=100000", "buffer_size=2000"])
+def test_kgrl_random_exploration_is_successful_and_safe(tmp_path, capsys):
+    """Two full KGRL episodes of TQC's random warm-up actions: the paper's Fig. 5/6 start,
+    trained through `kgrl train --env ID`."""
+    from kgrl_drake import cli
+
+    out = tmp_path / "kgrl"
+    assert cli.main(["train", "--env", "kgrl/NarrowPassage-KGRL-v0", "--episodes", "2",
+                     "--out", str(out), "--no-progress", "--set", "learning_starts=100000",
+                     "--set", "buffer_size=2000"]) == 0
+    printed = capsys.readouterr().out
+    assert "kgrl on kgrl/NarrowPassage-KGRL-v0, seed 0" in printed
+    assert "constraint violations (total)  0" in printed
     rows = read_episodes(out / "episodes.csv")
     assert [r["success"] for r in rows] == [1, 1]
     assert sum(r["constraint_violations"] + r["wall_collisions"] for r in rows) == 0

@@ -135,9 +135,8 @@ def test_a_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path, dama
     assert any(f"checkpoint ep_000006 is damaged: {damaged}" in n for n in notes)
     assert any("from checkpoints/ep_000004 (episode 4" in n for n in notes)
     assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
-    # a checkpoint that verifies but cannot be read is skipped too
-    state = ckpt.load_state(out / "checkpoints" / "ep_000008")
-    assert state["episodes"] == 8
+    assert (out / "checkpoints" / "damaged_ep_000006" / damaged).is_file()  # kept, set aside
+    assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [6, 8]
 
 
 def test_resume_with_other_config_is_refused_naming_the_field(tmp_path, capsys):
@@ -310,3 +309,27 @@ def test_checkpoints_without_a_config_are_not_adopted(tmp_path):
     (out / "config.yaml").unlink()
     with pytest.raises(RunDirError, match="holds checkpoints but no config.yaml"):
         _run(out, episodes=3)
+
+
+def test_a_checkpoint_that_verifies_but_cannot_be_loaded_is_skipped(tmp_path):
+    class Model:
+        num_timesteps = 5
+
+        def save(self, path):
+            path.write_bytes(b"zip")
+
+        def save_replay_buffer(self, path):
+            path.write_bytes(b"buffer")
+
+    for episode in (1, 2):
+        ckpt.save_checkpoint(tmp_path, episode, Model(), {"episodes": episode})
+    assert ckpt.verify(tmp_path / "ep_000002") is None
+
+    def load(path):
+        if path.name == "ep_000002":
+            raise EOFError("Ran out of input")
+        return ckpt.load_state(path)
+    notes = []
+    path, state = ckpt.newest_intact(tmp_path, load, notes.append)
+    assert path.name == "ep_000001" and state == {"episodes": 1}
+    assert "ep_000002 is damaged: it cannot be loaded (EOFError: Ran out of input)" in notes[0]
