@@ -124,19 +124,23 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     assert len(steps) == episodes
 
 
+@pytest.fixture(scope="module")
+def four_episodes(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("ref") / "ref", episodes=4, seed=4, checkpoint_every=1)
+
+
 @pytest.mark.parametrize("damaged", ["model.zip", "replay_buffer.pkl", "state.pkl"])
-def test_a_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path, damaged):
-    ref = _run(tmp_path / "ref", episodes=8, seed=4, checkpoint_every=2)
-    out = _run(tmp_path / "run", episodes=6, seed=4, checkpoint_every=2)
-    path = out / "checkpoints" / "ep_000006" / damaged
+def test_a_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path, damaged, four_episodes):
+    out = _run(tmp_path / "run", episodes=3, seed=4, checkpoint_every=1)
+    path = out / "checkpoints" / "ep_000003" / damaged
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # truncated
     notes = []
-    _run(out, episodes=8, seed=4, checkpoint_every=2, log=notes.append)
-    assert any(f"checkpoint ep_000006 is damaged: {damaged}" in n for n in notes)
-    assert any("from checkpoints/ep_000004 (episode 4" in n for n in notes)
-    assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
-    assert (out / "checkpoints" / "damaged_ep_000006" / damaged).is_file()  # kept, set aside
-    assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [6, 8]
+    _run(out, episodes=4, seed=4, checkpoint_every=1, log=notes.append)
+    assert any(f"checkpoint ep_000003 is damaged: {damaged}" in n for n in notes)
+    assert any("from checkpoints/ep_000002 (episode 2" in n for n in notes)
+    assert (out / "episodes.csv").read_text() == (four_episodes / "episodes.csv").read_text()
+    assert (out / "checkpoints" / "damaged_ep_000003" / damaged).is_file()  # kept, set aside
+    assert [e for e, _ in ckpt.list_checkpoints(out / "checkpoints")] == [3, 4]
 
 
 def test_resume_with_other_config_is_refused_naming_the_field(tmp_path, capsys):
