@@ -337,3 +337,17 @@ def test_a_checkpoint_that_verifies_but_cannot_be_loaded_is_skipped(tmp_path):
     path, state = ckpt.newest_intact(tmp_path, load, notes.append)
     assert path.name == "ep_000001" and state == {"episodes": 1}
     assert "ep_000002 is damaged: it cannot be loaded (EOFError: Ran out of input)" in notes[0]
+
+
+def test_a_rerun_killed_before_its_first_checkpoint_starts_clean(tmp_path):
+    """No checkpoint to resume: the rerun starts over, and TensorBoard shows episode 0 once."""
+    import shutil
+
+    out = _run(tmp_path / "run", episodes=2, seed=6, checkpoint_every=5)
+    shutil.rmtree(out / "checkpoints")  # as if killed before the first checkpoint
+    (out / "model.zip").unlink()
+    first = (out / "episodes.csv").read_text()
+    _run(out, episodes=2, seed=6, checkpoint_every=5)
+    assert (out / "episodes.csv").read_text() == first
+    steps = [e.step for e in _tb_scalars(out).Scalars("episode/success")]
+    assert len(steps) == 2 and steps[0] < steps[1]
