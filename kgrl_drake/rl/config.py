@@ -27,6 +27,7 @@ This module imports neither torch nor SB3, so the CLI can parse and validate qui
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import importlib.metadata
 import json
@@ -215,8 +216,6 @@ def collect_versions() -> dict[str, str]:
 
 def plain_data(value: Any) -> Any:
     """Dataclasses, numpy arrays and scalars, tuples → plain YAML/JSON data."""
-    import dataclasses
-
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: plain_data(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, Mapping):

@@ -75,32 +75,31 @@ def resolve_env(task: str, method: str | None = None) -> EnvRef:
 
 
 def resolve_factory(task: str) -> EnvFactory:
-    """The env factory of a custom task or of a registry task."""
+    """The env factory of a custom task (a registered name or ``module:factory``)."""
     if task in _TASKS:
         return _TASKS[task]
-    if ":" in task and task not in registry.ENV_IDS.values():
-        module_name, _, attr = task.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as err:
-            raise ValueError(f"task {task!r}: cannot import module {module_name!r} ({err})") from err
-        factory = getattr(module, attr, None)
-        if not callable(factory):
-            raise ValueError(f"task {task!r}: module {module_name!r} has no callable {attr!r}")
-        return factory
-
-    def make(method: str, *, seed: int | None = None, **env_kwargs: Any) -> gym.Env:
-        ref = resolve_env(task, method)
-        return registry.make_env(ref.task, ref.method, seed=seed, **env_kwargs)
-
-    return make
+    module_name, sep, attr = task.partition(":")
+    if not sep:
+        raise registry.UnknownTaskError(f"task: {task!r} is not a custom task")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"task {task!r}: cannot import module {module_name!r} ({err})") from err
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"task {task!r}: module {module_name!r} has no callable {attr!r}")
+    return factory
 
 
-def make_task_env(task: str, method: str, *, seed: int | None = None,
+def make_task_env(task: str, method: str | None, *, seed: int | None = None,
                   env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """Build the env of ``task`` for ``method``; checks that it is a gymnasium Env."""
     ref = resolve_env(task, method)
-    env = resolve_factory(ref.env_id or ref.task)(ref.method, seed=seed, **dict(env_kwargs or {}))
+    kwargs = dict(env_kwargs or {})
+    if ref.env_id is not None:
+        env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
+    else:
+        env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
     if not isinstance(env, gym.Env):
         raise TypeError(f"task {task!r} factory returned {type(env).__name__}, not a gymnasium.Env")
     return env

@@ -165,9 +165,9 @@ def read_episodes(path: Path) -> list[dict[str, Any]]:
 
 
 def summarize(rows: list[Mapping[str, Any]], columns: ColumnSpec | None = None) -> dict[str, Any]:
-    """Success rate, return and length, and each declared column: the total of counted
-    columns (reduction ``last``/``max``, e.g. collisions), the mean of summed or averaged
-    ones (e.g. costs). Without ``columns``, integer columns are totalled, others averaged."""
+    """Success rate, return and length, and each declared column: the total of counts
+    (integer columns reduced by ``last``/``max``, e.g. collisions), the mean of the others
+    (e.g. costs). Without ``columns``, integer columns are totalled, others averaged."""
     n = len(rows)
     if n == 0:
         return {"episodes": 0}
@@ -181,8 +181,8 @@ def summarize(rows: list[Mapping[str, Any]], columns: ColumnSpec | None = None) 
         "length_mean": mean("length")}
     names = list(columns) if columns is not None else [k for k in rows[0] if k not in BASE_COLUMNS]
     for name in names:
-        counted = (columns[name][1] in ("last", "max") if columns is not None
-                   else all(isinstance(r[name], int) for r in rows))
+        counted = (all(isinstance(r[name], int) for r in rows)
+                   and (columns is None or columns[name][1] in ("last", "max")))
         if counted:
             out[f"{name}_total"] = sum(r[name] for r in rows)
         else:
@@ -200,7 +200,8 @@ def summary_table(summary: Mapping[str, Any]) -> str:
              ("length (mean)", f"{summary['length_mean']:.1f}")]
     for key, value in summary.items():
         if key.endswith("_total"):
-            lines.append((f"{key[:-6].replace('_', ' ')} (total)", f"{value}"))
+            shown = f"{value}" if isinstance(value, int) else f"{value:.3f}"
+            lines.append((f"{key[:-6].replace('_', ' ')} (total)", shown))
         elif key.endswith("_mean") and key not in ("return_mean", "length_mean"):
             lines.append((f"{key[:-5].replace('_', ' ')} (mean)", f"{value:.3f}"))
     if "wall_time_s" in summary:

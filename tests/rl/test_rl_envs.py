@@ -48,7 +48,7 @@ def test_episode_columns_reduce_as_declared_and_round_trip_exactly():
     assert text.splitlines()[0] == "episode,success,return,length,hits,peak,mean_force,cost"
     assert text.splitlines()[1].startswith("0,1,4.0,3,1,5.0,")
     summary = summarize([row], columns)
-    assert summary["hits_total"] == 1 and summary["peak_total"] == 5.0
+    assert summary["hits_total"] == 1 and summary["peak_mean"] == 5.0
     assert summary["cost_mean"] == pytest.approx(-0.3)
     with pytest.raises(EpisodeColumnsError, match="info: missing key 'force'"):
         acc.add_step(0.0, {"collisions": 0, "r_o": 0.0})
