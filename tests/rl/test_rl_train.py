@@ -79,15 +79,17 @@ def test_same_seed_same_csv_other_seed_differs(tmp_path):
     assert csv_text(a) != csv_text(c)
 
 
-def test_extending_a_finished_run_equals_an_uninterrupted_one(tmp_path):
-    """Resume from the final checkpoint of a shorter run reproduces the longer run exactly."""
-    ref = _run(tmp_path / "ref", episodes=9, seed=3, checkpoint_every=3)
-    part = _run(tmp_path / "part", episodes=4, seed=3, checkpoint_every=3)
+@pytest.mark.parametrize("seed, chunk_end", [(3, False), (0, True)])
+def test_extending_a_finished_run_equals_an_uninterrupted_one(tmp_path, seed, chunk_end):
+    """Resume from the final checkpoint of a shorter run reproduces the longer run exactly,
+    whether the boundary falls mid update-chunk (train_freq 8: the resumed run continues
+    the chunk) or at its end (the resumed run first does the chunk's gradient steps)."""
+    ref = _run(tmp_path / "ref", episodes=7, seed=seed, checkpoint_every=3)
+    part = _run(tmp_path / "part", episodes=4, seed=seed, checkpoint_every=3)
     assert len(read_episodes(part / "episodes.csv")) == 4
-    # The boundary falls mid update-chunk (train_freq 8), so the resumed run must also
-    # continue the chunk to stay on SB3's schedule.
-    assert ckpt.load_state(part / "checkpoints" / "ep_000004")["step"]["chunk_steps"] % 8 != 0
-    _run(part, episodes=9, seed=3, checkpoint_every=3)
+    chunk_steps = ckpt.load_state(part / "checkpoints" / "ep_000004")["step"]["chunk_steps"]
+    assert (chunk_steps == 8) == chunk_end
+    _run(part, episodes=7, seed=seed, checkpoint_every=3)
     assert (part / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
 
 
