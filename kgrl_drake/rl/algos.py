@@ -31,14 +31,27 @@ def algo_class(name: str) -> type:
     return getattr(importlib.import_module(module_name), attr)
 
 
+def _init_parameters(cls: type) -> set[str]:
+    """Keyword names ``cls(...)`` accepts; a subclass's ``**kwargs`` passes on to its bases'."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        params = inspect.signature(klass.__init__).parameters.values()
+        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    return names - {"self"}
+
+
 def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
     """Raise :class:`AlgoError` naming a keyword ``cls.__init__`` does not accept.
 
     Values are left to the algorithm itself, which checks them when it is built.
     """
-    params = inspect.signature(cls.__init__).parameters
+    params = _init_parameters(cls)
     for key in kwargs:
         if key in RUN_ARGUMENTS or key not in params:
-            allowed = sorted(p for p in params if p not in RUN_ARGUMENTS | {"self"})
+            allowed = sorted(params - RUN_ARGUMENTS)
             raise AlgoError(f"{source}: {key}: not a {cls.__name__} argument "
                             f"(allowed: {', '.join(allowed)})")

@@ -72,6 +72,14 @@ def test_algorithms_come_from_the_algos_table():
     with pytest.raises(AlgoError, match="seed: not a TQC argument"):
         check_kwargs(algo_class("tqc"), {"seed": 1}, "x")  # the run's seed, not a hyperparameter
 
+    class FasterTQC(algo_class("tqc")):  # a plug-in subclass that passes **kwargs on
+        def __init__(self, *args, fused: bool = True, **kwargs):
+            super().__init__(*args, **kwargs)
+
+    check_kwargs(FasterTQC, {"fused": False, "tau": 0.02, "ent_coef": "auto"}, "x")
+    with pytest.raises(AlgoError, match="tua: not a FasterTQC argument"):
+        check_kwargs(FasterTQC, {"tua": 0.02}, "x")
+
 
 def test_overrides_parse_nest_and_merge():
     parsed = parse_overrides(["batch_size=64", "policy_kwargs.net_arch=[8, 8]",
