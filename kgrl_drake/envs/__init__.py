@@ -1,16 +1,12 @@
 """Gymnasium envs of kgrl_drake: the narrow-passage study with the three action wirings of
 the paper (KGRL, residual RL, safe residual RL), and KGRL on the BNC insertion.
 
-One registry, keyed by gymnasium id. Importing this package registers
+One registry, keyed by gymnasium id. Importing this package registers (id: task, method)
 
-=================================== ================== ===============
-id                                  task               method
-=================================== ================== ===============
-``kgrl/NarrowPassage-KGRL-v0``      ``narrow-passage`` ``kgrl``
-``kgrl/NarrowPassage-Residual-v0``  ``narrow-passage`` ``residual``
-``kgrl/NarrowPassage-SafeResidual-v0`` ``narrow-passage`` ``safe-residual``
-``kgrl/Bnc-KGRL-v0``                ``bnc``            ``kgrl``
-=================================== ================== ===============
+- ``kgrl/NarrowPassage-KGRL-v0``: ``narrow-passage``, ``kgrl``
+- ``kgrl/NarrowPassage-Residual-v0``: ``narrow-passage``, ``residual``
+- ``kgrl/NarrowPassage-SafeResidual-v0``: ``narrow-passage``, ``safe-residual``
+- ``kgrl/Bnc-KGRL-v0``: ``bnc``, ``kgrl``
 
 ``gymnasium.make(id, seed=..., scenario=..., **overrides)`` builds one (wrapped by
 gymnasium's checkers); :func:`make_env` ``(task, method)`` is the documented shortcut and
