@@ -246,6 +246,8 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
         return model, ckpt.load_state(path)
 
     found = ckpt.newest_intact(ckpt_root, load, log) if saved is not None else None
+    if saved is not None and found is None:
+        log(f"{out_dir} has no intact checkpoint: starting the run over")
     rows: list[dict[str, Any]] = list(found[1][1]["rows"]) if found else []
     monitor_path = out_dir / "monitor.csv"
     tb_dir = out_dir / "tb"

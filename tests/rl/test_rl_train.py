@@ -349,7 +349,9 @@ def test_a_rerun_killed_before_its_first_checkpoint_starts_clean(tmp_path):
     shutil.rmtree(out / "checkpoints")  # as if killed before the first checkpoint
     (out / "model.zip").unlink()
     first = (out / "episodes.csv").read_text()
-    _run(out, episodes=2, seed=6, checkpoint_every=5)
+    notes = []
+    _run(out, episodes=2, seed=6, checkpoint_every=5, log=notes.append)
+    assert notes == [f"{out} has no intact checkpoint: starting the run over"]
     assert (out / "episodes.csv").read_text() == first
     steps = [e.step for e in _tb_scalars(out).Scalars("episode/success")]
     assert len(steps) == 2 and steps[0] < steps[1]
