@@ -68,6 +68,8 @@ UNSUPPORTED_ZOO_KEYS = frozenset({"n_envs", "normalize", "frame_stack", "env_wra
 RESUMABLE_FIELDS = frozenset({"episodes", "checkpoint_every", "versions", "hyperparams_source",
                               "overrides", "env_id"})
 REQUIRED_RUN_FIELDS = ("task", "method", "algo", "seed")
+#: The top-level keys of the flat config.yaml that earlier versions wrote.
+LEGACY_FIELDS = ("task", "method", "seed", "hyperparams")
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
 
@@ -294,6 +296,9 @@ def load_config(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist (is {path.parent} a `kgrl train` run folder?)")
     data = _read_yaml(path, "run config")
+    if isinstance(data, dict) and "run" not in data and set(LEGACY_FIELDS) <= set(data):
+        # The flat layout of earlier versions: readable for plots and evaluation.
+        return {"env_id": None, "algo": DEFAULT_ALGO, **data, "legacy": True}
     run = data.get("run") if isinstance(data, dict) else None
     if not isinstance(run, dict):
         raise ConfigError(f"{path}: run: missing (not a kgrl run config)")

@@ -96,6 +96,10 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
         raise RunDirError(f"out: {out_dir} is a file, not a run folder")
     config_path = out_dir / "config.yaml"
     saved = load_config(config_path) if config_path.exists() else None
+    if saved is not None and saved.get("legacy"):
+        raise RunDirError(f"out: {out_dir} was written by an earlier kgrl train (flat "
+                          "config.yaml): it can be plotted and evaluated, not resumed; "
+                          "use a new --out")
     if saved is not None:
         # The settings known before the env is built; the scenario is compared later.
         later = ("scenario", "scenario_sha256", "episode_columns")

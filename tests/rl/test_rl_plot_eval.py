@@ -72,6 +72,23 @@ def test_plot_writes_fig5_and_fig6_pngs(runs, tmp_path, capsys):
         plot_runs([tmp_path], tmp_path / "x")
 
 
+def test_runs_of_the_earlier_flat_config_are_plotted_not_resumed(runs, tmp_path):
+    import yaml
+
+    from kgrl_drake.rl.config import load_config
+    from kgrl_drake.rl.train import RunDirError
+
+    old = tmp_path / "old"
+    shutil.copytree(runs[0], old)
+    flat = load_config(old / "config.yaml")
+    flat = {k: flat[k] for k in ("task", "method", "seed", "hyperparams", "episodes")}
+    (old / "config.yaml").write_text(yaml.safe_dump(flat))
+    assert [p.name for p in plot_runs([old], tmp_path / "p")] == ["fig5_performance.png",
+                                                                 "fig6_safety.png"]
+    with pytest.raises(RunDirError, match="written by an earlier kgrl train"):
+        train(TOY_TASK, "kgrl", 5, 0, old, hyperparams=TOY_YAML, progress=False)
+
+
 def test_plot_and_eval_errors_are_one_line(runs, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert cli.main(["plot", str(runs[0]), "--out", str(tmp_path / "file")]) == 2
