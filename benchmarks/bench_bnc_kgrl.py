@@ -1,29 +1,28 @@
-"""``kgrl bench bnc-kgrl``: KGRL (TQC) learning the BNC insertion vs the KMP mean alone.
+"""``kgrl bench bnc-kgrl``: KGRL (TQC) learning the BNC insertion vs the vanilla KMP alone.
 
-    kgrl bench bnc-kgrl [--episodes 45] [--seed 0] [--out out/bench/bnc_kgrl] [--skip-peer]
-                        [--skip-train] [--peer-episodes N] [--fixed-error-seed K]
-                        [--set key=value ...]
+    kgrl bench bnc-kgrl --runs 8 [--episodes 45] [--jobs 2] [--out out/bench/bnc_kgrl]
+    kgrl bench bnc-kgrl --fixed-error-seed K --seed S [--episodes 45]     # one run
+    kgrl bench bnc-kgrl --fresh-errors --runs 3 --episodes 100             # beyond the paper
+    kgrl bench bnc-kgrl --report [--out DIR]                               # table of saved runs
 
-Paper §IV-B / Fig. 7: "LfD alone fails, KGRL succeeds (in 45 episodes on average) while
-reducing the interaction force". Both arms of the comparison use the same env
-(``kgrl_drake.envs.bnc.BncKgrlEnv``: same demonstrations, same seed, hence the same
-sequence of per-episode jack pose errors and friction factors):
+Paper §IV-B / Fig. 7: "a vanilla KMP learned from the demonstrations fails; KGRL learns to
+insert and lock within 45 episodes, reducing the interaction force and the episode length,
+with no constraint violation". A **run** is one systematic jack pose error, drawn from the
+scenario's distribution (``draw_jack_error(scenario, K)``, ``--fixed-error-seed K``), plus
+one training seed ``S``; with ``--fresh-errors`` every episode draws a new error instead.
+Both arms of a run see the same errors, episode by episode:
 
-* peer, "LfD alone": the KGRL mean, a = 0 (ξ_n = μ_n: the LC-KMP command of the
-  demonstrations' GMR), replayed for ``--episodes`` episodes; no learning. Its wall time
-  per episode is the env's cost without learning.
-* KGRL: TQC with ``hyperparams/bnc.yml`` (the paper's settings) through
-  ``kgrl_drake.rl.train.train`` for ``--episodes`` episodes.
+* ``lfd_vanilla_kmp``: the vanilla KMP (no constraints, no null space) learned from the
+  same demonstrations, played in the same env (``command_source="vanilla-kmp"``);
+* ``kgrl_tqc``: ``kgrl train --env kgrl/Bnc-KGRL-v0`` with ``hyperparams/bnc.yml`` (the
+  paper's TQC settings), resumable.
 
-With ``--fixed-error-seed K`` every episode of both arms has the same jack error,
-``draw_jack_error(scenario, K)``: the paper's setting, a systematic error of the real setup
-that the demonstrations did not see, instead of a fresh draw per episode.
-
-Reports per arm: success per episode, success rate, episodes to the first success and to
-5 successes in a row, mean |f| and peak |f| per episode (the plug's tared wrench, N),
-return, length, collisions, constraint violations (must be 0), wall time. The jack errors
-of both arms are recorded so that the pairing can be checked. Results:
-``<out>/seed_<S>[_fixed_<K>]/{peer.jsonl, train/, train_forces.jsonl, summary.json}``.
+``--runs R`` picks R runs: training seeds ``--seed`` .. ``--seed + R - 1``; with fixed errors,
+half of them with errors where the vanilla KMP fails and half where it succeeds, taken in
+order from the error seeds ``--error-seed-base``, ``--error-seed-base + 1``, ... (each
+candidate classified by one vanilla episode). Runs go to ``<out>/<run>/`` with
+``summary.json`` (sections ``lfd_vanilla_kmp`` and ``kgrl_tqc``), ``lfd.jsonl`` and ``train/``;
+rerunning the command resumes them. The table over runs is checked against the targets.
 """
 from __future__ import annotations
 
@@ -32,239 +31,339 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-TASK_NAME = "bnc-kgrl-bench"
+ENV_ID = "kgrl/Bnc-KGRL-v0"
 
 
-class _EpisodeLog:
-    """Per-episode force/jack-error rows, appended to a JSON-lines file."""
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-
-    def append(self, row: dict) -> None:
-        with open(self.path, "a") as f:
-            f.write(json.dumps(row) + "\n")
+def _fail(message: str) -> None:
+    print(f"kgrl bench bnc-kgrl: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
-def _recording_factory(log: _EpisodeLog, fixed_error=None):
-    import gymnasium as gym
+def _write_json(path: Path, data) -> None:
+    from kgrl_drake.fileio import atomic_write_text
 
+    atomic_write_text(path, json.dumps(data, indent=1) + "\n")
+
+
+def _run_name(error_seed: int | None, seed: int) -> str:
+    return f"fresh_seed{seed}" if error_seed is None else f"error{error_seed}_seed{seed}"
+
+
+# ---- the vanilla KMP arm -----------------------------------------------------------------
+def _vanilla_env(error_seed: int | None, seed: int):
     from kgrl_drake.envs.bnc import make_bnc_env
-
-    class ForceRecorder(gym.Wrapper):
-        def reset(self, **kw):
-            obs, info = self.env.reset(**kw)
-            self._forces, self._err = [], info.get("jack_error")
-            self._t0 = time.perf_counter()
-            return obs, info
-
-        def step(self, action):
-            obs, r, term, trunc, info = self.env.step(action)
-            self._forces.append(info["force"])
-            if term or trunc:
-                log.append(_row(self._forces, info, term, trunc, self._err,
-                                time.perf_counter() - self._t0))
-            return obs, r, term, trunc, info
-
-    def factory(method, *, seed=None, **kw):
-        return ForceRecorder(make_bnc_env(method, seed=seed, jack_error=fixed_error, **kw))
-
-    return factory
-
-
-def _row(forces, info, term, trunc, err, wall):
-    return {"success": int(bool(info["is_success"])), "collision": int(info["collisions"]),
-            "constraint_violations": int(info["constraint_violations"]),
-            "qp_failures": int(info["qp_failures"]), "length": len(forces),
-            "mean_force": sum(forces) / max(len(forces), 1), "peak_force": max(forces, default=0.0),
-            "max_xy_excursion_mm": info["max_xy_excursion_mm"],
-            "terminated": bool(term), "truncated": bool(trunc), "jack_error": err,
-            "wall_time_s": wall}
-
-
-def run_peer(seed: int, episodes: int, path: Path, env_kwargs: dict) -> list[dict]:
-    """The KMP mean alone (a = 0) for ``episodes`` episodes of the seeded env."""
-    import numpy as np
-
-    from kgrl_drake.envs.bnc import make_bnc_env
-
     from kgrl_drake.rl.envs import ResumableResets
 
-    # The same per-episode reset seeds as kgrl train (ResumableResets draws them from the
-    # run's seed), hence the same jack errors episode by episode.
-    env = ResumableResets(make_bnc_env("kgrl", seed=seed, **env_kwargs))
-    log = _EpisodeLog(path)
-    rows = []
+    # kgrl train wraps its env in ResumableResets and seeds the first reset with the run's
+    # seed: the same per-episode reset seeds, hence the same jack errors, episode by episode.
+    return ResumableResets(make_bnc_env("kgrl", seed=seed, fixed_error_seed=error_seed,
+                                        command_source="vanilla-kmp"))
+
+
+def _play(env, seed: int, first: bool):
+    import numpy as np
+
+    _, info0 = env.reset(seed=seed if first else None)
     zero = np.zeros(6, dtype=np.float32)
+    forces, steps = [], 0
+    while True:
+        _, _, term, trunc, info = env.step(zero)
+        forces.append(float(info["force"]))
+        steps += 1
+        if term or trunc:
+            return {"success": int(bool(info["is_success"])), "collision": int(info["collisions"]),
+                    "constraint_violations": int(info["constraint_violations"]),
+                    "max_xy_excursion_mm": float(info["max_xy_excursion_mm"]),
+                    "length": steps, "mean_force": sum(forces) / steps,
+                    "peak_force": max(forces), "jack_error": info0["jack_error"]}
+
+
+def classify_error(env, error_seed: int) -> bool:
+    """Does the vanilla KMP lock with this systematic error? (one episode: the world is
+    deterministic for a fixed error). ``env``: a vanilla env, reused between candidates."""
+    from kgrl_drake.tasks.bnc import draw_jack_error
+
+    env.unwrapped.fixed_jack_error = draw_jack_error(env.unwrapped.scenario, error_seed)
+    return bool(_play(env, 0, True)["success"])
+
+
+def run_vanilla(error_seed: int | None, seed: int, episodes: int, path: Path) -> list[dict]:
+    """The vanilla KMP for ``episodes`` episodes; rows appended to ``path`` (resumed)."""
+    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+    rows = rows[:episodes]
+    if len(rows) == episodes:
+        return rows
+    env = _vanilla_env(error_seed, seed)
     for ep in range(episodes):
-        t0 = time.perf_counter()
-        _, info0 = env.reset(seed=seed if ep == 0 else None)
-        forces, ret = [], 0.0
-        while True:
-            _, r, term, trunc, info = env.step(zero)
-            forces.append(info["force"])
-            ret += r
-            if term or trunc:
-                break
-        row = _row(forces, info, term, trunc, info0["jack_error"], time.perf_counter() - t0)
-        row.update(episode=ep, ret=ret)
-        log.append(row)
+        if ep < len(rows):  # replay the reset draws of the episodes already done
+            env.reset(seed=seed if ep == 0 else None)
+            continue
+        row = _play(env, seed, ep == 0)
+        row["episode"] = ep
         rows.append(row)
-        print(f"peer  ep {ep:3d} success={row['success']} len={row['length']:3d} "
-              f"mean|f|={row['mean_force']:.2f} N peak={row['peak_force']:.1f} N "
-              f"wall={row['wall_time_s']:.1f} s err={_err_str(row['jack_error'])}", flush=True)
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
     return rows
 
 
-def _err_str(err):
-    if not err:
-        return "-"
-    return f"({1e3 * err['dx']:+.2f}, {1e3 * err['dy']:+.2f}) mm {err['dyaw_deg']:+.2f} deg"
+# ---- one run -----------------------------------------------------------------------------
+def _per_episode(rows, key):
+    return [r[key] for r in rows]
 
 
-def _first_success(successes):
-    return next((i + 1 for i, s in enumerate(successes) if s), None)
+def summarize_run(lfd: list[dict], train_dir: Path, error_seed, seed) -> dict:
+    from kgrl_drake.rl.episodes import read_episodes
 
-
-def _first_streak(successes, n=5):
-    run = 0
-    for i, s in enumerate(successes):
-        run = run + 1 if s else 0
-        if run >= n:
-            return i + 1
-    return None
-
-
-def summarize(rows: list[dict], wall_key="wall_time_s") -> dict:
-    succ = [int(r["success"]) for r in rows]
-    n = len(rows)
-    return {
-        "episodes": n, "successes": sum(succ), "success_rate": sum(succ) / n if n else math.nan,
-        "success_per_episode": "".join(str(s) for s in succ),
-        "episodes_to_first_success": _first_success(succ),
-        "episodes_to_5_in_a_row": _first_streak(succ, 5),
-        "success_rate_last_10": sum(succ[-10:]) / min(10, n) if n else math.nan,
-        "collisions": sum(int(r["collision"]) for r in rows),
-        "constraint_violations": sum(int(r["constraint_violations"]) for r in rows),
-        "qp_failures": sum(int(r.get("qp_failures", 0)) for r in rows),
-        "mean_force_N": sum(r["mean_force"] for r in rows) / n if n else math.nan,
-        "mean_force_last_10_N": (sum(r["mean_force"] for r in rows[-10:]) / min(10, n)
-                                 if n else math.nan),
-        "peak_force_max_N": max((r["peak_force"] for r in rows), default=math.nan),
-        "mean_length": sum(r["length"] for r in rows) / n if n else math.nan,
-        "wall_time_per_episode_s": sum(r[wall_key] for r in rows) / n if n else math.nan,
+    eps = read_episodes(train_dir / "episodes.csv") if (train_dir / "episodes.csv").is_file() else []
+    lfd_succ = _per_episode(lfd, "success")
+    kgrl_succ = [int(r["success"]) for r in eps]
+    out = {
+        "run": _run_name(error_seed, seed), "fixed_error_seed": error_seed, "seed": seed,
+        "jack_error": lfd[0]["jack_error"] if (lfd and error_seed is not None) else None,
+        "lfd_vanilla_kmp": {
+            "success_rate": sum(lfd_succ) / len(lfd_succ) if lfd_succ else math.nan,
+            "success_per_episode": "".join(str(s) for s in lfd_succ),
+            "collisions": sum(_per_episode(lfd, "collision")),
+            "constraint_violations": sum(_per_episode(lfd, "constraint_violations")),
+            "mean_force_per_episode": _per_episode(lfd, "mean_force"),
+            "length_per_episode": _per_episode(lfd, "length"),
+        },
+        "kgrl_tqc": {
+            "episodes": len(eps),
+            "success_per_episode": "".join(str(s) for s in kgrl_succ),
+            "success_rate": sum(kgrl_succ) / len(kgrl_succ) if kgrl_succ else math.nan,
+            "first_success": next((i + 1 for i, s in enumerate(kgrl_succ) if s), None),
+            "collisions": sum(int(r["collisions"]) for r in eps),
+            "constraint_violations": sum(int(r["constraint_violations"]) for r in eps),
+            "command_violations": sum(int(r["command_violations"]) for r in eps),
+            "max_xy_excursion_mm": max((float(r["max_xy_excursion_mm"]) for r in eps), default=math.nan),
+            "qp_failures": sum(int(r["qp_failures"]) for r in eps),
+            "mean_force_per_episode": [float(r["mean_force"]) for r in eps],
+            "peak_force_per_episode": [float(r["peak_force"]) for r in eps],
+            "length_per_episode": [int(r["length"]) for r in eps],
+            "return_per_episode": [float(r["return"]) for r in eps],
+        },
     }
+    return out
+
+
+def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str]) -> dict:
+    from kgrl_drake.rl.train import train
+    from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
+
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    lfd = run_vanilla(error_seed, seed, episodes, out / "lfd.jsonl")
+    lfd_wall = time.perf_counter() - t0
+    overrides = ([] if error_seed is None else [f"env_kwargs.fixed_error_seed={error_seed}"]) + sets
+    t0 = time.perf_counter()
+    train(ENV_ID, None, episodes, seed, out / "train", overrides=overrides, progress=False,
+          checkpoint_every=5)
+    summary = summarize_run(lfd, out / "train", error_seed, seed)
+    summary.update(world_fingerprint=world_fingerprint(), host=platform.node(),
+                   load_average=os.getloadavg()[0], lfd_wall_s=lfd_wall,
+                   train_wall_s_this_invocation=time.perf_counter() - t0)
+    _write_json(out / "summary.json", summary)
+    return summary
+
+
+# ---- many runs ---------------------------------------------------------------------------
+def pick_fixed_errors(runs: int, base: int) -> list[tuple[int, bool]]:
+    """``runs`` error seeds from ``base`` on: half where the vanilla KMP fails (the first
+    ones found), the rest where it succeeds."""
+    want_fail, want_ok = (runs + 1) // 2, runs // 2
+    fails, oks, k = [], [], base
+    env = _vanilla_env(None, 0)
+    while len(fails) < want_fail or len(oks) < want_ok:
+        if k > base + 50 * runs + 100:
+            _fail(f"--runs: found only {len(fails)} failing and {len(oks)} succeeding errors "
+                  f"for the vanilla KMP among error seeds {base}..{k - 1}")
+        ok = classify_error(env, k)
+        print(f"error seed {k}: vanilla KMP {'locks' if ok else 'fails'}", flush=True)
+        if ok and len(oks) < want_ok:
+            oks.append(k)
+        elif not ok and len(fails) < want_fail:
+            fails.append(k)
+        k += 1
+    return [(k, False) for k in fails] + [(k, True) for k in oks]
+
+
+def _worker_command(error_seed, seed, args) -> list[str]:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--seed", str(seed),
+           "--episodes", str(args.episodes), "--out", str(args.out)]
+    cmd += ["--fresh-errors"] if error_seed is None else ["--fixed-error-seed", str(error_seed)]
+    for s in args.set:
+        cmd += ["--set", s]
+    return cmd
+
+
+def run_many(plan: list[tuple[int | None, int]], args) -> None:
+    """Each run in its own process, ``--jobs`` at a time; one run's failure is reported and
+    does not stop the others."""
+    pending, running, failed = list(plan), [], []
+    log_dir = Path(args.out) / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            error_seed, seed = pending.pop(0)
+            name = _run_name(error_seed, seed)
+            log = open(log_dir / f"{name}.log", "a")
+            proc = subprocess.Popen(_worker_command(error_seed, seed, args), stdout=log,
+                                    stderr=subprocess.STDOUT)
+            running.append((name, proc, log))
+            print(f"started {name} (log {log_dir / name}.log)", flush=True)
+        time.sleep(2.0)
+        for item in list(running):
+            name, proc, log = item
+            if proc.poll() is not None:
+                log.close()
+                running.remove(item)
+                print(f"finished {name}: exit {proc.returncode}", flush=True)
+                if proc.returncode != 0:
+                    failed.append(name)
+    if failed:
+        print(f"failed runs: {', '.join(failed)} (see {log_dir})", flush=True)
+
+
+# ---- the report --------------------------------------------------------------------------
+def _mean(values):
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return sum(values) / len(values) if values else math.nan
+
+
+def _rate(succ: str, lo: int, hi: int) -> float:
+    part = succ[lo - 1:hi]
+    return sum(int(c) for c in part) / len(part) if part else math.nan
+
+
+def report(out: Path, fresh: bool) -> dict:
+    summaries = [json.loads(p.read_text()) for p in sorted(out.glob("*/summary.json"))]
+    summaries = [s for s in summaries if (s["fixed_error_seed"] is None) == fresh]
+    if not summaries:
+        _fail(f"--report: no {'fresh-error' if fresh else 'fixed-error'} runs with a summary.json in {out}")
+    rows = []
+    print(f"\n{'run':<22} {'error (mm, deg)':<24} {'KMP':>5} {'first':>5} {'1-10':>5} {'11-20':>5} "
+          f"{'36-45':>5} {'81-100':>6} {'viol':>4} {'exc mm':>6} {'F5→F5 N':>12} {'len5→len5':>10}")
+    for s in summaries:
+        k = s["kgrl_tqc"]
+        succ = k["success_per_episode"]
+        f, L = k["mean_force_per_episode"], k["length_per_episode"]
+        row = {"run": s["run"], "vanilla_success": s["lfd_vanilla_kmp"]["success_rate"],
+               "episodes": k["episodes"], "first_success": k["first_success"],
+               "success_1_10": _rate(succ, 1, 10), "success_11_20": _rate(succ, 11, 20),
+               "success_36_45": _rate(succ, 36, 45), "success_81_100": _rate(succ, 81, 100),
+               "success_1_45": _rate(succ, 1, 45),
+               "violations": k["constraint_violations"], "max_xy_excursion_mm": k["max_xy_excursion_mm"],
+               "force_first5": _mean(f[:5]), "force_last5": _mean(f[-5:]),
+               "length_first5": _mean(L[:5]), "length_last5": _mean(L[-5:])}
+        rows.append(row)
+        e = s.get("jack_error")
+        err = "fresh" if e is None else f"({1e3 * e['dx']:+.2f}, {1e3 * e['dy']:+.2f}) {e['dyaw_deg']:+.2f}"
+        print(f"{row['run']:<22} {err:<24} {row['vanilla_success']:5.2f} {str(row['first_success']):>5} "
+              f"{row['success_1_10']:5.2f} {row['success_11_20']:5.2f} {row['success_36_45']:5.2f} "
+              f"{row['success_81_100']:6.2f} {row['violations']:4d} {row['max_xy_excursion_mm']:6.2f} "
+              f"{row['force_first5']:5.2f}→{row['force_last5']:5.2f} "
+              f"{row['length_first5']:4.0f}→{row['length_last5']:4.0f}")
+    agg = {"runs": len(rows),
+           "vanilla_fails_in": sum(r["vanilla_success"] < 0.5 for r in rows),
+           "min_success_11_20": min(r["success_11_20"] for r in rows),
+           "min_success_36_45": min(r["success_36_45"] for r in rows),
+           "min_success_81_100": min(r["success_81_100"] for r in rows),
+           "max_first_success": max((r["first_success"] or 10**9) for r in rows),
+           "total_violations": sum(r["violations"] for r in rows),
+           "max_xy_excursion_mm": max(r["max_xy_excursion_mm"] for r in rows),
+           "mean_force_first5": _mean([r["force_first5"] for r in rows]),
+           "mean_force_last5": _mean([r["force_last5"] for r in rows]),
+           "mean_length_first5": _mean([r["length_first5"] for r in rows]),
+           "mean_length_last5": _mean([r["length_last5"] for r in rows]),
+           "min_success_1_45_where_vanilla_succeeds": min(
+               (r["success_1_45"] for r in rows if r["vanilla_success"] >= 0.5), default=math.nan)}
+    agg["force_reduction"] = 1.0 - agg["mean_force_last5"] / agg["mean_force_first5"]
+    print("\nover runs:", json.dumps(agg, indent=1))
+    if fresh:
+        checks = [("success over episodes 81-100, every run >= 0.8", agg["min_success_81_100"] >= 0.8)]
+    else:
+        checks = [
+            ("success episodes 11-20, every run >= 0.9", agg["min_success_11_20"] >= 0.9),
+            ("success episodes 36-45, every run = 1.0", agg["min_success_36_45"] >= 1.0),
+            ("first success by episode 10 in every run", agg["max_first_success"] <= 10),
+            ("physical XY-box violations over all training = 0", agg["total_violations"] == 0),
+            ("mean force last 5 vs first 5 >= 30% lower", agg["force_reduction"] >= 0.3),
+            ("episode length last 5 < first 5", agg["mean_length_last5"] < agg["mean_length_first5"]),
+            ("where the vanilla KMP succeeds: KGRL success 1-45 >= 0.9",
+             agg["min_success_1_45_where_vanilla_succeeds"] >= 0.9),
+            ("half the runs or more with errors where the vanilla KMP fails",
+             2 * agg["vanilla_fails_in"] >= agg["runs"])]
+    print()
+    for text, ok in checks:
+        print(f"  [{'x' if ok else ' '}] {text}")
+    result = {"runs": rows, "aggregate": agg, "targets": {t: bool(ok) for t, ok in checks}}
+    _write_json(out / ("report_fresh.json" if fresh else "report.json"), result)
+    return result
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="kgrl bench bnc-kgrl", description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=45)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="out/bench/bnc_kgrl")
-    parser.add_argument("--skip-peer", action="store_true",
-                        help="only train (an existing <out>/peer.jsonl is summarised; it must "
-                             "come from the same world: compare world_fingerprint)")
-    parser.add_argument("--skip-train", action="store_true", help="only replay the KMP mean")
-    parser.add_argument("--peer-episodes", type=int, help="default: --episodes")
+    parser.add_argument("--seed", type=int, default=0, help="training seed (the first, with --runs)")
+    parser.add_argument("--runs", type=int, help="pick this many runs and run them")
     parser.add_argument("--fixed-error-seed", type=int, metavar="K",
-                        help="the same jack error, draw_jack_error(scenario, K), every episode")
+                        help="one run with the systematic error draw_jack_error(scenario, K)")
+    parser.add_argument("--fresh-errors", action="store_true",
+                        help="a fresh jack error every episode instead of a fixed one")
+    parser.add_argument("--error-seed-base", type=int, default=1000,
+                        help="first candidate error seed for --runs (default 1000)")
+    parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1)),
+                        help="runs in parallel (default: the number of cores)")
+    parser.add_argument("--out", default="out/bench/bnc_kgrl")
+    parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="TQC hyperparameter override (as kgrl train --set)")
+                        help="hyperparameter override, as kgrl train --set")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.fixed_error_seed is not None and args.fresh_errors:
+        _fail("--fixed-error-seed: cannot be combined with --fresh-errors (one fixed error, or a "
+              "fresh one every episode)")
+    if args.fixed_error_seed is not None and args.runs is not None:
+        _fail("--fixed-error-seed: names one run; --runs picks its own errors")
+    for name in ("episodes", "jobs") + (("runs",) if args.runs is not None else ()):
+        if getattr(args, name) < 1:
+            _fail(f"--{name}: must be >= 1, got {getattr(args, name)}")
+    if args.fixed_error_seed is not None and args.fixed_error_seed < 0:
+        _fail(f"--fixed-error-seed: must be >= 0, got {args.fixed_error_seed}")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    fixed = None
-    suffix = ""
-    if args.fixed_error_seed is not None:
-        from kgrl_drake.tasks.bnc import draw_jack_error, load_scenario
-
-        fixed = draw_jack_error(load_scenario(), args.fixed_error_seed)
-        suffix = f"_fixed_{args.fixed_error_seed}"
-    out = Path(args.out) / f"seed_{args.seed}{suffix}"
-    out.mkdir(parents=True, exist_ok=True)
-    print(f"kgrl bench bnc-kgrl: episodes={args.episodes} seed={args.seed} out={out} "
-          f"host={platform.node()} cpus={os.cpu_count()} load={os.getloadavg()[0]:.1f}", flush=True)
-    summary: dict = {"episodes": args.episodes, "seed": args.seed,
-                     "fixed_jack_error": None if fixed is None else fixed.as_dict(),
-                     "load_average_start": os.getloadavg()[0]}
-
-    from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
-
-    summary["git_commit"] = _git_commit()
-    summary["world_fingerprint"] = world_fingerprint()
-    if not args.skip_peer:
-        (out / "peer.jsonl").unlink(missing_ok=True)
-        t0 = time.perf_counter()
-        peer = run_peer(args.seed, args.peer_episodes or args.episodes, out / "peer.jsonl",
-                        {"jack_error": fixed})
-        summary["peer_kmp_mean"] = summarize(peer)
-        summary["peer_kmp_mean"]["total_wall_time_s"] = time.perf_counter() - t0
-        _write(out / "summary.json", summary)
-    elif (out / "peer.jsonl").is_file():  # reuse an earlier peer run of the same seed
-        peer = [json.loads(line) for line in (out / "peer.jsonl").read_text().splitlines()]
-        peer = peer[:args.peer_episodes or args.episodes]
-        summary["peer_kmp_mean"] = summarize(peer)
-        summary["peer_kmp_mean"]["reused_from_peer_jsonl"] = True
-
-    if not args.skip_train:
-        from kgrl_drake.rl.envs import register_task
-        from kgrl_drake.rl.train import train
-
-        hp = Path(__file__).resolve().parents[1] / "hyperparams" / "bnc.yml"
-        log = _EpisodeLog(out / "train_forces.jsonl")
-        if not (out / "train" / "checkpoints").exists():
-            (out / "train_forces.jsonl").unlink(missing_ok=True)
-        register_task(TASK_NAME, _recording_factory(log, fixed))
-        t0 = time.perf_counter()
-        train(TASK_NAME, "kgrl", args.episodes, args.seed, out / "train", hyperparams=hp,
-              overrides=args.set, progress=False, checkpoint_every=5)
-        wall = time.perf_counter() - t0
-        rows = [json.loads(line) for line in (out / "train_forces.jsonl").read_text().splitlines()]
-        rows = rows[-args.episodes:]
-        kgrl = summarize(rows)
-        kgrl["total_wall_time_s"] = wall  # this invocation (a resumed run adds to the earlier one)
-        from kgrl_drake.rl.episodes import read_episodes
-
-        eps = read_episodes(out / "train" / "episodes.csv")
-        kgrl["mean_return"] = sum(float(r["return"]) for r in eps) / len(eps)
-        kgrl["force_cost_sum_mean"] = sum(float(r["obstacle_cost"]) for r in eps) / len(eps)
-        summary["kgrl_tqc"] = kgrl
-        # Files edited on disk during the run. This process imported its Python modules
-        # once at the start, so only the SDF models (re-read per env build) could differ
-        # between the arms; a reused peer.jsonl must match world_fingerprint.
-        summary["world_fingerprint_after"] = world_fingerprint()
-        summary["files_unchanged_during_run"] = (summary["world_fingerprint_after"]
-                                                 == summary["world_fingerprint"])
-        if "peer_kmp_mean" in summary:
-            peer_errs = [json.loads(line)["jack_error"] for line in
-                         (out / "peer.jsonl").read_text().splitlines()]
-            summary["same_jack_errors"] = peer_errs == [r["jack_error"] for r in rows][:len(peer_errs)]
-        _write(out / "summary.json", summary)
-
-    print(json.dumps(summary, indent=1))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        _fail(f"--out: {out} is a file, not a folder")
+    if args.report:
+        report(out, args.fresh_errors)
+        return 0
+    print(f"kgrl bench bnc-kgrl: episodes={args.episodes} out={out} host={platform.node()} "
+          f"cpus={os.cpu_count()} load={os.getloadavg()[0]:.1f}", flush=True)
+    if args.runs is None:
+        if args.fixed_error_seed is None and not args.fresh_errors:
+            _fail("give --runs R, --fixed-error-seed K or --fresh-errors")
+        error_seed = None if args.fresh_errors else args.fixed_error_seed
+        summary = run_one(error_seed, args.seed, args.episodes, out / _run_name(error_seed, args.seed),
+                          args.set)
+        k = summary["kgrl_tqc"]
+        print(f"{summary['run']}: vanilla KMP {summary['lfd_vanilla_kmp']['success_per_episode']}\n"
+              f"{'':>{len(summary['run'])}}  KGRL        {k['success_per_episode']} "
+              f"(violations {k['constraint_violations']}, max excursion {k['max_xy_excursion_mm']:.2f} mm)")
+        return 0
+    seeds = [args.seed + i for i in range(args.runs)]
+    if args.fresh_errors:
+        plan = [(None, s) for s in seeds]
+    else:
+        picked = pick_fixed_errors(args.runs, args.error_seed_base)
+        plan = [(k, s) for (k, _), s in zip(picked, seeds)]
+    run_many(plan, args)
+    report(out, args.fresh_errors)
     return 0
-
-
-def _git_commit() -> str | None:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
-def _write(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    tmp.replace(path)
 
 
 if __name__ == "__main__":

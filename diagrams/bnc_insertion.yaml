@@ -76,10 +76,7 @@ arm:
   q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
   # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
   stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
-  # Translation ~critically damped for the ~5 kg effective mass at the plug: exploration
-  # that jumps the command across the 4 mm box in one policy period overshot it by 1.7 mm
-  # at 60 N s/m, 0.7 mm at 200 N s/m (the physical-violation tolerance below is 1 mm).
-  damping: [2.0, 2.0, 2.0, 200.0, 200.0, 200.0]
+  damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
   nullspace_stiffness: 10.0
   torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
 
@@ -97,9 +94,9 @@ lock:
 monitor:
   period: 0.002                          # update period of the wrench sensor and the monitor
   wrench_cutoff_hz: 30.0                 # F/T sensor low-pass
-  # N, the filtered F/T force on the plug: twice a successful insertion's peak (6 N).
-  # Pressing harder on the jack's rim (a missed landing) slides the plug off sideways.
-  force_threshold: 12.0
+  # N, the filtered F/T force on the plug: 1.4 times the largest peak of the five recorded
+  # demonstrations (9-18 N when the plug drops onto the seat; the KGRL mean peaks at 6 N).
+  force_threshold: 25.0
   torque_cutoff_hz: 10.0                 # external joint torque low-pass
   # N m per joint: about the torques a 30 N tool force makes at the insertion pose
   # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A
@@ -131,9 +128,14 @@ kgrl:
   # approach to the landing (2-3 sigma of the 0.7 mm pose error), 0.1-0.3 mm once the
   # sleeve is on the jack; the twist ~5-9 deg during the turn, ~0 while inserting.
   xi_scale: [0.02, 0.02, 0.004, 0.5, 0.05, 0.05]
+  # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
+  # above every demonstrated speed (lateral <= 8 mm/s, z <= 20 mm/s, the turn 50 deg/s),
+  # so it shapes only exploration: a full-reach jump across the box in one period would
+  # reach 80 mm/s, overshoot the box by 1.7 mm and strike the jack at 20-36 N.
+  max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
   solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
   settle_time: 1.0           # s after the reference's end before the time limit
   # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (the impedance's
-  # worst free-space overshoot under full-reach command jumps measured 0.74 mm).
+  # free-space overshoot at the speed limit is below 0.6 mm).
   tracking_tolerance: 0.001
   demonstrations: {n: 5, seed: 0, samples: 400}

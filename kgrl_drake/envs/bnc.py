@@ -35,6 +35,9 @@ class BncKgrlEnv(DrakeEnv):
         seed: seeds the first reset (the jack error draws) and the action space.
         demonstrations: a ``Demonstrations`` to learn from instead of the recorded ones.
         jack_error: a fixed ``JackError`` for every episode (overrides the draws).
+        fixed_error_seed: the same for ``draw_jack_error(scenario, fixed_error_seed)``: one
+            systematic error of the setup, the paper's setting (serialisable, so a run's
+            ``config.yaml`` records it).
         nominal: no jack error in any episode.
         command_source: ``"lc-ns-kmp"`` (KGRL) or ``"vanilla-kmp"`` (the "LfD alone"
             baseline: the vanilla KMP's trajectory; the actions are ignored).
@@ -44,8 +47,9 @@ class BncKgrlEnv(DrakeEnv):
 
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, demonstrations=None, jack_error=None,
-                 nominal: bool = False, command_source: str = "lc-ns-kmp", **overrides):
-        from kgrl_drake.tasks.bnc import JackError, load_scenario, validate_scenario
+                 fixed_error_seed: int | None = None, nominal: bool = False,
+                 command_source: str = "lc-ns-kmp", **overrides):
+        from kgrl_drake.tasks.bnc import JackError, draw_jack_error, load_scenario, validate_scenario
         from kgrl_drake.tasks.bnc.kgrl import fit_from_scenario
         from kgrl_drake.tasks.bnc.kgrl_diagram import build_kgrl_diagram
         from kgrl_drake.tasks.bnc.kgrl_systems import (EPISODE_COLUMNS, INFO_TYPES, OBS_CLIP,
@@ -58,6 +62,14 @@ class BncKgrlEnv(DrakeEnv):
             raise ValueError(f"render_mode: this env does not render, got {render_mode!r}")
         if jack_error is not None and not isinstance(jack_error, JackError):
             raise ValueError(f"jack_error: expected a JackError, got {type(jack_error).__name__}")
+        given = [name for name, v in (("jack_error", jack_error), ("fixed_error_seed", fixed_error_seed),
+                                      ("nominal", nominal or None)) if v is not None]
+        if len(given) > 1:
+            raise ValueError(f"{given[1]}: give only one of jack_error, fixed_error_seed, nominal")
+        if fixed_error_seed is not None and (isinstance(fixed_error_seed, bool)
+                                             or not isinstance(fixed_error_seed, int)
+                                             or fixed_error_seed < 0):
+            raise ValueError(f"fixed_error_seed: expected an integer >= 0, got {fixed_error_seed!r}")
         if isinstance(scenario, dict):
             if overrides:
                 raise ValueError(f"overrides: unknown keys {sorted(overrides)} (give a scenario "
@@ -72,6 +84,8 @@ class BncKgrlEnv(DrakeEnv):
         self.models = fit_from_scenario(sc, demonstrations)
         self.kgrl = build_kgrl_diagram(sc, self.models, command_source=command_source)
         self.bnc = self.kgrl.world
+        if fixed_error_seed is not None:
+            jack_error = draw_jack_error(sc, fixed_error_seed)
         self.fixed_jack_error, self.nominal, self.jack_error = jack_error, bool(nominal), None
         self.episode_columns = dict(EPISODE_COLUMNS)
         high = np.full(len(OBSERVATION_FIELDS), OBS_CLIP, dtype=np.float32)

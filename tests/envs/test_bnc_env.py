@@ -1,18 +1,19 @@
-"""The BNC KGRL env (paper §IV-B, Eq. 21-23): API checks, the zero-action KGRL mean, the
-Eq. 21 box under random actions, reward terms, seeding, the jack error, lock and collision.
+"""The BNC KGRL env (paper §IV-B, Eq. 17, 21-23): API checks, the KGRL mean at a = 0, the
+variance-scaled reach, the Eq. 21 box, the physical violation counter, the vanilla KMP
+baseline, reward terms, seeding, the jack error and collisions.
 
 The env learns here from the demonstrator's planned poses (``kinematic_demonstrations``,
 no simulation) so that the file stays within its time budget; the recorded
-demonstrations go through the same code (``bnc_demonstrations``) in the benchmark."""
+demonstrations go through the same code in the benchmark."""
 import math
 
 import numpy as np
 import pytest
 
-from kgrl_drake.envs.bnc import (INFO_TYPES, KGRL_DEFAULTS, OBS_SCALE, BncKgrlEnv,
-                                 box_constraints, kinematic_demonstrations, make_bnc_env)
-
-XY = KGRL_DEFAULTS["xy_limit"]
+from kgrl_drake.envs.bnc import BncKgrlEnv, make_bnc_env
+from kgrl_drake.tasks.bnc.demonstrations import kinematic_demonstrations
+from kgrl_drake.tasks.bnc.kgrl import box_constraints, exploration_envelope
+from kgrl_drake.tasks.bnc.kgrl_systems import EPISODE_COLUMNS, INFO_TYPES, OBS_SCALE
 
 
 @pytest.fixture(scope="module")
@@ -34,14 +35,16 @@ def port(env, name):
     return np.array(env.diagram.GetOutputPort(name).Eval(env.context), dtype=float)
 
 
-def rollout(env, policy, *, seed=None, max_steps=None):
+def rollout(env, policy, *, seed=None, max_steps=None, after_reset=None):
     obs, info0 = env.reset(seed=seed)
-    out = {"obs": [obs], "info": [], "reward": [], "command": [], "desired": [], "action": []}
+    if after_reset is not None:
+        after_reset(env)
+    out = {"obs": [obs], "info": [], "reward": [], "command": [], "action": []}
     for k in range(max_steps or env.max_episode_steps):
         a = np.asarray(policy(k, obs), dtype=np.float32)
         obs, r, term, trunc, info = env.step(a)
         for key, v in (("obs", obs), ("info", info), ("reward", r), ("action", a),
-                       ("command", port(env, "command")), ("desired", port(env, "desired_pose"))):
+                       ("command", port(env, "command"))):
             out[key].append(v)
         if term or trunc:
             break
@@ -52,9 +55,7 @@ def rollout(env, policy, *, seed=None, max_steps=None):
 @pytest.fixture(scope="module")
 def nominal_zero(demos):
     """One zero-action episode with the jack at its nominal pose."""
-    from kgrl_drake.tasks.bnc import JackError
-
-    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, jack_error=JackError())
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True)
     return env, rollout(env, lambda k, obs: np.zeros(6))
 
 
@@ -67,101 +68,149 @@ def test_gymnasium_and_sb3_checkers(env):
     sb3_check_env(env, warn=True)
     assert env.action_space == gym.spaces.Box(-1, 1, (6,), np.float32)
     assert env.observation_space.shape == (13,)
+    assert env.episode_columns == EPISODE_COLUMNS
 
 
-def test_models_constraints_and_calibration(env):
+def test_models_box_constraints_and_the_kgrl_mean(env):
     m = env.models
-    ref = m.reference
-    assert np.allclose(np.diff(ref.s), KGRL_DEFAULTS["policy_period"])
-    G, c = box_constraints(ref.n_points, XY)
-    assert np.array_equal(m.stepper.G, G) and np.array_equal(m.stepper.c, c)
-    assert G.shape == (ref.n_points, 4, 6) and np.all(c == -0.002)
-    # the KGRL mean is the stepper's command at xi = mu_n, inside the box, close to LC-KMP
-    for n in range(0, ref.n_points, 7):
-        assert np.allclose(m.mean_command[n], m.stepper.step(n, ref.mu[n]).command)
-    assert np.all(np.abs(m.mean_command[:, :2]) <= XY + 1e-7)
-    assert np.max(np.abs(m.mean_command[:, :3] - m.lckmp_command[:, :3])) < 5e-4
-    assert np.max(np.abs(m.mean_command[:, 3:] - m.lckmp_command[:, 3:])) < math.radians(2)
-    # calibration: x, y: the smallest shift at |a| = 1 is the requested one (the box caps
-    # the rest); z and the angles: the largest
-    shift = m.null_space_gain * m.xi_scale
-    assert KGRL_DEFAULTS["xi_shift_at"] == ["min", "min", "max", "max", "max", "max"]
-    assert np.allclose(shift[:, :2].min(axis=0), KGRL_DEFAULTS["xi_shift"][:2], rtol=1e-9)
-    assert np.allclose(shift[:, 2:].max(axis=0), KGRL_DEFAULTS["xi_shift"][2:], rtol=1e-9)
-    # uncertainty-aware: the lateral gain during the insertion is well below its peak
-    insert = (ref.s > 2.0) & (ref.s < 3.0)
-    assert m.null_space_gain[insert, 0].max() < 0.5 * m.null_space_gain[:, 0].max()
+    ref, unit = m.reference, m.unit
+    assert np.allclose(np.diff(ref.s), m.settings.policy_period)
+    G, c = box_constraints(ref.n_points, 1.0)
+    assert np.array_equal(m.stepper.G, G)  # Eq. 21 in the KMP's units (mm): |x|, |y| <= 2
+    assert np.allclose(m.stepper.c * unit[0], -m.settings.xy_limit)
+    assert np.all(np.abs(m.mean_command[:, :2]) <= m.settings.xy_limit + 1e-7)
+    for n in range(0, ref.n_points, 9):
+        assert np.allclose(m.mean_command[n], m.command(n, np.zeros(6)))
+    # a = 0 follows the demonstrations' GMR mean (the null-space term restores most of the
+    # KMP prior's shrinkage) where the box is not active: x, y within 0.5 mm; z within
+    # 2.5 mm (during the approach from -30 mm), 1 mm while inserting, 0.1 mm seated; angles 5 deg
+    free = np.all(np.abs(ref.mu[:, :2] * unit[:2]) < m.settings.xy_limit - 5e-4, axis=1)
+    assert free.sum() > 0.5 * ref.n_points
+    dev = np.abs(m.mean_command - ref.mu * unit)
+    assert dev[free, :2].max() < 5e-4 and dev[:, 2].max() < 2.5e-3
+    assert dev[ref.s > 2.5, 2].max() < 1e-3 and dev[ref.s > 4.0, 2].max() < 1e-4
+    assert dev[:, 3:].max() < math.radians(5.0)
 
 
-def test_zero_action_reproduces_the_kgrl_mean(nominal_zero):
+def test_reach_follows_the_demonstrations_variance(env):
+    """Eq. 17: one fixed xi scale per output, so the command's reach at |a_j| = 1 is large
+    where the demonstrations vary (approach, landing) and small where they agree (inside
+    the jack), and it grows with the GMR standard deviation."""
+    e = exploration_envelope(env.models)
+    s, reach, sigma = e["s"], np.maximum(np.abs(e["reach_plus"]), np.abs(e["reach_minus"])), e["sigma"]
+    wide = (s > 1.2) & (s < 2.0)       # hover and landing: x, y vary by ~1 mm
+    narrow = s > 3.5                   # seated and turning: x, y agree
+    for j in (0, 1):
+        assert reach[wide, j].mean() > 5 * reach[narrow, j].mean()
+        assert sigma[wide, j].mean() > 5 * sigma[narrow, j].mean()
+        # rank correlation between reach and sigma along the trajectory
+        from scipy.stats import spearmanr
+
+        assert spearmanr(reach[:, j], sigma[:, j]).correlation > 0.6
+    assert reach[:, :2].max() <= 2 * env.models.settings.xy_limit + 1e-7
+
+
+def test_the_reach_scales_with_the_demonstrations_spread(demos):
+    """The same xi scale on demonstrations with twice the lateral spread gives a larger
+    lateral reach at the landing: exploration follows the data, not a calibration."""
+    from kgrl_drake.kmp import Demonstrations
+    from kgrl_drake.tasks.bnc.kgrl import KgrlSettings, fit_bnc_kgrl
+
+    eta = demos.eta.copy()
+    mean_xy = eta[:, :, :2].mean(axis=0, keepdims=True)
+    wide = eta.copy()
+    wide[:, :, :2] = mean_xy + 2.0 * (eta[:, :, :2] - mean_xy)
+    st = KgrlSettings(solver="active-set")
+    narrow_m = fit_bnc_kgrl(st, demos)
+    wide_m = fit_bnc_kgrl(st, Demonstrations(demos.s, wide, demos.names, demos.input_name))
+    s = narrow_m.reference.s
+    landing = (s > 1.4) & (s < 2.2)
+    r_n = np.abs(exploration_envelope(narrow_m)["reach_plus"][landing, 0]).mean()
+    r_w = np.abs(exploration_envelope(wide_m)["reach_plus"][landing, 0]).mean()
+    assert r_w > 1.3 * r_n
+
+
+def test_zero_action_reproduces_the_kgrl_mean_and_locks(nominal_zero):
     env, ro = nominal_zero
     m = env.models
     cmds = np.array(ro["command"])
-    k = len(cmds)
-    expected = m.mean_command[np.minimum(np.arange(k), m.n_steps - 1)]
-    assert np.allclose(cmds, expected, atol=1e-12)
-    # the interpolated pose sent to the controller ramps from command k-1 to command k
-    desired = np.array(ro["desired"])
-    prev = np.vstack([m.mean_command[:1], expected[:-1]])
-    frac = 1.0 - env.bnc.scenario["plant"]["time_step"] / env.time_step
-    assert np.allclose(desired, prev + frac * (expected - prev), atol=1e-9)
-    assert all(i["r_a"] == 0.0 for i in ro["info"])
-
-
-def test_nominal_zero_action_episode_locks(nominal_zero):
-    env, ro = nominal_zero
+    expected = m.mean_command[np.minimum(np.arange(len(cmds)), m.n_steps - 1)]
+    assert np.allclose(cmds, expected, atol=1e-9)
     last = ro["info"][-1]
     assert ro["terminated"] and not ro["truncated"]
     assert last["is_success"] and last["collisions"] == 0 and last["r_T"] == 60.0
     assert ro["reward"][-1] == pytest.approx(60.0 + last["r_f"])
-    assert all(i["constraint_violations"] == 0 and i["qp_failures"] == 0 for i in ro["info"])
-    assert abs(last["angle_to_lock"]) <= math.radians(8.0)
-    # it lost no steps: the lock comes during the turn, before the time limit
-    assert len(ro["info"]) < env.max_episode_steps
+    assert all(i["constraint_violations"] == 0 and i["command_violations"] == 0
+               and i["qp_failures"] == 0 for i in ro["info"])
+    assert all(i["r_a"] == 0.0 for i in ro["info"])
 
 
-def test_random_actions_keep_the_xy_box(env):
+def test_random_actions_keep_the_commanded_xy_box(env):
     rng = np.random.default_rng(7)
-    ro = rollout(env, lambda k, obs: rng.uniform(-1, 1, 6), seed=11, max_steps=45)
-    cmds, desired = np.array(ro["command"]), np.array(ro["desired"])
-    assert np.all(np.abs(cmds[:, :2]) <= XY + 1e-6)
-    assert np.all(np.abs(desired[:, :2]) <= XY + 1e-6)
-    assert all(i["constraint_violations"] == 0 for i in ro["info"])
-    # the actions did move the command away from the mean
-    n = np.arange(len(cmds))
-    assert np.max(np.abs(cmds - env.models.mean_command[n])[:, 2]) > 2e-4
-    # and the mean-ness of a = 0 is not an accident of the box: actions change xy too
-    assert np.max(np.abs(cmds - env.models.mean_command[n])[:, :2]) > 1e-5
-
-
-def test_constraint_violations_count_commands_outside_the_box(demos):
-    """The counter itself: with the box shrunk below the GMR mean's start, the commanded
-    x leaves a box the monitor is told is smaller (count per step, cumulative)."""
-    env = make_bnc_env("kgrl", seed=0, demonstrations=demos)
-    mon = env.diagram.GetSubsystemByName("bnc_kgrl_monitor")
-    mon._xy = 1e-4  # judge the same commands against a 0.1 mm box
-    ro = rollout(env, lambda k, obs: np.zeros(6), seed=0, max_steps=8)
+    ro = rollout(env, lambda k, obs: rng.uniform(-1, 1, 6), seed=11, max_steps=50)
     cmds = np.array(ro["command"])
-    outside = np.cumsum(np.any(np.abs(cmds[:, :2]) > 1e-4 + 1e-6, axis=1))
-    assert outside[-1] > 0
-    assert [i["constraint_violations"] for i in ro["info"]] == outside.tolist()
+    assert np.all(np.abs(cmds[:, :2]) <= env.models.settings.xy_limit + 1e-6)
+    assert all(i["command_violations"] == 0 for i in ro["info"])
+    n = np.arange(len(cmds))
+    assert np.max(np.abs(cmds - env.models.mean_command[n])[:, :2]) > 5e-4  # they explored
+
+
+def test_physical_violations_count_a_forced_excursion(env):
+    """Push the plug 5 mm out of the box right after the reset: the monitor counts the
+    policy steps it stays beyond xy_limit + tracking_tolerance and reports the largest
+    measured excursion; the commands stayed inside the box throughout."""
+    st = env.models.settings
+    pose = np.array(env.kgrl.start_pose, dtype=float)
+    pose[0] = st.xy_limit + 0.003
+
+    def shove(e):
+        e.bnc.set_initial_pose(e.context, pose)
+
+    ro = rollout(env, lambda k, obs: np.zeros(6), seed=0, max_steps=10, after_reset=shove)
+    xs = np.array([o[1] * OBS_SCALE[1] for o in ro["obs"][1:]])
+    ys = np.array([o[2] * OBS_SCALE[2] for o in ro["obs"][1:]])
+    outside = np.maximum(np.abs(xs), np.abs(ys)) > st.xy_limit + st.tracking_tolerance
+    last = ro["info"][-1]
+    assert last["constraint_violations"] >= 1
+    assert last["constraint_violations"] == pytest.approx(outside.sum(), abs=1)
+    assert last["max_xy_excursion_mm"] > 1e3 * (st.xy_limit + st.tracking_tolerance)
+    assert last["command_violations"] == 0
+    # and an undisturbed zero-action start counts none
+    clean = rollout(env, lambda k, obs: np.zeros(6), seed=0, max_steps=10)
+    assert clean["info"][-1]["constraint_violations"] == 0
+
+
+def test_the_baseline_is_the_vanilla_kmp(demos):
+    """command_source='vanilla-kmp' plays the paper's vanilla KMP learned from the same
+    demonstrations ((K + lam Sigma)^-1, no constraints, no null space), whatever the
+    agent does."""
+    from kgrl_drake.kmp import lcns_kmp_predict
+
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
+                       command_source="vanilla-kmp")
+    m = env.models
+    ref = m.reference
+    kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=m.settings.l, lam=m.settings.lam)
+    assert np.allclose(m.kmp_mean, kmp * m.unit, atol=1e-12)
+    assert np.max(np.abs(m.kmp_mean - m.mean_command)) > 1e-4  # not the KGRL mean
+    rng = np.random.default_rng(1)
+    ro = rollout(env, lambda k, obs: rng.uniform(-1, 1, 6), seed=0, max_steps=30)
+    cmds = np.array(ro["command"])  # after step k, at t = (k + 1) period: the next point
+    n = np.minimum(np.arange(1, len(cmds) + 1), m.n_steps - 1)
+    assert np.allclose(cmds, m.kmp_mean[n], atol=1e-12)
 
 
 def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     env, ro = nominal_zero
-    # Eq. 22 on every step of the zero-action episode: r = r_a + r_f + r_T
     for i, r in zip(ro["info"], ro["reward"]):
         assert r == pytest.approx(i["r_a"] + i["r_f"] + i["r_T"], abs=1e-12)
-        assert i["r_o"] == i["r_f"]
-    # one step by hand, in contact, with a known action (same env, nominal jack)
-    env2 = env
-    env2.reset()
+    env.reset()
     zero = np.zeros(6, dtype=np.float32)
-    for _ in range(60):  # into the insertion: the plug touches the jack
-        env2.step(zero)
+    for _ in range(50):  # into the landing: the plug touches the jack
+        env.step(zero)
     a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
-    obs, r, term, trunc, info = env2.step(a)
-    w, wctx = world(env2)
+    obs, r, term, trunc, info = env.step(a)
+    w, wctx = world(env)
     f = w.GetOutputPort("wrench").Eval(wctx)
     p = w.GetOutputPort("plug_pose").Eval(wctx)
     assert np.linalg.norm(f) > 0.05
@@ -170,8 +219,7 @@ def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     assert info["force"] == pytest.approx(float(np.linalg.norm(f[3:])))
     assert info["r_T"] == 0.0 and not term
     assert r == pytest.approx(info["r_a"] + info["r_f"])
-    t = env2.context.get_time()
-    q = np.concatenate([[t / env2.horizon_time], p, f]) / OBS_SCALE
+    q = np.concatenate([[env.context.get_time() / env.kgrl.horizon_time], p, f]) / OBS_SCALE
     assert np.allclose(obs, np.clip(q, -10, 10), atol=1e-6)
 
 
@@ -183,85 +231,80 @@ def test_seeded_reset_is_reproducible_and_moves_the_jack(env):
 
     def run(seed):
         obs, info = env.reset(seed=seed)
-        seq = [obs] + [env.step(a)[0] for a in actions]
-        return info["jack_error"], np.array(seq)
+        return info["jack_error"], np.array([obs] + [env.step(a)[0] for a in actions])
 
     e1, s1 = run(3)
     e2, s2 = run(3)
     e3, _ = run(4)
     assert e1 == e2 and np.array_equal(s1, s2)
     assert e1 != e3
-    # the drawn error is applied in the Context: the jack top sits at nominal ∘ error
     env.reset(seed=3)
     err = env.jack_error
     plant = env.bnc.plant
     pctx = plant.GetMyContextFromRoot(env.context)
-    board = plant.GetFrameByName("board_top")
-    top = plant.GetFrameByName("jack_top")
-    X_board_top = top.CalcPose(pctx, board)
+    X_board_top = plant.GetFrameByName("jack_top").CalcPose(pctx, plant.GetFrameByName("board_top"))
     jk = env.scenario["jack"]
     X_expected = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"]) + err.dyaw),
                                 [jk["nominal_xy"][0] + err.dx, jk["nominal_xy"][1] + err.dy, 0.0]) \
         @ RigidTransform([0.0, 0.0, 0.013])  # jack_base is 13 mm below jack_top
     assert np.allclose(X_board_top.GetAsMatrix4(), X_expected.GetAsMatrix4(), atol=1e-12)
-    assert max(abs(err.dx), abs(err.dy)) > 1e-5
-    # the lock monitor judges in the moved (true) frame: the plug's lateral offset from it
-    from kgrl_drake.tasks.bnc import X_JT
+    assert np.allclose(env.bnc.X_WT_true(err).GetAsMatrix4(),
+                       (plant.GetFrameByName("jack_top").CalcPoseInWorld(pctx)
+                        @ __import__("kgrl_drake.tasks.bnc", fromlist=["X_JT"]).X_JT).GetAsMatrix4(),
+                       atol=1e-12)
 
-    status = world(env)[0].GetOutputPort("lock_status").Eval(world(env)[1])
-    X_WT_true = top.CalcPoseInWorld(pctx) @ X_JT
-    X_WP = plant.GetFrameByName("plug_tip").CalcPoseInWorld(pctx)
-    p_true = (X_WT_true.inverse() @ X_WP).translation()
-    p_nom = (env.bnc.X_WT_nominal.inverse() @ X_WP).translation()
-    assert np.allclose(p_nom, env.models.mean_command[0][:3], atol=1e-5)  # started at the mean
-    assert status[1] == pytest.approx(math.hypot(p_true[0], p_true[1]), abs=1e-9)
-    assert abs(status[1] - math.hypot(p_nom[0], p_nom[1])) > 0.2 * math.hypot(err.dx, err.dy)
+
+def test_a_fixed_error_seed_is_the_same_error_every_episode(demos):
+    from kgrl_drake.tasks.bnc import draw_jack_error
+
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, fixed_error_seed=17)
+    errors = [env.reset(seed=s)[1]["jack_error"] for s in (0, 1, 2)]
+    assert errors[0] == errors[1] == errors[2] == draw_jack_error(env.scenario, 17).as_dict()
 
 
 def test_collision_terminates_with_minus_50(demos):
-    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True, collision_force=2.0)
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
+                       monitor__force_threshold=2.0)
     ro = rollout(env, lambda k, obs: np.zeros(6))
     last = ro["info"][-1]
     assert ro["terminated"] and not last["is_success"]
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
-    assert last["force"] > 1.0  # detected from the filtered wrench, not a contact spike
-    assert env.bnc.scenario["monitor"]["force_threshold"] == 1e9
+    assert last["force"] > 1.0  # the filtered F/T force, the scenario's criterion
 
 
-def test_errors_name_the_field(demos):
-    with pytest.raises(ValueError, match="method"):
-        make_bnc_env("residual")
-    with pytest.raises(ValueError, match="policy_period"):
-        make_bnc_env("kgrl", policy_period=0.0)
-    with pytest.raises(ValueError, match="xi_shift"):
-        make_bnc_env("kgrl", xi_shift=[1, 2, 3])
-    with pytest.raises(ValueError, match="beta"):
-        make_bnc_env("kgrl", beta=0.0)
-    with pytest.raises(ValueError, match="xi_shift_at"):
-        make_bnc_env("kgrl", xi_shift_at=["min"] * 5 + ["mean"])
-    with pytest.raises(ValueError, match="horizon"):
-        make_bnc_env("kgrl", horizon=0)
-    with pytest.raises(TypeError, match="jack_error"):
-        make_bnc_env("kgrl", jack_error=(0.001, 0.0))
-    with pytest.raises(ValueError, match="driver"):
-        make_bnc_env("kgrl", demonstrations=demos, driver="gantry")
-    with pytest.raises(ValueError, match="n_samples"):
-        kinematic_demonstrations(2, n_samples=1)
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="residual"), "method"),
+    (dict(kgrl__policy_period=0.0), "kgrl.policy_period"),
+    (dict(kgrl__xi_scale=[1, 2, 3]), "kgrl.xi_scale"),
+    (dict(kgrl__beta=0.0), "kgrl.beta"),
+    (dict(kgrl__horizon=0), "kgrl.horizon"),
+    (dict(kgrl__tracking_tolerance=0.0), "kgrl.tracking_tolerance"),
+    (dict(kgrl__tracking_tolerance=-0.001), "kgrl.tracking_tolerance"),
+    (dict(kgrl__solver="cvx"), "kgrl.solver"),
+    (dict(kgrl__bogus=1), "kgrl"),
+    (dict(jack_error=(0.001, 0.0)), "jack_error"),
+    (dict(fixed_error_seed=3, nominal=True), "nominal"),
+    (dict(fixed_error_seed=-1), "fixed_error_seed"),
+    (dict(driver="gantry"), "driver"),
+    (dict(command_source="replay"), "command_source"),
+])
+def test_errors_name_the_field(demos, kwargs, match):
+    kwargs = dict(kwargs)
+    method = kwargs.pop("method", "kgrl")
+    with pytest.raises(ValueError, match=match):
+        make_bnc_env(method, demonstrations=demos, **kwargs)
 
 
-def test_train_resolves_the_factory():
+def test_registered_id_and_declared_columns():
     import gymnasium as gym
 
-    from kgrl_drake.envs import make_env
     from kgrl_drake.rl.envs import resolve_factory
 
     assert gym.registry["kgrl/Bnc-KGRL-v0"].entry_point == "kgrl_drake.envs.bnc:make_bnc_env"
-    with pytest.raises(ValueError, match="method"):
-        make_env("bnc", "residual")  # refused before any demonstration is recorded
-
     assert resolve_factory("kgrl_drake.envs.bnc:make_bnc_env") is make_bnc_env
-    assert set(INFO_TYPES) >= {"terminated", "is_success", "collisions",
-                               "constraint_violations", "r_a", "r_o", "r_T"}
-    assert issubclass(BncKgrlEnv, __import__("gymnasium").Env)
+    assert {"terminated", "is_success", "collisions", "constraint_violations",
+            "command_violations", "max_xy_excursion_mm", "r_a", "r_f", "r_T"} <= set(INFO_TYPES)
+    assert {k for k, _ in EPISODE_COLUMNS.values()} <= set(INFO_TYPES)
+    assert issubclass(BncKgrlEnv, gym.Env)

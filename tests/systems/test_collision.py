@@ -116,3 +116,48 @@ def test_body_specs_are_validated_with_the_field_name():
         CollisionMonitor(arm.plant, forbidden_bodies=arm.arm, environment_bodies=["iiwa_link_3"])
     with pytest.raises(ValueError, match="force_threshold"):
         CollisionMonitor(arm.plant, force_threshold=0.0)
+
+
+def test_external_joint_torques_fire_when_an_arm_link_is_pushed_into_the_board():
+    """The joint-torque signal alone (no forbidden bodies, no wrench): link 6 pushed into a
+    block raises the arm's filtered external joint torques over the threshold; before the
+    push they are zero (free space), and the tool's own F/T sensor sees nothing."""
+    def monitor(arm):
+        return dict(joint_torque_thresholds=np.full(7, 3.0), torque_cutoff_hz=10.0)
+
+    h = {}
+
+    def extra(arm, builder):
+        cm = builder.AddSystem(CollisionMonitor(arm.plant, **monitor(arm)))
+        builder.Connect(arm.plant.get_contact_results_output_port(), cm.get_contact_results_input_port())
+        builder.Connect(arm.plant.get_generalized_contact_forces_output_port(arm.arm),
+                        cm.GetInputPort("external_joint_torques"))
+        ws = builder.AddSystem(WrenchSensor(arm.plant, arm.tool_weld, tare_time=0.05))
+        builder.Connect(arm.plant.get_reaction_forces_output_port(), ws.get_reaction_forces_input_port())
+        builder.Connect(ws.get_wrench_output_port(), cm.get_wrench_input_port())
+        h.update(cm=cm, ws=ws)
+
+    ca = build_controlled_arm(board_pose=RigidTransform([0.5, 0.17, 0.42]),
+                              board_size=(0.1, 0.1, 0.1), extra=extra)
+    cm = h["cm"]
+    ca.simulator.AdvanceTo(0.3)
+    c = cm.GetMyContextFromRoot(ca.context)
+    assert np.allclose(cm.GetOutputPort("filtered_joint_torques").Eval(c), 0.0)
+    assert cm.GetOutputPort("collision_latched").Eval(c)[0] == 0.0
+    ca.set_desired_pose6([0, 0.08, 0, 0, 0, 0])  # drives link 6 into the block
+    ca.simulator.AdvanceTo(1.0)
+    c = cm.GetMyContextFromRoot(ca.context)
+    tau = cm.GetOutputPort("filtered_joint_torques").Eval(c)
+    assert np.max(np.abs(tau)) > 3.0
+    assert cm.GetOutputPort("max_joint_torque_ratio").Eval(c)[0] > 1.0
+    assert cm.GetOutputPort("collision_latched").Eval(c)[0] == 1.0
+    wrench = h["ws"].get_wrench_output_port().Eval(h["ws"].GetMyContextFromRoot(ca.context))
+    assert np.linalg.norm(wrench[3:]) < 1.0  # the tool itself touches nothing
+
+
+def test_joint_torque_thresholds_are_validated():
+    arm = build_arm()  # finalized
+    with pytest.raises(ValueError, match="joint_torque_thresholds"):
+        CollisionMonitor(arm.plant, joint_torque_thresholds=[1.0, -1.0])
+    with pytest.raises(ValueError, match="torque_cutoff_hz"):
+        CollisionMonitor(arm.plant, joint_torque_thresholds=[1.0] * 7, torque_cutoff_hz=0.0)

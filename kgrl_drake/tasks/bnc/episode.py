@@ -55,7 +55,7 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
 
     Keys: success, locked, lock_time, max_force (N, net contact force on the plug,
     unfiltered), max_penetration (m), collision (the scenario's criterion, see
-    ``CollisionMonitor``), max_joint_torque_ratio (arm: the largest filtered external joint
+    ``CollisionMonitor``), max_filtered_force (N, the F/T sensor's), max_joint_torque_ratio (arm: the largest filtered external joint
     torque over its threshold), sim_time, wall_time, real_time_factor,
     contact_real_time_factor (over the chunks with plug contact), cpu_time,
     contact_cpu_real_time_factor (simulated time per CPU second in contact: independent of
@@ -144,6 +144,8 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
         "max_force": float(stats["max_force"]),
         "max_penetration": float(stats["max_penetration"]),
         "collision": collision,
+        "max_filtered_force": float(bnc.collision_monitor.GetOutputPort("max_force").Eval(
+            bnc.collision_monitor.GetMyContextFromRoot(root))[0]),
         "max_joint_torque_ratio": (float(bnc.collision_monitor.GetOutputPort(
             "max_joint_torque_ratio").Eval(bnc.collision_monitor.GetMyContextFromRoot(root))[0])
             if bnc.collision_monitor.HasOutputPort("max_joint_torque_ratio") else None),

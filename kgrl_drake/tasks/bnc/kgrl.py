@@ -68,6 +68,7 @@ class KgrlSettings:
     xy_limit: float = 0.002
     output_unit: list[float] = field(default_factory=lambda: [1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0])
     xi_scale: list[float] = field(default_factory=lambda: [0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
+    max_speed: list[float] = field(default_factory=lambda: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0])
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
@@ -86,7 +87,7 @@ class KgrlSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"kgrl.{name}: must be an integer >= 1, got {v!r}")
-        for name in ("xi_scale", "output_unit"):
+        for name in ("xi_scale", "output_unit", "max_speed"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
                 raise ValueError(f"kgrl.{name}: expected 6 positive numbers [x y z a_z a_y a_x] "

@@ -37,17 +37,22 @@ _CMD_VIOL, _QP_FAIL, _PHYS_VIOL, _MAX_EXC = 0, 1, 2, 3
 
 class CommandInterpolator(LeafSystem):
     """Input ``command`` (6, piecewise constant at the policy period); outputs
-    ``desired_pose`` (6), a linear ramp from the previous target to the latest command
-    over one period, and ``desired_pose_rate`` (6), its slope (zero once reached): the
-    impedance controller gets a continuous reference instead of 20 Hz steps.
+    ``desired_pose`` (6), which moves from where it was towards the latest command at
+    most ``max_speed`` per axis (m/s, rad/s) and over at least one period, and
+    ``desired_pose_rate`` (6), its slope (zero once there): the impedance controller gets
+    a continuous, speed-limited reference instead of 20 Hz steps. The limit is above
+    every demonstrated speed, so it shapes only exploration's jumps (a full-reach jump
+    across the 4 mm box in one period would otherwise reach 80 mm/s, overshoot the box
+    by 1.7 mm and hit the jack).
 
-    State [previous (6), target (6), ramp start time]; the periodic update runs ``offset``
-    seconds after the KMP's, so it picks up the command of the same period.
+    State [start (6), target (6), start time]; the periodic update runs ``offset`` seconds
+    after the KMP's, so it picks up the command of the same period.
     """
 
-    def __init__(self, initial: np.ndarray, period: float, offset: float):
+    def __init__(self, initial: np.ndarray, period: float, offset: float, max_speed):
         super().__init__()
         self._period = float(period)
+        self._vmax = np.asarray(max_speed, dtype=float)
         self._cmd = self.DeclareVectorInputPort("command", 6)
         x0 = np.concatenate([initial, initial, [0.0]])
         self._state = self.DeclareDiscreteState(x0)
@@ -57,25 +62,28 @@ class CommandInterpolator(LeafSystem):
         self.DeclareVectorOutputPort("desired_pose_rate", 6, self._calc_rate,
                                      prerequisites_of_calc=deps)
 
-    def _ramp(self, context):
+    def _motion(self, context):
+        """(pose, rate) at this time: each axis at speed max(|d| / period, ...) capped by
+        max_speed, from the start towards the target, then held."""
         x = context.get_discrete_state(self._state).get_value()
-        prev, target, t0 = x[:6], x[6:12], x[12]
-        s = min(max((context.get_time() - t0) / self._period, 0.0), 1.0)
-        return prev, target, s
+        start, d, t0 = x[:6], x[6:12] - x[:6], x[12]
+        speed = np.minimum(np.abs(d) / self._period, self._vmax)
+        elapsed = max(context.get_time() - t0, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            done = np.where(speed > 0, elapsed * speed >= np.abs(d), True)
+        pose = np.where(done, start + d, start + np.sign(d) * speed * elapsed)
+        return pose, np.where(done, 0.0, np.sign(d) * speed)
 
     def _update(self, context, discrete_state) -> None:
-        prev, target, s = self._ramp(context)
-        now = prev + s * (target - prev)
+        pose, _ = self._motion(context)
         discrete_state.get_mutable_vector(self._state).set_value(
-            np.concatenate([now, self._cmd.Eval(context), [context.get_time()]]))
+            np.concatenate([pose, self._cmd.Eval(context), [context.get_time()]]))
 
     def _calc_pose(self, context, output: BasicVector) -> None:
-        prev, target, s = self._ramp(context)
-        output.SetFromVector(prev + s * (target - prev))
+        output.SetFromVector(self._motion(context)[0])
 
     def _calc_rate(self, context, output: BasicVector) -> None:
-        prev, target, s = self._ramp(context)
-        output.SetFromVector((target - prev) / self._period if s < 1.0 else np.zeros(6))
+        output.SetFromVector(self._motion(context)[1])
 
 
 class BncKgrlMonitor(LeafSystem):
