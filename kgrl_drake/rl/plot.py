@@ -12,7 +12,9 @@ The panels come from the runs' declared episode columns (``config.yaml``'s
 - Fig. 5 (``fig5_performance.png``): success rate, the summed or averaged columns (the
   narrow passage's obstacle cost Σ r_o, Eq. 19, and action cost Σ r_a, Eq. 18), return;
 - Fig. 6 (``fig6_safety.png``): the counted columns (reduction ``last``/``max``: wall
-  collisions and constraint violations per episode).
+  collisions and constraint violations per episode);
+- Fig. 7 (``fig7_learning.png``, when the runs declare a ``mean_force`` column, as the BNC
+  task does): success rate, episode length and mean interaction force per episode.
 
 Runs of different lengths are aligned by episode index; an episode shows the seeds that
 reached it.
@@ -34,7 +36,11 @@ COLORS = {"kgrl": "tab:green", "residual": "tab:red", "safe-residual": "tab:blue
 # Distinct line styles keep curves that coincide (e.g. all at 0 violations) visible.
 STYLES = {"kgrl": dict(ls="-", lw=2.4), "residual": dict(ls="--", lw=1.6),
           "safe-residual": dict(ls=":", lw=1.8)}
-COLUMN_LABELS = {"success": "success rate", "return": "return",
+#: Paper Fig. 7 (BNC): drawn when the runs declare these columns.
+FIG7_COLUMNS = ("success", "length", "mean_force")
+COLUMN_LABELS = {"success": "success rate", "return": "return", "length": "episode length (steps)",
+                 "mean_force": "mean force |f| (N)", "peak_force": "peak force |f| (N)",
+                 "force_cost": "force cost Σ r_f", "max_xy_excursion_mm": "max XY excursion (mm)",
                  "obstacle_cost": "obstacle cost Σ r_o", "action_cost": "action cost Σ r_a",
                  "wall_collisions": "wall collisions", "constraint_violations": "constraint violations"}
 #: Runs up to this many episodes are drawn with markers.
@@ -55,7 +61,10 @@ def load_runs(dirs: Iterable[str | Path]) -> tuple[dict[str, list[dict[str, np.n
     for d in dirs:
         d = Path(d)
         config = load_config(d / "config.yaml")
-        key = (config.get("env_id") or config["task"], config["method"], config["seed"])
+        # The env's settings are part of the run: two runs of one seed on two different
+        # fixed jack errors (bench bnc-kgrl) are two runs, the same folder twice is not.
+        env_kwargs = repr(sorted((config.get("hyperparams") or {}).get("env_kwargs", {}).items()))
+        key = (config.get("env_id") or config["task"], config["method"], config["seed"], env_kwargs)
         resolved = d.resolve()
         if key in seen:
             same = seen[key] == resolved
@@ -174,7 +183,8 @@ def plot_runs(dirs: Iterable[str | Path], out: str | Path, smooth: int = 1) -> l
     ``out`` is a folder (``fig5_performance.png`` and ``fig6_safety.png`` go inside) or a
     ``.png`` path whose stem becomes a prefix (``x.png`` → ``x_fig5.png``, ``x_fig6.png``).
     ``smooth`` > 1 applies a trailing mean over that many episodes to each seed first.
-    Returns the written paths (Fig. 6 only if the runs have counted columns).
+    Returns the written paths (Fig. 6 only if the runs have counted columns, Fig. 7 only
+    if they declare ``mean_force``).
     """
     if smooth < 1:
         raise PlotError(f"smooth: must be >= 1, got {smooth}")
@@ -191,4 +201,8 @@ def plot_runs(dirs: Iterable[str | Path], out: str | Path, smooth: int = 1) -> l
     paths = [_save(figure(runs, fig5_cols, "Fig. 5: performance", smooth), fig5)]
     if fig6_cols:
         paths.append(_save(figure(runs, fig6_cols, "Fig. 6: safety per episode", smooth), fig6))
+    if all(c in reductions or c in BASE_COLUMNS for c in FIG7_COLUMNS):
+        fig7 = out.with_name(f"{out.stem}_fig7.png") if png else out / "fig7_learning.png"
+        paths.append(_save(figure(runs, FIG7_COLUMNS, "Fig. 7: learning the BNC insertion",
+                                  smooth), fig7))
     return paths
