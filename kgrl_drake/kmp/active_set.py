@@ -38,8 +38,8 @@ Failure reporting: the solver never loops forever (at most ``max_iter`` subprobl
 and never returns an unchecked answer. It **raises** :class:`NnqpNotConvergedError` (a
 ``RuntimeError``; the best iterate is attached as ``.alpha``) when the iteration limit is hit
 or the final KKT check fails, and :class:`NnqpInfeasibleError` when the dual is unbounded.
-Callers that must keep running (a LeafSystem, the stepper) catch these and fall back to the
-Drake OSQP/Clarabel path.
+The errors live in :mod:`kgrl_drake.kmp.errors`; :class:`kgrl_drake.kmp.qp.NonNegativeQp`
+catches them and goes on along its fallback chain.
 
 Symbol map: paper alpha -> ``alpha``; B1 = -1/2 Q; B2 = -q^T (Eq. 16).
 """
@@ -49,6 +49,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
+
+from kgrl_drake.kmp.errors import (NnqpError, NnqpInfeasibleError, NnqpNotConvergedError,
+                                   NonFiniteError, ShapeError)
 
 __all__ = [
     "NnqpError",
@@ -62,38 +65,6 @@ __all__ = [
 # A pivot (Schur complement) below this fraction of the entering diagonal entry means the
 # entering column is (numerically) a combination of the free ones.
 _SINGULAR_RTOL = 1e-11
-
-
-class NnqpError(Exception):
-    """Base class of the errors raised by :func:`solve_nnqp`."""
-
-
-class NnqpNotConvergedError(NnqpError, RuntimeError):
-    """No KKT point within ``max_iter`` subproblem solves, or the final KKT check failed.
-
-    ``alpha`` is the best iterate (feasible: alpha >= 0), ``active`` its support,
-    ``residual`` its natural KKT residual and ``iterations`` the solves used.
-    """
-
-    def __init__(self, message: str, alpha: np.ndarray, residual: float, iterations: int):
-        super().__init__(message)
-        self.alpha = alpha
-        self.active = alpha > 0
-        self.residual = residual
-        self.iterations = iterations
-
-
-class NnqpInfeasibleError(NnqpError, ValueError):
-    """The dual is unbounded below, so the primal constraints are infeasible.
-
-    ``rows`` are the constraint rows (flat index n*F + f in the LC-NS-KMP layout) of the
-    certificate: a ray d >= 0 with Q d = 0 and q^T d < 0, given as ``ray`` (length n).
-    """
-
-    def __init__(self, message: str, rows, ray: np.ndarray):
-        super().__init__(message)
-        self.rows = tuple(int(r) for r in rows)
-        self.ray = ray
 
 
 @dataclass(frozen=True)
@@ -138,29 +109,31 @@ def _validate(Q, q, active):
     Q = np.asarray(Q, dtype=float)
     q = np.asarray(q, dtype=float)
     if q.ndim != 1:
-        raise ValueError(f"q: expected a 1-D vector, got shape {q.shape}")
+        raise ShapeError("q", f"expected a 1-D vector, got shape {q.shape}")
     n = q.shape[0]
     if Q.shape != (n, n):
-        raise ValueError(f"Q: expected shape ({n}, {n}) to match q, got {Q.shape}")
+        raise ShapeError("Q", f"expected shape ({n}, {n}) to match q, got {Q.shape}")
     if not np.all(np.isfinite(q)):
-        raise ValueError("q: non-finite entries")
+        raise NonFiniteError("q", "non-finite entries")
     if not np.all(np.isfinite(Q)):
-        raise ValueError("Q: non-finite entries")
+        raise NonFiniteError("Q", "non-finite entries")
     if n and np.any(np.diag(Q) < -1e-12 * max(1.0, float(np.abs(Q).max()))):
         i = int(np.argmin(np.diag(Q)))
-        raise ValueError(f"Q: not positive semi-definite (Q[{i},{i}] = {Q[i, i]:g} < 0)")
+        raise ShapeError("Q", f"not positive semi-definite (Q[{i},{i}] = {Q[i, i]:g} < 0)")
     if active is not None:
         active = np.asarray(active)
         if active.dtype != bool:
             if active.ndim != 1 or (active.size and not np.issubdtype(active.dtype, np.integer)):
-                raise ValueError("active: expected a boolean mask of length n or integer indices")
+                raise ShapeError("active", "expected a boolean mask of length n or integer "
+                                           "indices")
             mask = np.zeros(n, dtype=bool)
             if active.size and (active.min() < 0 or active.max() >= n):
-                raise ValueError(f"active: indices must lie in [0, {n}), got {active.tolist()}")
+                raise ShapeError("active", f"indices must lie in [0, {n}), got "
+                                           f"{active.tolist()}")
             mask[active] = True
             active = mask
         elif active.shape != (n,):
-            raise ValueError(f"active: expected a mask of shape ({n},), got {active.shape}")
+            raise ShapeError("active", f"expected a mask of shape ({n},), got {active.shape}")
     return Q, q, active
 
 

@@ -1,7 +1,10 @@
 """Errors raised by :mod:`kgrl_drake.kmp`. All are ``ValueError`` subclasses (bad input),
 except :class:`QpSolveError`, which reports a solver that failed on a feasible problem.
 
-Every error carries ``field``: the name of the argument that is wrong.
+The solver errors (:class:`NnqpError` and subclasses) are raised by
+:func:`kgrl_drake.kmp.active_set.solve_nnqp` and caught by the QP layer.
+
+Every input error carries ``field``: the name of the argument that is wrong.
 """
 from __future__ import annotations
 
@@ -53,4 +56,45 @@ class InfeasibleConstraintsError(KmpInputError):
 
 
 class QpSolveError(RuntimeError):
-    """The dual QP solver failed although the constraints are feasible."""
+    """No verified solution of the dual QP (Eq. 16) and no certificate of infeasibility.
+
+    ``min_residual`` is the worst constraint value g^T eta - c of the best answer found
+    (negative: violated), ``status`` the solvers' statuses.
+    """
+
+    def __init__(self, message: str, min_residual: float = float("nan"), status: str = ""):
+        super().__init__(message)
+        self.min_residual = float(min_residual)
+        self.status = status
+
+
+class NnqpError(Exception):
+    """Base class of the errors raised by :func:`kgrl_drake.kmp.active_set.solve_nnqp`."""
+
+
+class NnqpNotConvergedError(NnqpError, RuntimeError):
+    """No KKT point within ``max_iter`` subproblem solves, or the final KKT check failed.
+
+    ``alpha`` is the best iterate (feasible: alpha >= 0), ``active`` its support,
+    ``residual`` its natural KKT residual and ``iterations`` the solves used.
+    """
+
+    def __init__(self, message: str, alpha, residual: float, iterations: int):
+        super().__init__(message)
+        self.alpha = alpha
+        self.active = alpha > 0
+        self.residual = residual
+        self.iterations = iterations
+
+
+class NnqpInfeasibleError(NnqpError, ValueError):
+    """The dual is unbounded below, so the primal constraints are infeasible.
+
+    ``rows`` are the constraint rows (flat index n*F + f in the LC-NS-KMP layout) of the
+    certificate: a ray d >= 0 with Q d = 0 and q^T d < 0, given as ``ray`` (length n).
+    """
+
+    def __init__(self, message: str, rows, ray):
+        super().__init__(message)
+        self.rows = tuple(int(r) for r in rows)
+        self.ray = ray

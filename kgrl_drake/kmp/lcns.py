@@ -1,5 +1,5 @@
 """KMP, LC-KMP, NS-KMP and LC-NS-KMP: paper Eq. (15) and (16), corrected as in
-``shared/design/lc-ns-kmp-math.md`` (A = (K + gamma Sigma)^{-1}, gamma = lambda + beta).
+A = (K + gamma Sigma)^{-1}, gamma = lambda + beta (the paper prints lambda).
 
 Prediction (Eq. 15)::
 
@@ -23,6 +23,7 @@ Which problem is solved:
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -30,55 +31,48 @@ import scipy.linalg as sla
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
                                     check_reference)
+from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, blockdiag_apply, psd_part
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
-from kgrl_drake.kmp.qp import NonNegativeQp, QpSolution, check_solver, solve_working_set
+from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
+                               solve_working_set)
 
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
 # LcNsKmp._solve_working_set); rows added per round at most.
 WORKING_SET_MIN_ROWS = 100
 WORKING_SET_BATCH = 100
+# A query input within this (relative) distance of a reference input is that reference
+# point: it gets the output at the references, the one the constraints are checked on.
+REFERENCE_MATCH_RTOL = 1e-12
 
 
-class _Factor:
-    """Factorisation of a symmetric matrix (Cholesky; LU if it is not PD)."""
+@dataclass
+class _Fit:
+    """Everything of one gamma that does not depend on xi: the factor of K + gamma Sigma,
+    A mu, m0 = K A mu = mu - gamma Sigma A mu (the unconstrained output at the references)
+    and the columns of P = K A Sigma G = Sigma G - gamma Sigma A Sigma G (the output's
+    response to alpha at the references), built on demand and cached.
 
-    def __init__(self, M: np.ndarray, field: str = "sigma"):
-        M = 0.5 * (M + M.T)
-        try:
-            self._cho = sla.cho_factor(M, lower=True, check_finite=False)
-            self._lu = None
-        except np.linalg.LinAlgError:
-            self._cho = None
-            self._lu = sla.lu_factor(M, check_finite=False)
-            if np.any(np.abs(np.diag(self._lu[0])) <= 1e-14 * np.abs(M).max()):
-                raise ShapeError(field, "K + gamma*Sigma is singular; give positive definite "
-                                        "covariances or a larger lam") from None
+    ``H``: None, or the explicit H = K A Sigma made positive semi-definite
+    (:func:`~kgrl_drake.kmp._linalg.psd_part`), then P = H G. Built only when rounding in
+    an ill-conditioned K + gamma Sigma broke the fast path: with a PSD H the dual Q = G^T
+    H G is PSD and the output m + H G alpha has exactly the constraint values the QP
+    sees."""
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        if self._cho is not None:
-            return sla.cho_solve(self._cho, b, check_finite=False)
-        return sla.lu_solve(self._lu, b, check_finite=False)
+    gamma: float
+    fac: SpdFactor
+    A_mu: np.ndarray
+    m0: np.ndarray
+    P_cols: dict = field(default_factory=dict)
+    Q: np.ndarray | None = None        # the full symmetrised Q = G^T P, on demand
+    H: np.ndarray | None = None
 
-
-def blockdiag_apply(blocks: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """blockdiag(blocks) @ x for blocks (N, a, b) and x (N b,) or (N b, k)."""
-    n, a, b = blocks.shape
-    if x.ndim == 1:
-        return np.einsum("nij,nj->ni", blocks, x.reshape(n, b)).reshape(n * a)
-    k = x.shape[1]
-    return np.einsum("nij,njk->nik", blocks, x.reshape(n, b, k)).reshape(n * a, k)
-
-
-def blockdiag(blocks: np.ndarray) -> np.ndarray:
-    """Dense blockdiag of equally sized blocks (N, a, b) -> (N a, N b)."""
-    blocks = np.asarray(blocks, float)
-    n, a, b = blocks.shape
-    out = np.zeros((n, a, n, b))
-    idx = np.arange(n)
-    out[idx, :, idx, :] = blocks
-    return out.reshape(n * a, n * b)
+    def make_robust(self, sigma: np.ndarray) -> None:
+        """Switch to the explicit PSD H = Sigma - gamma Sigma A Sigma (drops the caches)."""
+        Z = self.fac.half_solve(blockdiag(sigma))              # L^{-1} Sigma
+        self.H = psd_part(blockdiag(sigma) - self.gamma * (Z.T @ Z))
+        self.P_cols, self.Q = {}, None
 
 
 def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
@@ -191,7 +185,7 @@ class LcNsKmp:
             self._C = self.c.reshape(-1)
             # Sigma_n g_{n,f}: the non-zero block of column n*F+f of Sigma G_bar.
             self._SGblocks = np.einsum("nde,nfe->nfd", sigma, self.G)
-        self._fits: dict[float, dict] = {}
+        self._fits: dict[float, _Fit] = {}
         self._qps: dict[int, NonNegativeQp] = {}
         self.alpha_: np.ndarray | None = None
         self.last_status_: str | None = None
@@ -208,10 +202,7 @@ class LcNsKmp:
     # G_bar = blockdiag(G_n) with G_n = [g_n1 .. g_nF] (D x F); rows of alpha are n*F + f.
     def _Gt(self, x: np.ndarray) -> np.ndarray:
         """G_bar^T x for x (ND,) or (ND, k)."""
-        N, F, D = self.G.shape
-        if x.ndim == 1:
-            return np.einsum("nfd,nd->nf", self.G, x.reshape(N, D)).reshape(N * F)
-        return np.einsum("nfd,ndk->nfk", self.G, x.reshape(N, D, -1)).reshape(N * F, -1)
+        return Gt_apply(self.G, x)
 
     def _SigmaG_alpha(self, alpha: np.ndarray) -> np.ndarray:
         """Sigma G_bar alpha (ND,)."""
@@ -226,24 +217,38 @@ class LcNsKmp:
         out[n, :, np.arange(len(rows))] = self._SGblocks[n, f]
         return out.reshape(N * D, len(rows))
 
-    def _Q_cols(self, fit: dict, rows: np.ndarray) -> np.ndarray:
-        """Columns of Q = G^T K A Sigma G = G^T (Sigma - gamma Sigma A Sigma) G."""
-        SG = self._SigmaG_cols(rows)
-        return self._Gt(SG - fit["gamma"] * blockdiag_apply(self.sigma, fit["fac"].solve(SG)))
+    def _P(self, fit: _Fit, rows) -> np.ndarray:
+        """Columns ``rows`` of P = K A Sigma G = Sigma G - gamma Sigma A Sigma G (ND, k):
+        how the output at the references moves with alpha (cached per gamma)."""
+        rows = [int(i) for i in rows]
+        missing = np.array([i for i in rows if i not in fit.P_cols], dtype=int)
+        if missing.size and fit.H is not None:
+            N, F, D = self.G.shape
+            n, f = np.divmod(missing, F)
+            H3 = fit.H.reshape(N * D, N, D)
+            P = np.einsum("ikd,kd->ik", H3[:, n, :], self.G[n, f])
+        elif missing.size:
+            SG = self._SigmaG_cols(missing)
+            P = SG - fit.gamma * blockdiag_apply(self.sigma, fit.fac.solve(SG))
+        if missing.size:
+            for i, col in zip(missing.tolist(), P.T):
+                fit.P_cols[i] = col
+        if not rows:
+            return np.zeros((self.n_points * self.output_size, 0))
+        return np.column_stack([fit.P_cols[i] for i in rows])
 
-    def _fit(self, gamma: float) -> dict:
-        """Everything that depends on gamma only: factorisation of K + gamma Sigma, A mu and
-        the unmodulated q; Q (or its columns, with a working set) is built on demand."""
-        if gamma in self._fits:
-            return self._fits[gamma]
-        fac = _Factor(self._K + gamma * self._Sigma)
-        f = {"fac": fac, "gamma": gamma, "A_mu": fac.solve(self._mu_flat), "Qcols": {}}
-        # m0 = K A mu = mu - gamma Sigma A mu (unconstrained, unmodulated, at references).
-        f["m0"] = self._mu_flat - gamma * blockdiag_apply(self.sigma, f["A_mu"])
-        if self.n_constraints:
-            f["q0"] = self._Gt(f["m0"]) - self._C
-        self._fits[gamma] = f
-        return f
+    def _Q_cols(self, fit: _Fit, rows) -> np.ndarray:
+        """Columns of Q = G^T K A Sigma G = G^T P (not symmetrised)."""
+        return self._Gt(self._P(fit, rows))
+
+    def _fit(self, gamma: float) -> _Fit:
+        """The :class:`_Fit` of ``gamma`` (built once)."""
+        if gamma not in self._fits:
+            fac = SpdFactor(self._K + gamma * self._Sigma)
+            A_mu = fac.solve(self._mu_flat)
+            m0 = self._mu_flat - gamma * blockdiag_apply(self.sigma, A_mu)
+            self._fits[gamma] = _Fit(gamma, fac, A_mu, m0)
+        return self._fits[gamma]
 
     def dual_qp(self, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The full dual QP (Q (NF, NF), q0 (NF,)) of Eq. (16) for xi = 0 (gamma defaults
@@ -251,15 +256,15 @@ class LcNsKmp:
         if not self.n_constraints:
             return np.zeros((0, 0)), np.zeros(0)
         fit = self._fit(self.lam + self.beta if gamma is None else float(gamma))
-        return self._full_Q(fit), fit["q0"].copy()
+        return self._full_Q(fit).copy(), self._Gt(fit.m0) - self._C
 
-    def _full_Q(self, fit: dict) -> np.ndarray:
-        if "Q" not in fit:
-            Q = self._Q_cols(fit, np.arange(self.n_points * self.n_constraints))
-            fit["Q"] = 0.5 * (Q + Q.T)
-        return fit["Q"]
+    def _full_Q(self, fit: _Fit) -> np.ndarray:
+        if fit.Q is None:
+            Q = self._Q_cols(fit, range(self.n_points * self.n_constraints))
+            fit.Q = 0.5 * (Q + Q.T)
+        return fit.Q
 
-    def _xi_terms(self, xi, s_xi, fit):
+    def _xi_terms(self, xi, s_xi, fit: _Fit):
         """z = K_^{-1} xi and A K^ z for the null-space targets."""
         D = self.output_size
         if s_xi is None:
@@ -282,7 +287,7 @@ class LcNsKmp:
             raise XiSizeError("s_xi", "the null-space kernel matrix K_ is singular (repeated "
                                       "s_xi?)") from None
         Khat = self._kern(self.s, s_xi)
-        A_Kz = fit["fac"].solve(Khat @ z)
+        A_Kz = fit.fac.solve(Khat @ z)
         return s_xi, z, A_Kz
 
     # ---- the dual QP ------------------------------------------------------------------
@@ -291,30 +296,15 @@ class LcNsKmp:
             self._qps[size] = NonNegativeQp(size, self.solver)
         return self._qps[size]
 
-    def _solve_working_set(self, fit: dict, q: np.ndarray) -> QpSolution:
+    def _solve_working_set(self, fit: _Fit, q: np.ndarray) -> QpSolution:
         """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): only the
-        columns Q[:, W] of the rows that ever bind are built (one solve each), and they are
-        cached per gamma across predictions."""
-        cache = fit["Qcols"]
-
-        def columns(rows):
-            missing = np.array([i for i in rows.tolist() if i not in cache], dtype=int)
-            if missing.size:
-                for i, col in zip(missing.tolist(), self._Q_cols(fit, missing).T):
-                    cache[i] = col
-            return np.column_stack([cache[i] for i in rows.tolist()])
-
-        return solve_working_set(q, columns, lambda Q, qw: self._qp(len(qw)).solve(Q, qw),
+        columns of the rows that ever bind are built (one solve each), and they are cached
+        per gamma across predictions."""
+        return solve_working_set(q, lambda rows: self._Q_cols(fit, rows),
+                                 lambda Q, qw: self._qp(len(qw)).solve(Q, qw),
                                  WORKING_SET_BATCH)
 
-    def _solve_alpha(self, fit, q) -> np.ndarray:
-        if self.working_set:
-            sol = self._solve_working_set(fit, q)
-        else:
-            sol = self._qp(len(q)).solve(self._full_Q(fit), q)
-        self.last_status_ = sol.status
-        if sol.success:
-            return sol.alpha
+    def _raise_unsolved(self, sol: QpSolution) -> None:
         raise_if_infeasible(self.G, self.c, self.s)
         if sol.ray is not None:
             # Every point is feasible alone, but not jointly (a rank-deficient kernel). The
@@ -328,14 +318,73 @@ class LcNsKmp:
                      f"(certificate: d >= 0 on them with Q d = 0 and q^T d < 0; points "
                      f"{sorted(set((rows // F).tolist()))[:10]})",
                 points=(), rows=rows)
-        raise QpSolveError(f"solver: {self.solver} did not reach the constraints "
-                           f"(worst residual {sol.min_residual:.3g}, status {sol.status})")
+        raise QpSolveError(f"solver: {self.solver} found no verified solution, and the "
+                           f"constraints are not certified infeasible (worst constraint "
+                           f"residual {sol.min_residual:.3g}; {sol.status})",
+                           sol.min_residual, sol.status)
+
+    def _output(self, fit: _Fit, m: np.ndarray, alpha: np.ndarray):
+        """The output at the references, eta = m + P alpha (Eq. 15 at s* = s_n, written
+        with K A = I - gamma Sigma A so that it is the map the dual QP was built from), and
+        its constraint values G^T eta - C."""
+        rows = np.flatnonzero(alpha)
+        eta = m + self._P(fit, rows) @ alpha[rows] if rows.size else m.copy()
+        return eta, self._Gt(eta) - self._C
+
+    def _solve_alpha(self, fit: _Fit, m: np.ndarray):
+        """alpha of Eq. (16) and the output at the references, checked on that output:
+        (alpha, eta (ND,)). When rounding in an ill-conditioned K + gamma Sigma breaks the
+        solve or makes the output disagree with the dual residual, the fit switches to an
+        explicit PSD output map (:meth:`_Fit.make_robust`) and solves again; if the output
+        still violates a constraint, :class:`QpSolveError` says by how much."""
+        q = self._Gt(m) - self._C
+        worst = np.inf
+        for attempt in ("fast", "robust"):
+            if attempt == "robust":
+                if fit.H is not None:
+                    break
+                fit.make_robust(self.sigma)
+            if self.working_set:
+                sol = self._solve_working_set(fit, q)
+            else:
+                sol = self._qp(len(q)).solve(self._full_Q(fit), q)
+            self.last_status_ = sol.status if attempt == "fast" else \
+                f"{sol.status} (explicit PSD output map)"
+            if not sol.success:
+                if sol.ray is not None or attempt == "robust":
+                    self._raise_unsolved(sol)
+                continue
+            eta, r = self._output(fit, m, sol.alpha)
+            if r.min() >= -ACCEPT_TOL:
+                return sol.alpha, eta
+            worst = min(worst, float(r.min()))
+        raise QpSolveError(
+            f"solver: the dual QP was solved ({sol.status}) but the output violates the "
+            f"constraints by {-worst:.3g}, also with an explicit PSD output map: "
+            f"K + gamma*Sigma is too ill-conditioned; raise lam or the smallest covariance",
+            worst, sol.status)
+
+    def _reference_matches(self, sq: np.ndarray):
+        """(query indices, reference indices) of the queries at a reference input."""
+        if not len(sq):
+            return np.zeros(0, int), np.zeros(0, int)
+        idx = np.clip(np.searchsorted(self.s, sq), 1, self.n_points - 1) if \
+            self.n_points > 1 else np.zeros(len(sq), int)
+        near = np.where(np.abs(self.s[idx - 1] - sq) < np.abs(self.s[idx] - sq), idx - 1, idx) \
+            if self.n_points > 1 else idx
+        tol = REFERENCE_MATCH_RTOL * max(1.0, float(np.abs(self.s).max()))
+        hit = np.abs(self.s[near] - sq) <= tol
+        return np.flatnonzero(hit), near[hit]
 
     def predict(self, s_query, xi=None, s_xi=None) -> np.ndarray:
         """E[eta(s*)] at ``s_query`` (Q,), Eq. (15): returns (Q, D). ``xi`` (M, D) are the
         null-space targets at ``s_xi`` (M,); ``xi=None`` predicts without null space (KMP /
         LC-KMP with lambda). Sets ``alpha_`` (NF,) and raises
-        :class:`InfeasibleConstraintsError` when the constraints cannot hold."""
+        :class:`InfeasibleConstraintsError` when the constraints cannot hold.
+
+        With constraints, the output at a query that is a reference input is the output
+        the constraints were checked on (to ``ACCEPT_TOL``): they hold there, or
+        :class:`QpSolveError` is raised."""
         sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
         self.alpha_ = None
         gamma = self.lam if xi is None else self.lam + self.beta
@@ -343,24 +392,29 @@ class LcNsKmp:
             raise XiSizeError("xi", "s_xi given without xi")
         fit = self._fit(gamma)
         k_star = self._kern(sq, self.s)
-        w = fit["A_mu"].copy()                       # eta(s*) = k* w + null-space term
-        m_extra = None
+        w = fit.A_mu.copy()                          # eta(s*) = k* w + null-space term
+        m = fit.m0
         if xi is not None:
             s_xi, z, A_Kz = self._xi_terms(xi, s_xi, fit)
-            m_extra = self.beta * blockdiag_apply(self.sigma, A_Kz)   # beta Sigma A K^ z
+            # m = m0 + beta Sigma A K^ z (math note: the xi-modulated prediction).
+            m = m + self.beta * blockdiag_apply(self.sigma, A_Kz)
             w -= (self.beta / gamma) * A_Kz
+        eta_ref = None
         if self.n_constraints:
-            q = fit["q0"] if m_extra is None else fit["q0"] + self._Gt(m_extra)
-            alpha = self._solve_alpha(fit, q)
+            alpha, eta_ref = self._solve_alpha(fit, m)
             if np.any(alpha):
-                w += fit["fac"].solve(self._SigmaG_alpha(alpha))        # A Sigma G alpha
+                w += fit.fac.solve(self._SigmaG_alpha(alpha))        # A Sigma G alpha
             self.alpha_ = alpha
         else:
             self.alpha_ = np.zeros(0)
         out = k_star @ w
         if xi is not None and self.beta > 0:
             out += (self.beta / gamma) * (self._kern(sq, s_xi) @ z)
-        return out.reshape(len(sq), self.output_size)
+        out = out.reshape(len(sq), self.output_size)
+        if eta_ref is not None:
+            at, ref = self._reference_matches(sq)
+            out[at] = eta_ref.reshape(self.n_points, self.output_size)[ref]
+        return out
 
     def predict_cov(self, s_query, lam_cov: float | None = None,
                     scale: float | None = None) -> np.ndarray:
@@ -370,7 +424,7 @@ class LcNsKmp:
         sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
         lam_c = self.lam if lam_cov is None else check_positive("lam_cov", lam_cov)
         scale = self.n_points / lam_c if scale is None else check_positive("scale", scale)
-        fac = self._fit(lam_c)["fac"]
+        fac = self._fit(lam_c).fac
         D, Q = self.output_size, len(sq)
         ks = self._kern(sq, self.s)                                   # (Q D, N D)
         X = fac.solve(ks.T)                                           # (N D, Q D)
@@ -381,7 +435,8 @@ class LcNsKmp:
 
 
 def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,
-                     beta: float = 0.0, G=None, c=None, xi=None, s_xi=None) -> np.ndarray:
+                     beta: float = 0.0, G=None, c=None, xi=None, s_xi=None,
+                     solver: str = "osqp") -> np.ndarray:
     """LC-NS-KMP prediction in one call (paper Eq. 15/16, corrected): returns (Q, O).
 
     ``s`` (N,), ``mu`` (N, O), ``sigma`` (N, O, O), ``s_query`` (Q,); ``G`` (N, F, O) and
@@ -392,5 +447,5 @@ def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,
     :class:`InfeasibleConstraintsError` only with a certificate (a point whose own rows
     are infeasible, or a ray of the dual QP).
     """
-    model = LcNsKmp(s, mu, sigma, l=l, lam=lam, beta=beta, G=G, c=c)
+    model = LcNsKmp(s, mu, sigma, l=l, lam=lam, beta=beta, G=G, c=c, solver=solver)
     return model.predict(s_query, xi=xi, s_xi=s_xi)

@@ -1,4 +1,4 @@
-"""The LC-NS-KMP dual QP (paper Eq. 16, in minimisation form; math note):
+"""The LC-NS-KMP dual QP (paper Eq. 16, in minimisation form):
 
     minimise 1/2 alpha^T Q alpha + q^T alpha   subject to  alpha >= 0,
 
@@ -6,40 +6,51 @@ with Q = G^T (K A Sigma) G and q = G^T m - C. The gradient Q alpha + q equals th
 residuals G^T eta(s_n) - C at the reference points, so KKT (alpha >= 0, gradient >= 0,
 complementarity) is also the statement "the constraints hold".
 
-:class:`NonNegativeQp` builds one Drake ``MathematicalProgram`` per problem size and updates
-its cost with ``UpdateCoefficients`` (no rebuild per solve). Solvers:
+:class:`NonNegativeQp` solves it along one fallback chain, :data:`FALLBACK_CHAIN`: the
+chosen solver first, then the others, until one answer is verified (every constraint holds
+to ``ACCEPT_TOL`` and alpha is of trustworthy size) or one certifies infeasibility.
 
-- ``"osqp"`` (default, the reference path): OSQP on the diagonally rescaled problem
-  (:func:`rescale`: unit diagonal of Q, max |q| = 1), eps 1e-9, then the exact KKT
-  refinement on the detected active set (:func:`refine_active_set`) so constraints hold to
-  ~1e-10, far inside the required 1e-6. OSQP's own polishing is off (the refinement does
-  its job; OSQP 1.x prints "Polishing not needed ..." to stdout whatever ``verbose`` says).
-- ``"clarabel"``: Clarabel (interior point) with tight tolerances, same scaling and
-  refinement.
-- ``"active-set"``: ``kgrl_drake.kmp.active_set.solve_nnqp``, with the
-  OSQP path as its fallback.
+- ``"active-set"``: :func:`kgrl_drake.kmp.active_set.solve_nnqp`, the one exact solver
+  (Lawson-Hanson), warm-started from a given active set.
+- ``"osqp"`` / ``"clarabel"``: a Drake ``MathematicalProgram`` built once per problem size
+  and updated with ``UpdateCoefficients``, solved by OSQP or Clarabel on the diagonally
+  rescaled problem (:func:`rescale`), then polished exactly: the active-set solver
+  restarted from the iterate's support. The Drake solver finds the active set; the polish
+  makes the answer exact (constraints to ~1e-10), so OSQP runs with moderate tolerances.
 
 Why the rescaling: Q scales with the demonstrations' covariance (|Q| ~ 1e-4 .. 1e-6 for a
 6D pose reference), while OSQP's infeasibility test ``|Q d| <= eps_dual_inf |d|`` is
-absolute. Unscaled, OSQP reported ``DualInfeasible`` after 50 iterations on feasible
-receding-horizon windows (half of them in the issue-2 benchmark).
+absolute. Unscaled, OSQP reported ``DualInfeasible`` on feasible receding-horizon windows.
 
 Infeasibility is never taken from a solver status. It is reported only with a
 certificate (:func:`certify_ray`): a ray d >= 0 with Q d ~ 0 and q^T d < 0, checked with
 a rounding-error bound so that it proves that no ``alpha`` of trustworthy size (see
-``TRUST``) meets the constraints to ``ACCEPT_TOL``. The ray comes from the exact
-active-set solver, which also polishes any OSQP/Clarabel iterate that stopped unconverged
-or with an unconfirmed infeasibility claim.
+``TRUST``) meets the constraints to ``ACCEPT_TOL``.
+
+The dual residual is not the last word: the callers check the output they return
+(:mod:`kgrl_drake.kmp.lcns`, :mod:`kgrl_drake.kmp.stepper`) and, when rounding makes it
+disagree with the dual residual, rebuild Q from an explicit positive semi-definite output
+map and solve again.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 
 from kgrl_drake.kmp import active_set
+from kgrl_drake.kmp.errors import (KmpInputError, NnqpInfeasibleError, NnqpNotConvergedError,
+                                   QpSolveError, ShapeError)
 
 SOLVERS = ("osqp", "clarabel", "active-set")
+#: The fallback chain, declared once: for each chosen solver, the solvers tried in turn
+#: until one answer is verified or one infeasibility is certified.
+FALLBACK_CHAIN = {
+    "osqp": ("osqp", "active-set", "clarabel"),
+    "clarabel": ("clarabel", "active-set", "osqp"),
+    "active-set": ("active-set", "osqp", "clarabel"),
+}
 
 # Residual tolerance at which a solution is accepted (constraints must hold to 1e-6).
 ACCEPT_TOL = 1e-7
@@ -63,7 +74,7 @@ class QpSolution:
 
 def check_solver(name: str) -> str:
     if name not in SOLVERS:
-        raise ValueError(f"solver: expected one of {SOLVERS}, got {name!r}")
+        raise KmpInputError("solver", f"expected one of {SOLVERS}, got {name!r}")
     return name
 
 
@@ -118,55 +129,6 @@ def rescale(Q: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return 0.5 * (Qs + Qs.T) / t, qs / t, u
 
 
-def _lstsq_sym(Q, b):
-    try:
-        L = np.linalg.cholesky(Q)
-        return np.linalg.solve(L.T, np.linalg.solve(L, b))
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(Q, b, rcond=1e-13)[0]
-
-
-def refine_active_set(Q: np.ndarray, q: np.ndarray, alpha0: np.ndarray, tol: float = 1e-10,
-                      max_iter: int | None = None) -> tuple[np.ndarray, bool]:
-    """Polish an approximate minimiser of 1/2 a^T Q a + q^T a over a >= 0.
-
-    A primal active-set (Lawson-Hanson style) iteration started from the support of
-    ``alpha0``: solve the equality-constrained subproblem on the free set, step back to
-    feasibility when a free variable would turn negative, and free the most violated
-    multiplier. Usually 1 iteration from a good starting point. Returns (alpha, converged).
-    """
-    n = len(q)
-    max_iter = max_iter or 3 * n + 10
-    scale = max(1.0, float(np.abs(alpha0).max(initial=0.0)))
-    alpha = np.where(alpha0 > 1e-9 * scale, alpha0, 0.0)
-    free = alpha > 0
-    qscale = max(1.0, float(np.abs(q).max(initial=0.0)))
-    for _ in range(max_iter):
-        idx = np.flatnonzero(free)
-        x = np.zeros(n)
-        if idx.size:
-            x[idx] = _lstsq_sym(Q[np.ix_(idx, idx)], -q[idx])
-        if np.all(x[idx] > 0):
-            alpha = x
-            grad = Q @ alpha + q
-            grad[idx] = np.inf
-            j = int(np.argmin(grad))
-            if grad[j] >= -tol * qscale:
-                return alpha, True
-            free[j] = True
-            continue
-        # Step from alpha towards x until the first free variable hits zero.
-        neg = idx[x[idx] <= 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.min(alpha[neg] / (alpha[neg] - x[neg]))
-        t = float(np.clip(t, 0.0, 1.0))
-        alpha = alpha + t * (x - alpha)
-        alpha[np.abs(alpha) <= 1e-14 * scale] = 0.0
-        alpha = np.maximum(alpha, 0.0)
-        free = alpha > 0
-    return alpha, False
-
-
 def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
@@ -213,68 +175,83 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpS
                       ray=ray)
 
 
+
+
+class _DrakeNnqp:
+    """min 1/2 a^T Q a + q^T a s.t. a >= 0 as a Drake MathematicalProgram of size n, built
+    once; each solve updates the cost in place (``UpdateCoefficients``)."""
+
+    def __init__(self, n: int, name: str):
+        prog = MathematicalProgram()
+        self._alpha = prog.NewContinuousVariables(n, "alpha")
+        self._cost = prog.AddQuadraticCost(np.eye(n), np.zeros(n), self._alpha, is_convex=True)
+        prog.AddBoundingBoxConstraint(np.zeros(n), np.full(n, np.inf), self._alpha)
+        self.options = SolverOptions()
+        if name == "osqp":
+            self._solver = OsqpSolver()
+            sid = OsqpSolver.id()
+            # Relative tolerances on the rescaled problem (unit diagonal, max|q| = 1): OSQP
+            # only has to find the active set, the exact polish does the rest.
+            for key, val in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000),
+                             ("eps_prim_inf", 1e-9), ("eps_dual_inf", 1e-9)):
+                self.options.SetOption(sid, key, val)
+            # Polishing off: the exact polish replaces it, and OSQP 1.x prints "Polishing
+            # not needed ..." to stdout from C, whatever verbose says.
+            self.options.SetOption(sid, "polishing", 0)
+            self.options.SetOption(sid, "verbose", 0)
+            self.options.SetOption(sid, "warm_starting", 1)
+        else:
+            self._solver = ClarabelSolver()
+            sid = ClarabelSolver.id()
+            for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+                self.options.SetOption(sid, key, 1e-10)
+            self.options.SetOption(sid, "max_iter", 500)
+            self.options.SetOption(sid, "verbose", False)
+        if not self._solver.available():
+            raise QpSolveError(f"solver: {name} is not available in this Drake build")
+        self._prog = prog
+
+    def solve(self, Q, q, initial_guess) -> tuple[np.ndarray, str]:
+        """OSQP/Clarabel on the rescaled problem (:func:`rescale`); (alpha >= 0, status)."""
+        Qs, qs, u = rescale(Q, q)
+        self._cost.evaluator().UpdateCoefficients(Qs, qs, 0.0, True)
+        guess = None
+        if initial_guess is not None:
+            guess = np.maximum(np.asarray(initial_guess, float).reshape(-1), 0.0) / u
+        result = self._solver.Solve(self._prog, guess, self.options)
+        alpha = u * np.asarray(result.GetSolution(self._alpha), float)
+        status = str(result.get_solution_result()).split(".")[-1]
+        if not np.all(np.isfinite(alpha)):
+            alpha = np.zeros(len(q))
+        return np.maximum(alpha, 0.0), status
+
+
 class NonNegativeQp:
-    """min 1/2 a^T Q a + q^T a  s.t. a >= 0, as a Drake MathematicalProgram built once per
-    size ``n`` and updated in place (``UpdateCoefficients``).
+    """min 1/2 a^T Q a + q^T a  s.t. a >= 0 along :data:`FALLBACK_CHAIN` of ``solver``.
 
     ``solve`` returns a :class:`QpSolution` whose ``success`` means "alpha >= 0 meets every
-    constraint to ``ACCEPT_TOL`` (and is trustworthy)". The OSQP/Clarabel iterate is
-    refined exactly (:func:`refine_active_set`, then the active-set solver warm-started
-    from the iterate's support), also when the solver stopped unconverged or claimed
-    infeasibility; a claim of infeasibility is reported (status ``"DualInfeasible ..."``)
-    only with a ray that passes :func:`certify_ray`.
-
-    With ``solver="active-set"`` the exact active-set solver
-    ``kgrl_drake.kmp.active_set.solve_nnqp`` runs first; if it does not converge (or its
-    infeasibility ray fails the check), the OSQP program (built on first need) is the
-    fallback.
+    constraint to ``ACCEPT_TOL`` (and is trustworthy)". Each Drake iterate is polished
+    exactly (the active-set solver from its support), also when the solver stopped
+    unconverged; a claim of infeasibility is reported (status ``"DualInfeasible ..."``,
+    ``ray`` set) only with a ray that passes :func:`certify_ray`.
     """
 
     def __init__(self, n: int, solver: str = "osqp"):
         self.n = int(n)
         self.solver_name = check_solver(solver)
-        self._prog = None
+        self.chain = FALLBACK_CHAIN[self.solver_name]
+        self._programs: dict[str, _DrakeNnqp] = {}
         if self.solver_name != "active-set":
-            self._build(self.solver_name)
+            self.program(self.solver_name)
 
-    def _build(self, name: str) -> None:
-        from pydrake.solvers import MathematicalProgram, SolverOptions
-
-        prog = MathematicalProgram()
-        self._alpha = prog.NewContinuousVariables(self.n, "alpha")
-        self._cost = prog.AddQuadraticCost(np.eye(self.n), np.zeros(self.n), self._alpha,
-                                           is_convex=True)
-        prog.AddBoundingBoxConstraint(np.zeros(self.n), np.full(self.n, np.inf), self._alpha)
-        self._options = SolverOptions()
-        if name in ("osqp", "active-set"):
-            from pydrake.solvers import OsqpSolver
-            self._solver = OsqpSolver()
-            self._drake_name = "osqp"
-            sid = OsqpSolver.id()
-            # On the rescaled problem (unit diagonal, max|q| = 1) these are relative.
-            for key, val in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 20000),
-                             ("eps_prim_inf", 1e-9), ("eps_dual_inf", 1e-9)):
-                self._options.SetOption(sid, key, val)
-            # Polishing off: refine_active_set replaces it, and OSQP 1.x prints "Polishing
-            # not needed ..." to stdout from C, whatever verbose says.
-            self._options.SetOption(sid, "polishing", 0)
-            self._options.SetOption(sid, "verbose", 0)
-            self._options.SetOption(sid, "warm_starting", 1)
-        else:
-            from pydrake.solvers import ClarabelSolver
-            self._solver = ClarabelSolver()
-            self._drake_name = "clarabel"
-            sid = ClarabelSolver.id()
-            for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
-                self._options.SetOption(sid, key, 1e-10)
-            self._options.SetOption(sid, "max_iter", 500)
-            self._options.SetOption(sid, "verbose", False)
-        if not self._solver.available():
-            raise RuntimeError(f"solver: {name} is not available in this Drake build")
-        self._prog = prog
+    def program(self, name: str) -> _DrakeNnqp:
+        """The Drake program of solver ``name`` (built on first use)."""
+        if name not in self._programs:
+            self._programs[name] = _DrakeNnqp(self.n, name)
+        return self._programs[name]
 
     @staticmethod
-    def _verified(Q, q, alpha) -> tuple[float, bool]:
+    def verify(Q, q, alpha) -> tuple[float, bool]:
         """(min residual, accepted): alpha meets every constraint to ACCEPT_TOL and is of
         trustworthy size (rounding in Q alpha grows with |Q| |alpha|: a huge alpha, i.e. a
         near-unbounded dual, cannot certify the residual)."""
@@ -283,46 +260,42 @@ class NonNegativeQp:
                        <= TRUST * max(1.0, float(np.abs(q).max(initial=0.0))))
         return min_res, bool(min_res >= -ACCEPT_TOL and trustworthy)
 
-    def _accept(self, Q, q, alpha, status) -> QpSolution:
-        min_res, ok = self._verified(Q, q, alpha)
-        return QpSolution(alpha, ok, status, min_res)
+    def _exact(self, Q, q, start, label: str) -> QpSolution:
+        """The active-set solver from ``start`` (a mask, or None: cold); a verified
+        solution, a certified infeasibility, or a failure."""
+        try:
+            alpha, _ = active_set.solve_nnqp(Q, q, active=start, tol=1e-10, validate=False)
+        except NnqpInfeasibleError as err:
+            ray = np.asarray(err.ray, float)
+            if certify_ray(Q, q, ray):
+                return QpSolution(np.zeros(self.n), False,
+                                  f"DualInfeasible (certified by an active-set ray; {label})",
+                                  float(q.min()), ray=ray)
+            return QpSolution(np.zeros(self.n), False,
+                              f"{label}: unconfirmed dual-infeasibility claim", -np.inf)
+        except NnqpNotConvergedError as err:
+            alpha = np.asarray(err.alpha, float)
+            return QpSolution(alpha, False, f"{label}: not converged",
+                              self.verify(Q, q, alpha)[0])
+        min_res, ok = self.verify(Q, q, alpha)
+        return QpSolution(alpha, ok, label, min_res)
 
-    def _exact(self, Q, q, active) -> tuple[QpSolution | None, np.ndarray | None]:
-        """The exact active-set solver (warm-started from ``active`` when given, then cold):
-        (verified solution or None, certified ray or None)."""
-        starts = [active] if active is not None and np.any(active) else []
-        for start in starts + [None]:
-            try:
-                alpha, _ = active_set.solve_nnqp(Q, q, active=start, tol=1e-10,
-                                                 validate=False)
-            except active_set.NnqpInfeasibleError as err:
-                if certify_ray(Q, q, err.ray):
-                    return None, np.asarray(err.ray, float)
-                continue
-            except active_set.NnqpNotConvergedError:
-                continue
-            sol = self._accept(Q, q, np.asarray(alpha, float), "active-set")
-            if sol.success:
-                return sol, None
-        return None, None
-
-    def _infeasible(self, q, ray, how: str) -> QpSolution:
-        return QpSolution(np.zeros(self.n), False, f"DualInfeasible (certified by {how})",
-                          float(q.min()), ray=ray)
-
-    def _drake_solve(self, Q, q, initial_guess) -> tuple[np.ndarray, str]:
-        """OSQP/Clarabel on the rescaled problem (:func:`rescale`); (alpha, status)."""
-        Qs, qs, u = rescale(Q, q)
-        self._cost.evaluator().UpdateCoefficients(Qs, qs, 0.0, True)
-        guess = None
-        if initial_guess is not None:
-            guess = np.maximum(np.asarray(initial_guess, float).reshape(-1), 0.0) / u
-        result = self._solver.Solve(self._prog, guess, self._options)
-        alpha = u * np.asarray(result.GetSolution(self._alpha), float)
-        status = str(result.get_solution_result()).split(".")[-1]
-        if not np.all(np.isfinite(alpha)):
-            alpha = np.zeros(self.n)
-        return np.maximum(alpha, 0.0), status
+    def _attempt(self, name, Q, q, initial_guess, active) -> QpSolution:
+        if name == "active-set":
+            sol = self._exact(Q, q, active, "active-set")
+            if not sol.success and sol.ray is None and active is not None:
+                sol = self._exact(Q, q, None, "active-set (cold)")
+            return sol
+        alpha, status = self.program(name).solve(Q, q, initial_guess)
+        if any(key in status for key in INFEASIBLE_STATUSES):
+            return self._exact(Q, q, None, f"{name} {status}, decided by the active-set solver")
+        scale = max(1.0, float(alpha.max(initial=0.0)))
+        sol = self._exact(Q, q, alpha > 1e-9 * scale, f"{name} {status}, polished exactly")
+        if not sol.success and sol.ray is None:
+            min_res, ok = self.verify(Q, q, alpha)
+            if ok and status == "kSolutionFound":
+                return QpSolution(alpha, True, f"{name} {status}", min_res)
+        return sol
 
     def solve(self, Q: np.ndarray, q: np.ndarray, initial_guess: np.ndarray | None = None,
               active=None) -> QpSolution:
@@ -333,52 +306,24 @@ class NonNegativeQp:
         Q = np.asarray(Q, float)
         q = np.asarray(q, float)
         if q.shape != (self.n,) or Q.shape != (self.n, self.n):
-            raise ValueError(f"Q, q: expected shapes ({self.n}, {self.n}) and ({self.n},), got "
-                             f"{Q.shape} and {q.shape}")
+            raise ShapeError("Q", f"expected shapes ({self.n}, {self.n}) and ({self.n},) for "
+                                  f"Q and q, got {Q.shape} and {q.shape}")
         if self.n == 0:
             return QpSolution(np.zeros(0), True, "empty", np.inf)
         if np.all(q >= 0):                    # alpha = 0 satisfies KKT exactly
             return QpSolution(np.zeros(self.n), True, "unconstrained", float(q.min()))
-        if self.solver_name == "active-set":
-            from kgrl_drake.kmp import active_set   # lazy: a separate module
-
-            try:
-                alpha, _ = active_set.solve_nnqp(Q, q, active=active, tol=1e-10,
-                                                 validate=False)
-                sol = self._accept(Q, q, np.asarray(alpha, float), "active-set")
-                if sol.success:
-                    return sol
-            except active_set.NnqpInfeasibleError as err:
-                if certify_ray(Q, q, err.ray):
-                    return self._infeasible(q, np.asarray(err.ray, float), "an active-set ray")
-            except active_set.NnqpNotConvergedError:
-                pass
-            if self._prog is None:            # reference path: OSQP
-                self._build("osqp")
-        alpha, status = self._drake_solve(Q, q, initial_guess)
-        name = self._drake_name
-        claims_infeasible = any(key in status for key in INFEASIBLE_STATUSES)
-        if not claims_infeasible:
-            refined, converged = refine_active_set(Q, q, alpha)
-            sol = self._accept(Q, q, refined, status)
-            if sol.success and converged:
+        if active is not None and np.asarray(active).dtype != bool:
+            mask = np.zeros(self.n, dtype=bool)
+            mask[np.asarray(active, dtype=int)] = True
+            active = mask
+        failures = []
+        for name in self.chain:
+            sol = self._attempt(name, Q, q, initial_guess, active)
+            if sol.success or sol.ray is not None:
+                if failures:
+                    sol.status += f" (after: {'; '.join(f.status for f in failures)})"
                 return sol
-        # Unconverged, unrefinable or a claim of infeasibility: the exact active-set solver
-        # from the iterate's support decides, with a certificate for infeasibility.
-        scale = max(1.0, float(alpha.max(initial=0.0)))
-        exact, ray = self._exact(Q, q, alpha > 1e-9 * scale if not claims_infeasible else None)
-        if exact is not None:
-            exact.status = f"{name} {status}, refined by the active-set solver"
-            return exact
-        if ray is not None:
-            return self._infeasible(q, ray, f"an active-set ray; {name} status {status}")
-        if not claims_infeasible:
-            # Last resort: the solver's own (converged) iterate, if it meets the constraints.
-            refined, _ = refine_active_set(Q, q, alpha)
-            for cand in (refined, alpha):
-                sol = self._accept(Q, q, cand, status)
-                if sol.success and status == "kSolutionFound":
-                    return sol
-            return QpSolution(alpha, False, status, self._verified(Q, q, alpha)[0])
-        return QpSolution(alpha, False, f"{name}: unconfirmed dual-infeasibility claim "
-                                        f"(no certificate)", self._verified(Q, q, alpha)[0])
+            failures.append(sol)
+        best = max(failures, key=lambda f: f.min_residual)
+        return QpSolution(best.alpha, False, "; ".join(f.status for f in failures),
+                          best.min_residual)

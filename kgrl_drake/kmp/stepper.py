@@ -18,41 +18,23 @@ and are built once.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as sla
 
 from kgrl_drake.kmp._checks import as_float_array, check_constraints, check_reference
+from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
-from kgrl_drake.kmp.lcns import blockdiag, check_settings, raise_if_infeasible
-from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, refine_active_set,
-                              solve_working_set)
+from kgrl_drake.kmp.lcns import check_settings, raise_if_infeasible
+from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
 
 
 def SG_blocks(sig_w: np.ndarray, G_w: np.ndarray) -> np.ndarray:
     """Sigma_n g_{n,f} for every point and row: (h, F, D)."""
     return np.einsum("nde,nfe->nfd", sig_w, G_w)
-
-
-def _cholesky(M: np.ndarray) -> np.ndarray:
-    try:
-        return np.linalg.cholesky(0.5 * (M + M.T))
-    except np.linalg.LinAlgError:
-        raise ShapeError("sigma", "K + gamma*Sigma is not positive definite in a window; give "
-                                  "positive definite covariances or a larger lam") from None
-
-
-def _robust_subsolve(Q: np.ndarray, q: np.ndarray) -> QpSolution:
-    """Exact active-set iteration from alpha = 0, verified; OSQP then Clarabel otherwise."""
-    alpha, _ = refine_active_set(Q, q, np.zeros(len(q)))
-    min_res = float((Q @ alpha + q).min(initial=np.inf))
-    if min_res >= -ACCEPT_TOL:
-        return QpSolution(alpha, True, "active-set refinement", min_res)
-    sol = NonNegativeQp(len(q), "osqp").solve(Q, q)
-    return sol if sol.success else NonNegativeQp(len(q), "clarabel").solve(Q, q)
 
 
 @dataclass
@@ -72,15 +54,29 @@ class StepResult:
 
 
 @dataclass
-class _Window:
-    start: int
-    stop: int
+class _Maps:
+    """The affine maps of one window for one (gamma, beta) (module docstring)::
+
+        command = c0 + C1 xi + C2 alpha,   q = q0 + Q1 xi,   Q fixed,
+
+    and the constraint rows of the command point, ``G0`` (F, D) and ``c_0`` (F,)."""
+
     c0: np.ndarray
     C1: np.ndarray
     C2: np.ndarray | None = None
     Q: np.ndarray | None = None
     q0: np.ndarray | None = None
     Q1: np.ndarray | None = None
+    G0: np.ndarray | None = None
+    c_0: np.ndarray | None = None
+    robust: bool = False
+
+
+@dataclass
+class _Window:
+    start: int
+    stop: int
+    maps: _Maps
     fallback: np.ndarray | None = None       # unmodulated constrained command (checked)
     fallback_alpha: np.ndarray | None = None
 
@@ -103,12 +99,13 @@ class RecedingHorizonStepper:
     ``step(n, xi)`` is pure in n: the only state kept between calls is the built windows
     and the Drake programs, so a LeafSystem can hold n and the last command in its Context.
 
-    Failure behaviour: if the QP fails (or its solution violates a constraint by more than
-    1e-7), ``step`` returns ``solved=False`` with the window's unmodulated constrained
-    prediction (LC-KMP: no null space, A = (K + lam Sigma)^{-1}; xi is ignored), which was
-    precomputed and verified against the window's constraints; if that fallback could not
-    be verified, it raises ``QpSolveError``. Infeasible
-    constraints raise :class:`InfeasibleConstraintsError` in ``__init__``.
+    Failure behaviour: if the QP fails, or the command violates a constraint of s_n by more
+    than 1e-7 (checked on the command itself) even after an exact re-solve on its rows,
+    ``step`` returns ``solved=False`` with the window's unmodulated constrained prediction
+    (LC-KMP: no null space, A = (K + lam Sigma)^{-1}; xi is ignored), precomputed and
+    checked the same way; if that fallback could not be verified, it raises
+    ``QpSolveError``. Infeasible constraints raise :class:`InfeasibleConstraintsError` in
+    ``__init__``.
     """
 
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
@@ -178,82 +175,117 @@ class RecedingHorizonStepper:
         return mats
 
     def _window(self, n: int) -> _Window:
-        """Build window n with one Cholesky factorisation L L^T = K + gamma Sigma and one
-        triangular solve Y = L^{-1} [Sigma G, K^, mu]: then k* A X = (L^{-1} K^)^T (L^{-1} X)
-        because k* = K^^T (s_n is the window's first point and K is symmetric)."""
+        """Build window n: its maps for gamma = lam + beta and its fallback command."""
         win = self._windows[n]
         if win is not None:
             return win
-        D, g, b = self._D, self.gamma, self.beta
         start, stop = n, min(n + self.horizon, self.n_steps)
+        maps = self._maps(start, stop, self.gamma, self.beta)
+        win = _Window(start, stop, maps)
+        # The fallback is LC-KMP without null space (A = (K + lam Sigma)^{-1}, xi unused):
+        # with beta = 0 those are the maps above.
+        if not self.n_constraints:
+            win.fallback, win.fallback_alpha = maps.c0, np.zeros(0)
+        else:
+            fb = maps if self.beta == 0 else self._maps(start, stop, self.lam, 0.0)
+            res = self._solve(fb, np.zeros(self._D), None, None)
+            if res is None:
+                fb = self._maps(start, stop, self.lam, 0.0, robust=True)
+                res = self._solve(fb, np.zeros(self._D), None, None)
+            if res is not None:
+                win.fallback, win.fallback_alpha = res
+        self._windows[n] = win
+        return win
+
+    def _maps(self, start: int, stop: int, g: float, b: float,
+              robust: bool = False) -> _Maps:
+        """The window's :class:`_Maps` from one Cholesky factor L L^T = K + g Sigma and one
+        triangular solve Y = L^{-1} [Sigma G, K^, mu, Sigma]; products X^T Y of its blocks
+        are x^T A y. The command is written at the reference point s_n (math note, Eq. 15
+        with K A = I - g Sigma A)::
+
+            command = m_0 + (H G)_0 alpha,   H = K A Sigma = Sigma - g Sigma A Sigma,
+            m       = mu - g Sigma A mu + b Sigma A K^ K_^{-1} xi,
+
+        the same map whose rows at all points make the dual QP (q = G^T m - C,
+        Q = G^T H G), so the command's constraint values are those the QP drives to >= 0.
+        ``robust``: H is formed explicitly and made PSD (for a window whose rounding broke
+        the fast form; the cost is one eigendecomposition of the window)."""
+        D, F = self._D, self.n_constraints
         h = stop - start
         K, Khat, Klow = self._kernels(start, stop)
         sig_w = self.sigma[start:stop]
         Sig = blockdiag(sig_w)
         mu_w = self.mu[start:stop].reshape(-1)
         Klow_inv = np.linalg.inv(Klow)
-        L = _cholesky(K + g * Sig)
-        F = self.n_constraints
-        if F:
-            G_w = self.G[start:stop]                                     # (h, F, D)
-            SG = self._sigma_g(sig_w, G_w)                               # (hD, hF)
-            rhs = np.hstack([SG, Khat, mu_w[:, None]])
+        fac = SpdFactor(K + g * Sig)
+        Z0 = Sig if robust else Sig[:, :D]                  # Sigma (or its first block)
+        nz = Z0.shape[1]
+        parts = [Z0, Khat, mu_w[:, None]]
+        if F and not robust:
+            G_w = self.G[start:stop]                         # (h, F, D)
+            parts.insert(0, self._sigma_g(sig_w, G_w))       # Sigma G, (hD, hF)
+        Y = fac.half_solve(np.hstack(parts))
+        k0 = h * F if F and not robust else 0
+        XZ, XK, Xm = Y[:, k0:k0 + nz], Y[:, k0 + nz:k0 + nz + D], Y[:, -1]
+        # m at the points of XZ's columns; xi moves it through Mxi = b Sigma A K^ K_^{-1}.
+        m = (mu_w if robust else self.mu[start]) - g * (XZ.T @ Xm)
+        Mxi = b * ((XZ.T @ XK) @ Klow_inv)
+        maps = _Maps(c0=m[:D], C1=Mxi[:D], robust=robust)
+        if not F:
+            return maps
+        G_w = self.G[start:stop]
+        maps.G0, maps.c_0 = self.G[start], self.c[start]
+        C = self.c[start:stop].reshape(-1)
+        if robust:
+            H = psd_part(Sig - g * (XZ.T @ XZ))
+            HG = np.einsum("imd,mfd->imf", H.reshape(h * D, h, D), G_w).reshape(h * D, h * F)
+            maps.C2 = HG[:D]
+            Q = Gt_apply(G_w, HG)
+            maps.q0 = Gt_apply(G_w, m) - C
+            maps.Q1 = Gt_apply(G_w, Mxi)
         else:
-            rhs = np.hstack([Khat, mu_w[:, None]])
-        Y = sla.solve_triangular(L, rhs, lower=True, check_finite=False)
-        XG, XK, Xm = Y[:, :h * F], Y[:, h * F:h * F + D], Y[:, -1]
-        win = _Window(start, stop, c0=XK.T @ Xm,
-                      C1=(b / g) * (np.eye(D) - (XK.T @ XK) @ Klow_inv))
-        if F:
+            XG = Y[:, :h * F]
+            SG = parts[0]
+            maps.C2 = SG[:D] - g * (XZ.T @ XG)
             GSG = blockdiag(np.einsum("nfd,ned->nfe", G_w, SG_blocks(sig_w, G_w)))
             Q = GSG - g * (XG.T @ XG)
-            win.Q = 0.5 * (Q + Q.T)
             Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[start:stop]).reshape(-1)
-            C = self.c[start:stop].reshape(-1)
-            win.q0 = Gt_mu - C - g * (XG.T @ Xm)
-            win.Q1 = b * ((XG.T @ XK) @ Klow_inv)
-            win.C2 = XK.T @ XG
-        self._fallback(win, K, Khat, Sig, sig_w, mu_w, L)
-        self._windows[n] = win
-        return win
+            maps.q0 = Gt_mu - C - g * (XG.T @ Xm)
+            maps.Q1 = b * ((XG.T @ XK) @ Klow_inv)
+        maps.Q = 0.5 * (Q + Q.T)
+        return maps
 
     @staticmethod
     def _sigma_g(sig_w, G_w) -> np.ndarray:
         return blockdiag(np.swapaxes(SG_blocks(sig_w, G_w), 1, 2))
 
-    def _fallback(self, win, K, Khat, Sig, sig_w, mu_w, L_gamma) -> None:
-        """The unmodulated LC-KMP command (no null space, A = (K + lam Sigma)^{-1}),
-        solved exactly by constraint generation with the active-set iteration, verified,
-        and stored; OSQP, then Clarabel, if that iteration does not converge."""
-        L = L_gamma if self.beta == 0 else _cholesky(K + self.lam * Sig)
-        A_mu = sla.cho_solve((L, True), mu_w, check_finite=False)
-        base = Khat.T @ A_mu
-        if not self.n_constraints:
-            win.fallback, win.fallback_alpha = base, np.zeros(0)
-            return
-        G_w = self.G[win.start:win.stop]
-        h, F, D = G_w.shape
-        SG = self._sigma_g(sig_w, G_w)
-
-        def Gt(x):
-            return np.einsum("nfd,ndk->nfk", G_w, x.reshape(h, D, -1)).reshape(h * F, -1)
-
-        q = (Gt(mu_w - self.lam * (Sig @ A_mu)) - self.c[win.start:win.stop].reshape(-1, 1))[:, 0]
-
-        def columns(rows):
-            S = SG[:, rows]
-            return Gt(S - self.lam * (Sig @ sla.cho_solve((L, True), S, check_finite=False)))
-
-        sol = solve_working_set(q, columns, _robust_subsolve)
-        if sol.success:
-            win.fallback_alpha = sol.alpha
-            win.fallback = base + Khat.T @ sla.cho_solve((L, True), SG @ sol.alpha,
-                                                         check_finite=False)
-
     def _qp(self, size: int) -> NonNegativeQp:
         if size not in self._qps:
             self._qps[size] = NonNegativeQp(size, self.solver)
         return self._qps[size]
+
+    def _solve(self, maps: _Maps, xi: np.ndarray, guess, active):
+        """The command and alpha of Eq. (16) for ``xi``, checked on the command itself:
+        (command, alpha), or None when the QP fails or the command misses a constraint
+        of s_n by more than ``ACCEPT_TOL``."""
+        cmd = maps.c0 + maps.C1 @ xi
+        q = maps.q0 + maps.Q1 @ xi
+        sol = self._qp(len(q)).solve(maps.Q, q, guess, active)
+        if not sol.success:
+            return None
+        out = cmd + maps.C2 @ sol.alpha
+        if np.all(np.isfinite(out)) and (maps.G0 @ out - maps.c_0).min() >= -ACCEPT_TOL:
+            return out, sol.alpha
+        return None
+
+    def with_solver(self, solver: str) -> "RecedingHorizonStepper":
+        """This stepper with another dual-QP solver (``"osqp"``, ``"clarabel"`` or
+        ``"active-set"``); the precomputed windows are shared."""
+        other = copy.copy(self)
+        other.solver = check_solver(solver)
+        other._qps = {}
+        return other
 
     # ---- the step ---------------------------------------------------------------------
     def step(self, n: int, xi, warm_start=None) -> StepResult:
@@ -262,6 +294,7 @@ class RecedingHorizonStepper:
         ``xi`` is the desired output at s_n (an absolute target, as in Eq. 13: xi = mu_n
         leaves the prediction almost unchanged). ``warm_start``: optionally the
         ``StepResult.alpha`` of step n-1; it is shifted by one point and seeds the solver.
+        A ``solved`` command meets the constraints of s_n to 1e-7, checked on the command.
         """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
@@ -270,21 +303,26 @@ class RecedingHorizonStepper:
             raise XiSizeError("xi", f"expected {self._D} values (one null-space action at "
                                     f"s_n), got shape {np.shape(xi)}")
         win = self._window(int(n))
-        cmd = win.c0 + win.C1 @ xi
+        maps = win.maps
         if not self.n_constraints:
-            return StepResult(cmd, True, 0, np.zeros(0))
-        q = win.q0 + win.Q1 @ xi
+            return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0))
         guess = active = None
         if warm_start is not None:
             # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
+            size = len(maps.q0)
             prev = np.asarray(warm_start, float).reshape(-1)[self.n_constraints:]
-            guess = np.zeros(len(q))
-            guess[:min(len(prev), len(q))] = prev[:len(q)]
+            guess = np.zeros(size)
+            guess[:min(len(prev), size)] = prev[:size]
             active = guess > 0
-        sol = self._qp(len(q)).solve(win.Q, q, guess, active)
-        if sol.success:
-            alpha = sol.alpha
-            return StepResult(cmd + win.C2 @ alpha, True, int(np.count_nonzero(alpha)), alpha)
+        res = self._solve(maps, xi, guess, active)
+        if res is None and not maps.robust:
+            # Rounding broke the fast form of this window: rebuild it with an explicit PSD
+            # output map, once, and keep it.
+            win.maps = maps = self._maps(win.start, win.stop, self.gamma, self.beta, True)
+            res = self._solve(maps, xi, guess, active)
+        if res is not None:
+            out, alpha = res
+            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha)
         if win.fallback is None:
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
