@@ -75,7 +75,7 @@ def test_repro_window_osqp_clarabel_and_active_set_agree():
     assert np.abs(Q).max() < 1e-3                     # the ill-scaled regime of the bug
     out, status = _predict_all(s, mu, sigma, G, c, d["xi"], d["s_xi"], s)
     # OSQP itself converged (the refinement polished its own iterate, no rescue).
-    assert status["osqp"] == "kSolutionFound", status["osqp"]
+    assert status["osqp"].startswith("osqp kSolutionFound"), status["osqp"]
     _assert_agree(out)
     residual = out["osqp"] @ G.T - c
     assert residual.min() >= -1e-6
@@ -94,11 +94,11 @@ def test_pose_windows_that_osqp_called_infeasible(h):
                         working_set=False)
         st = RecedingHorizonStepper(s[w], mu[w], sigma[w], horizon=h, G=g, c=c,
                                     precompute=False)
-        win = st._window(0)
+        win = st._window(0).maps
         q = win.q0 + win.Q1 @ xis[n]
         assert "DualInfeasible" in _raw_osqp_status(win.Q, q), f"n={n}: not the failure mode"
         out, status = _predict_all(s[w], mu[w], sigma[w], g, c, xis[n][None], s[w][:1], s[w])
-        assert status["osqp"] == "kSolutionFound", (n, status["osqp"])
+        assert status["osqp"].startswith("osqp kSolutionFound"), (n, status["osqp"])
         _assert_agree(out)
         assert (out["osqp"] @ g.T - c).min() >= -1e-6
         # h = 50 has N F = 200 rows: the default is the working set, check the full QP too.
@@ -134,7 +134,7 @@ def test_osqp_iterate_is_refined_when_it_stops_unconverged():
     want, _ = active_set.solve_nnqp(Q, q)
     qp = NonNegativeQp(len(q), "osqp")
     from pydrake.solvers import OsqpSolver
-    qp._options.SetOption(OsqpSolver.id(), "max_iter", 3)
+    qp.program("osqp").options.SetOption(OsqpSolver.id(), "max_iter", 3)
     sol = qp.solve(Q, q)
     assert sol.success and "IterationLimit" in sol.status, sol.status
     np.testing.assert_allclose(sol.alpha, want, atol=1e-8 * max(1.0, np.abs(want).max()))
@@ -150,7 +150,7 @@ def test_an_uncertified_infeasibility_claim_is_not_believed(monkeypatch):
     def lying(self, Q, q, initial_guess):
         return np.full(len(q), 2.0e9), "kDualInfeasible"
 
-    monkeypatch.setattr(qp_module.NonNegativeQp, "_drake_solve", lying)
+    monkeypatch.setattr(qp_module._DrakeNnqp, "solve", lying)
     sol = NonNegativeQp(len(q), "osqp").solve(Q, q)
     assert sol.success and sol.ray is None
     np.testing.assert_allclose(sol.alpha, want, atol=1e-8 * max(1.0, np.abs(want).max()))
