@@ -325,5 +325,11 @@ class NonNegativeQp:
                 return sol
             failures.append(sol)
         best = max(failures, key=lambda f: f.min_residual)
-        return QpSolution(best.alpha, False, "; ".join(f.status for f in failures),
-                          best.min_residual)
+        status = "; ".join(f.status for f in failures)
+        min_res, ok = self.verify(Q, q, best.alpha)
+        if ok and np.all(best.alpha >= 0):
+            # No solver certified optimality, but this alpha >= 0 meets every constraint:
+            # the guarantee holds, the optimum is approximate.
+            return QpSolution(best.alpha, True, f"feasible, optimality not certified ({status})",
+                              min_res)
+        return QpSolution(best.alpha, False, status, best.min_residual)
