@@ -12,10 +12,13 @@ from __future__ import annotations
 import csv
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from kgrl_drake.kmp.errors import DemonstrationsFileError
 
 
 def _check_finite(name: str, arr: np.ndarray) -> None:
@@ -130,42 +133,87 @@ class Demonstrations:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Demonstrations":
+        """Read a ``.npz`` or ``.csv`` file written by :meth:`save` (or by hand, see the
+        module docstring). A file that cannot be read raises
+        :class:`~kgrl_drake.kmp.errors.DemonstrationsFileError` naming it."""
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"demonstrations file not found: {path}")
+        if path.is_dir():
+            raise DemonstrationsFileError(str(path), "is a directory, not a demonstrations "
+                                                     "file (.npz or .csv)")
         suffix = path.suffix.lower()
         if suffix == ".npz":
-            with np.load(path, allow_pickle=False) as data:
+            arrays = cls._read_npz(path)
+        elif suffix == ".csv":
+            arrays = cls._read_csv(path)
+        else:
+            raise DemonstrationsFileError(str(path), f"unsupported suffix {path.suffix!r}; use "
+                                                     f".npz or .csv")
+        try:
+            return cls(*arrays)
+        except ValueError as err:
+            raise DemonstrationsFileError(str(path), str(err)) from None
+
+    @staticmethod
+    def _read_npz(path: Path):
+        try:
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ValueError("a single .npy array, not an .npz archive")
+            with data:
                 for key in ("s", "eta"):
                     if key not in data:
-                        raise ValueError(f"{path}: missing array {key!r}")
+                        raise DemonstrationsFileError(str(path), f"missing array {key!r}")
                 names = tuple(str(n) for n in data["names"]) if "names" in data else ()
                 input_name = str(data["input_name"]) if "input_name" in data else "t"
-                return cls(data["s"], data["eta"], names, input_name)
-        if suffix == ".csv":
-            with open(path, newline="") as f:
+                return np.array(data["s"]), np.array(data["eta"]), names, input_name
+        except DemonstrationsFileError:
+            raise
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
+            why = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise DemonstrationsFileError(
+                str(path), f"not a readable .npz archive of demonstrations (empty, truncated "
+                           f"or not NumPy data: {why})") from None
+
+    @staticmethod
+    def _read_csv(path: Path):
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
                 rows = list(csv.reader(f))
-            if not rows or len(rows[0]) < 3 or rows[0][0] != "demo":
-                raise ValueError(f"{path}: header must be 'demo, <input>, <output columns...>'")
-            header, body = rows[0], [r for r in rows[1:] if r]
-            if not body:
-                raise ValueError(f"{path}: no data rows after the header")
-            for i, r in enumerate(body):
-                if len(r) != len(header):
-                    raise ValueError(f"{path}: row {i + 2} has {len(r)} columns, the header "
-                                     f"has {len(header)}")
-            try:
-                table = np.array([[float(v) for v in r] for r in body], dtype=float)
-            except ValueError as err:
-                raise ValueError(f"{path}: non-numeric cell ({err})") from None
-            if not np.all(np.isfinite(table[:, 0])) or np.any(table[:, 0] != np.round(table[:, 0])):
-                raise ValueError(f"{path}: column 'demo' must hold integer demonstration ids")
-            demo_ids = table[:, 0].astype(int)
-            ids = np.unique(demo_ids)
-            counts = [int(np.sum(demo_ids == i)) for i in ids]
-            if len(set(counts)) != 1:
-                raise ValueError(f"{path}: demonstrations have different lengths {counts}")
-            s = np.stack([table[demo_ids == i, 1] for i in ids])
-            eta = np.stack([table[demo_ids == i, 2:] for i in ids])
-            return cls(s, eta, tuple(header[2:]), header[1])
-        raise ValueError(f"path: unsupported suffix {path.suffix!r}; use .npz or .csv")
+        except (UnicodeDecodeError, csv.Error) as err:
+            raise DemonstrationsFileError(
+                str(path), f"not a text CSV file ({type(err).__name__}: "
+                           f"{str(err).splitlines()[0]})") from None
+        if not rows or len(rows[0]) < 3 or rows[0][0] != "demo":
+            raise DemonstrationsFileError(
+                str(path), "header must be 'demo, <input>, <output columns...>'")
+        header = rows[0]
+        body = [(line, r) for line, r in enumerate(rows[1:], start=2) if r]  # file rows
+        if not body:
+            raise DemonstrationsFileError(str(path), "no data rows after the header")
+        table = np.empty((len(body), len(header)))
+        for k, (line, r) in enumerate(body):
+            if len(r) != len(header):
+                raise DemonstrationsFileError(
+                    str(path), f"row {line} has {len(r)} columns, the header has "
+                               f"{len(header)}")
+            for j, v in enumerate(r):
+                try:
+                    table[k, j] = float(v)
+                except ValueError:
+                    raise DemonstrationsFileError(
+                        str(path), f"row {line}, column {j + 1} ({header[j]!r}): "
+                                   f"{v!r} is not a number") from None
+        if not np.all(np.isfinite(table[:, 0])) or np.any(table[:, 0] != np.round(table[:, 0])):
+            raise DemonstrationsFileError(str(path), "column 'demo' must hold integer "
+                                                     "demonstration ids")
+        demo_ids = table[:, 0].astype(int)
+        ids = np.unique(demo_ids)
+        counts = [int(np.sum(demo_ids == i)) for i in ids]
+        if len(set(counts)) != 1:
+            raise DemonstrationsFileError(str(path), f"demonstrations have different "
+                                                     f"lengths {counts}")
+        s = np.stack([table[demo_ids == i, 1] for i in ids])
+        eta = np.stack([table[demo_ids == i, 2:] for i in ids])
+        return s, eta, tuple(header[2:]), header[1]

@@ -55,6 +55,11 @@ class InfeasibleConstraintsError(KmpInputError):
         self.rows = tuple(int(r) for r in rows)
 
 
+class DemonstrationsFileError(KmpInputError):
+    """A demonstrations file cannot be read. ``field`` is the file; the message says what
+    is wrong with it (for a CSV cell: its row and column)."""
+
+
 class QpSolveError(RuntimeError):
     """No verified solution of the dual QP (Eq. 16) and no certificate of infeasibility.
 

@@ -1,8 +1,11 @@
 """Demonstrations container: validation, npz/CSV round trips, atomic saves, bad files."""
+import re
+
 import numpy as np
 import pytest
 
 from kgrl_drake.kmp import Demonstrations
+from kgrl_drake.kmp.errors import DemonstrationsFileError
 
 
 def _demos(M=3, N=20, O=2, seed=0):
@@ -78,7 +81,8 @@ def test_failed_save_keeps_the_existing_file(tmp_path, monkeypatch):
     ("", r"header must be"),
     ("demo,t,y\n", r"no data rows"),
     ("demo,t,y\n0,0.0,1.0\n0,1.0\n", r"row 3 has 2 columns, the header has 3"),
-    ("demo,t,y\n0,0.0,abc\n0,1.0,2\n", r"non-numeric cell"),
+    ("demo,t,y\n0,0.0,abc\n0,1.0,2\n", r"row 2, column 3 \('y'\): 'abc' is not a number"),
+    ("demo,t,y\n0,0.0,1\n0,x1,2\n", r"row 3, column 2 \('t'\): 'x1' is not a number"),
     ("demo,t,y\n0,0,1\n0,1,1\n1,0,1\n", r"different lengths \[2, 1\]"),
     ("demo,t,y\n0.5,0,1\n0.5,1,1\n", r"integer demonstration ids"),
     ("time,t,y\n0,0,1\n", r"header must be"),
@@ -86,8 +90,37 @@ def test_failed_save_keeps_the_existing_file(tmp_path, monkeypatch):
 def test_bad_csv_files(tmp_path, content, pattern):
     path = tmp_path / "bad.csv"
     path.write_text(content)
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises(DemonstrationsFileError, match=f"^{re.escape(str(path))}: .*{pattern}"):
         Demonstrations.load(path)
+
+
+def _truncated_npz(path):
+    _demos().save(path)
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+
+
+@pytest.mark.parametrize("name,make,pattern", [
+    ("empty.npz", lambda p: p.write_bytes(b""), "not a readable .npz archive"),
+    ("cut.npz", _truncated_npz, "not a readable .npz archive"),
+    ("garbage.npz", lambda p: p.write_bytes(bytes(range(256)) * 8), "not a readable .npz"),
+    ("one.npz", lambda p: np.save(open(p, "wb"), np.zeros(3)), "not a readable .npz"),
+    ("binary.csv", lambda p: p.write_bytes(b"\xff\xfe\x00\x81" * 64), "not a text CSV file"),
+    ("nul.csv", lambda p: p.write_bytes(b"demo,t,y\n0,\x00,1\n"),
+     r"row 2, column 2 ('t'): '\x00' is not a number"),
+    ("folder.npz", lambda p: p.mkdir(), "is a directory"),
+    ("folder", lambda p: p.mkdir(), "is a directory"),
+    ("shape.npz", lambda p: np.savez(p, s=np.zeros((2, 3)), eta=np.zeros((2, 4, 1))),
+     r"eta: expected shape"),
+])
+def test_unreadable_files_give_one_line_naming_the_file(tmp_path, name, make, pattern):
+    path = tmp_path / name
+    make(path)
+    with pytest.raises(DemonstrationsFileError) as err:
+        Demonstrations.load(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: ") and pattern in msg and "\n" not in msg, msg
+    assert isinstance(err.value, ValueError)
 
 
 def test_bad_paths(tmp_path):
