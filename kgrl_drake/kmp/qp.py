@@ -129,7 +129,8 @@ def rescale(Q: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return 0.5 * (Qs + Qs.T) / t, qs / t, u
 
 
-def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpSolution:
+def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100,
+                      initial=None) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
     ``columns(rows) -> Q[:, rows]`` (n, len(rows)); ``subsolve(Q_WW, q_W) -> QpSolution``
@@ -138,6 +139,8 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpS
     most violated first. At the end the restricted KKT conditions plus "every other
     residual >= 0" are the full KKT conditions, so the answer is exact. W only grows, so
     it stops after at most n rounds. Columns are requested once each.
+
+    ``initial``: rows that start in W (a warm start, e.g. the previous solution's support).
 
     A certificate of the restricted problem (a ray on W) is one of the full problem too
     (Q d = Q[:, W] d_W); it is re-checked with the full columns and returned as ``ray``
@@ -148,12 +151,16 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100) -> QpS
     QW = np.zeros((n, 0))
     r = q.copy()
     sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
+    seed = np.zeros(0, dtype=int) if initial is None else np.asarray(initial, dtype=int)
     for _ in range(n + 1):
         cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
         cand = cand[~np.isin(cand, W)]
         if cand.size == 0:
             break
         cand = cand[np.argsort(r[cand], kind="stable")[:batch]]
+        if seed.size:
+            cand = np.union1d(cand, seed)
+            seed = seed[:0]
         W = np.concatenate([W, cand])
         QW = np.hstack([QW, columns(cand)])
         QWW = QW[W]
@@ -192,7 +199,7 @@ class _DrakeNnqp:
             sid = OsqpSolver.id()
             # Relative tolerances on the rescaled problem (unit diagonal, max|q| = 1): OSQP
             # only has to find the active set, the exact polish does the rest.
-            for key, val in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000),
+            for key, val in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("max_iter", 50),
                              ("eps_prim_inf", 1e-9), ("eps_dual_inf", 1e-9)):
                 self.options.SetOption(sid, key, val)
             # Polishing off: the exact polish replaces it, and OSQP 1.x prints "Polishing

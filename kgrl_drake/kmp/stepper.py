@@ -29,7 +29,7 @@ from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
 from kgrl_drake.kmp.lcns import check_settings, raise_if_infeasible
-from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver
+from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, solve_working_set
 
 
 def SG_blocks(sig_w: np.ndarray, G_w: np.ndarray) -> np.ndarray:
@@ -188,10 +188,10 @@ class RecedingHorizonStepper:
             win.fallback, win.fallback_alpha = maps.c0, np.zeros(0)
         else:
             fb = maps if self.beta == 0 else self._maps(start, stop, self.lam, 0.0)
-            res = self._solve(fb, np.zeros(self._D), None, None)
+            res = self._solve(fb, np.zeros(self._D), None)
             if res is None:
                 fb = self._maps(start, stop, self.lam, 0.0, robust=True)
-                res = self._solve(fb, np.zeros(self._D), None, None)
+                res = self._solve(fb, np.zeros(self._D), None)
             if res is not None:
                 win.fallback, win.fallback_alpha = res
         self._windows[n] = win
@@ -265,13 +265,17 @@ class RecedingHorizonStepper:
             self._qps[size] = NonNegativeQp(size, self.solver)
         return self._qps[size]
 
-    def _solve(self, maps: _Maps, xi: np.ndarray, guess, active):
+    def _solve(self, maps: _Maps, xi: np.ndarray, active):
         """The command and alpha of Eq. (16) for ``xi``, checked on the command itself:
         (command, alpha), or None when the QP fails or the command misses a constraint
         of s_n by more than ``ACCEPT_TOL``."""
         cmd = maps.c0 + maps.C1 @ xi
         q = maps.q0 + maps.Q1 @ xi
-        sol = self._qp(len(q)).solve(maps.Q, q, guess, active)
+        # Constraint generation on the window's rows: usually 0-3 of them bind, so the
+        # solver sees a tiny QP (OSQP's iterations cost ~40 us each on the full window).
+        sol = solve_working_set(q, lambda rows: maps.Q[:, rows],
+                                lambda Qw, qw: self._qp(len(qw)).solve(Qw, qw),
+                                initial=None if active is None else np.flatnonzero(active))
         if not sol.success:
             return None
         out = cmd + maps.C2 @ sol.alpha
@@ -306,20 +310,19 @@ class RecedingHorizonStepper:
         maps = win.maps
         if not self.n_constraints:
             return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0))
-        guess = active = None
+        active = None
         if warm_start is not None:
             # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
             size = len(maps.q0)
             prev = np.asarray(warm_start, float).reshape(-1)[self.n_constraints:]
-            guess = np.zeros(size)
-            guess[:min(len(prev), size)] = prev[:size]
-            active = guess > 0
-        res = self._solve(maps, xi, guess, active)
+            active = np.zeros(size, dtype=bool)
+            active[:min(len(prev), size)] = prev[:size] > 0
+        res = self._solve(maps, xi, active)
         if res is None and not maps.robust:
             # Rounding broke the fast form of this window: rebuild it with an explicit PSD
             # output map, once, and keep it.
             win.maps = maps = self._maps(win.start, win.stop, self.gamma, self.beta, True)
-            res = self._solve(maps, xi, guess, active)
+            res = self._solve(maps, xi, active)
         if res is not None:
             out, alpha = res
             return StepResult(out, True, int(np.count_nonzero(alpha)), alpha)

@@ -43,6 +43,8 @@ from typing import Callable
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from kgrl_drake.kmp.qp import ACCEPT_TOL, check_solver
+
 #: Layout of the ``status`` output.
 STATUS_FIELDS = ("qp_solved", "qp_failed_holding_last_safe", "n_active_constraints")
 
@@ -55,12 +57,16 @@ class LcNsKmpSystem(LeafSystem):
             horizon h, constraints G/c, λ, β, kernel). ``step(n, xi)`` must be pure in n.
         period: policy period in seconds; update k happens at t = k·period.
         phase_of_state / measured_state_size: see the module docstring (not time-driven).
-        constraint_tol: tolerance of the run-time check of g_nᵀ command ≥ c_n.
+        constraint_tol: tolerance of the run-time check of g_nᵀ command ≥ c_n (default the
+            stepper's own, 1e-7).
+        solver: the dual QP solver (Eq. 16): ``"osqp"`` (Drake ``MathematicalProgram`` +
+            OSQP, the design's default), ``"clarabel"`` or ``"active-set"``; None keeps the
+            stepper's. The answers agree to 1e-7; only the time per step differs.
     """
 
     def __init__(self, stepper, period: float, *, phase_of_state: Callable | None = None,
-                 measured_state_size: int | None = None, constraint_tol: float = 1e-6,
-                 xi_offset=None):
+                 measured_state_size: int | None = None, constraint_tol: float = ACCEPT_TOL,
+                 xi_offset=None, solver: str | None = "osqp"):
         super().__init__()
         if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
             raise ValueError(f"period: must be a positive number of seconds, got {period!r}")
@@ -70,6 +76,11 @@ class LcNsKmpSystem(LeafSystem):
                                 f"{attr!r}, got {type(stepper).__name__}")
         if (phase_of_state is None) != (measured_state_size is None):
             raise ValueError("phase_of_state and measured_state_size: give both or neither")
+        if solver is not None and getattr(stepper, "solver", solver) != check_solver(solver):
+            if not hasattr(stepper, "with_solver"):
+                raise ValueError(f"solver: the stepper {type(stepper).__name__} cannot switch "
+                                 f"to {solver!r} (no with_solver)")
+            stepper = stepper.with_solver(solver)
         self._stepper = stepper
         self._period = float(period)
         self._phase_of_state = phase_of_state

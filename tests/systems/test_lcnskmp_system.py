@@ -158,3 +158,34 @@ def test_xi_offset_shifts_the_target(stepper):
         np.testing.assert_allclose(cmds[k], stepper.step(k, offset[k] + [1.5, 0.0]).command)
     with pytest.raises(ValueError, match="xi_offset"):
         LcNsKmpSystem(stepper, PERIOD, xi_offset=offset[:3])
+
+
+@pytest.mark.parametrize("solver", ["osqp", "clarabel", "active-set"])
+def test_solver_is_selectable_and_answers_agree(stepper, solver):
+    xi = np.array([40.0, -3.0])
+    sys_ = LcNsKmpSystem(stepper, PERIOD, solver=solver)
+    assert sys_.stepper.solver == solver
+    cmds, stats, _ = _run(sys_, xi, 20)
+    ref = np.array([stepper.step(k, xi).command for k in range(20)])
+    np.testing.assert_allclose(cmds, ref, atol=1e-7)
+    assert np.all(stats[:, 0] == 1)
+
+
+def test_default_solver_is_drake_osqp(stepper):
+    assert LcNsKmpSystem(stepper, PERIOD).stepper.solver == "osqp"
+    with pytest.raises(ValueError, match="^solver: expected one of"):
+        LcNsKmpSystem(stepper, PERIOD, solver="gurobi")
+
+
+def test_ill_conditioned_reference_never_emits_a_violating_command():
+    """sigma_x = 1e-12 (K + gamma Sigma near singular, cond ~ 1e18) with x <= 0.1 cutting
+    through the mean: every emitted command meets x <= 0.1 to 1e-7."""
+    n = 60
+    s = np.linspace(0.0, 1.0, n)
+    mu = np.column_stack([0.3 * np.sin(3 * s) + 0.05, 0.2 * s])
+    sigma = np.tile(np.diag([1e-12, 1e-2]), (n, 1, 1))
+    st_ = RecedingHorizonStepper(s, mu, sigma, horizon=40, G=[[-1.0, 0.0]], c=[-0.1])
+    sys_ = LcNsKmpSystem(st_, PERIOD, xi_offset=mu)
+    cmds, stats, _ = _run(sys_, np.array([0.3, -0.2]), n)
+    assert cmds[:, 0].max() <= 0.1 + 1e-7
+    assert stats[:, 0].mean() > 0.9
