@@ -18,6 +18,17 @@ Measured in one run, on the same problems, for both libraries (issue 2, section 
    the same episodes as the reference path.
 4. Agreement: max |ours - peer| / max |peer| on every problem above (for the episodes: at
    the steps where the peer was timed, all with full windows).
+5. ``families``: whole trajectories, N = 500, O = 2, F = 2 (x <= upper, y >= lower at
+   every point), over the problem families of the speed issue: inputs on [0, 1] (the
+   authors' convention; with l = 2 the kernel matrix is near singular) and [0, 10];
+   lambda, beta from 0.1 to 10 (and the authors' defaults lambda = beta = 6 on [0, 1]);
+   bounds placed so that the unconstrained prediction breaks them at 10 %, 30 % or 50 %
+   of the points. Ours: ``lcns_kmp_predict`` (default solver, Drake OSQP, everything
+   built per call) and ``solver="active-set"``; peer: ``predict_LCNS``. Reported per
+   family: times, speed ratio, agreement, the fraction of points where the constrained
+   output sits on a bound, and both sides' worst violation; the worst family decides the
+   targets (>= 30x, agreement <= 1e-6). The output check is never skipped: every
+   ``lcns_kmp_predict`` output is verified on the constraints inside the library.
 
 Conventions matched to the peer (its source, ``src/lc-ns-kmp.cpp``): it enforces
 g^T eta >= c (whatever its docstring says), uses the same F rows at every point, puts one
@@ -53,6 +64,7 @@ ACTIVE_TARGET = 0.30
 TARGETS = {
     "agreement_rel": 1e-6,
     "full_speedup": 10.0,
+    "family_speedup": 30.0,
     "stepper25_median_ms": 0.25,
     "stepper25_p99_ms": 1.0,
     "stepper50_median_ms": 1.0,
@@ -72,6 +84,8 @@ def parse_args(argv=None):
     p.add_argument("--peer-steps", type=int, default=None,
                    help="peer calls per episode horizon (default 40, quick 8)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--families", choices=("all", "none"), default="all",
+                   help="time the N = 500 problem families (default all; quick: a subset)")
     p.add_argument("--blas-threads", type=int, default=1,
                    help="BLAS threads for our side (default 1)")
     p.add_argument("--peer-threads", type=int, default=1,
@@ -134,6 +148,78 @@ def pose_reference(seed: int, n_steps: int = EP_STEPS, t_end: float = EP_T_END):
     from kgrl_drake.kmp import synthetic
 
     return synthetic.pose_reference(seed, n_steps, t_end)
+
+
+# (name, input span, lambda, beta, fraction of points the unconstrained prediction breaks)
+FAMILIES = [("authors' defaults [0,1]", 1.0, 6.0, 6.0, 0.3)] + [
+    (f"[0,{span:g}] lam={lam:g} beta={beta:g} {frac:.0%}", span, lam, beta, frac)
+    for span in (1.0, 10.0)
+    for lam, beta in ((0.1, 0.1), (1.0, 1.0), (10.0, 10.0), (0.1, 10.0), (10.0, 0.1))
+    for frac in (0.1, 0.5)]
+QUICK_FAMILIES = [0, 1, 4, 12, 19]
+
+
+def family_problem(span: float, frac: float, N: int = 500):
+    """A smooth 2D reference on N points over [0, span] with a variance bump, rows
+    x <= upper and y >= lower set at the (1 - frac) and frac quantiles of the mean, and one
+    xi at 32 % of the span that pushes against both."""
+    s = np.linspace(0.0, span, N)
+    t = s / span
+    mu = np.column_stack([np.sin(2 * np.pi * t) + 0.3 * t, np.cos(3 * np.pi * t)])
+    var = 1e-3 * (1.0 + 5.0 * np.exp(-(t - 0.4) ** 2 / 0.02))
+    sigma = var[:, None, None] * np.eye(2)[None]
+    g = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-np.quantile(mu[:, 0], 1.0 - frac), np.quantile(mu[:, 1], frac)])
+    return dict(s=s, mu=mu, sigma=sigma, g=g, c=c, xi=np.array([0.3, -0.3]),
+                s_xi=0.32 * span)
+
+
+def bench_families(peer_mod, args, res):
+    from kgrl_drake.kmp import lcns_kmp_predict
+
+    picks = QUICK_FAMILIES if args.quick else range(len(FAMILIES))
+    out = []
+    for i in picks:
+        name, span, lam, beta, frac = FAMILIES[i]
+        P = family_problem(span, frac)
+        s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi",
+                                                        "s_xi"))
+        N = len(s)
+        print(f"[bench kmp] family {name}", flush=True)
+
+        def peer_call():
+            k = peer_mod.LC_NS_KMP(2, N, lam, beta, L_KERNEL)
+            k.add_constraints(g, c)
+            return k.predict_LCNS(s[:, None], xi, np.array([s_xi]), s[:, None], mu, sigma)
+
+        def ours(solver):
+            return lambda: lcns_kmp_predict(s, mu, sigma, s, l=L_KERNEL, lam=lam, beta=beta,
+                                            G=g, c=c, xi=xi[None], s_xi=[s_xi], solver=solver)
+
+        peer_out, peer_t = timed(peer_call, 1)
+        entry = {"family": name, "span": span, "lam": lam, "beta": beta,
+                 "unconstrained_break_fraction": frac, "peer": stats_ms(peer_t),
+                 "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
+                 "errors": {}}
+        for solver in ("osqp", "active-set"):
+            key = f"ours_{solver.replace('-', '_')}"
+            try:
+                ours_out, ours_t = timed(ours(solver), args.repeats)
+            except Exception as err:          # recorded and shown as a failed target
+                entry["errors"][key] = f"{type(err).__name__}: {err}"
+                entry[key] = None
+                continue
+            entry[key] = stats_ms(ours_t)
+            entry[f"speedup_{solver.replace('-', '_')}"] = (
+                entry["peer"]["median_ms"] / entry[key]["median_ms"])
+            entry[f"agreement_rel_{solver.replace('-', '_')}"] = rel_err(ours_out, peer_out)
+            entry[f"max_violation_{solver.replace('-', '_')}"] = float(
+                max(0.0, -(ours_out @ g.T - c).min()))
+            if solver == "osqp":
+                on_bound = np.abs(ours_out @ g.T - c) <= 1e-6
+                entry["on_bound_fraction"] = float(on_bound.any(axis=1).mean())
+        out.append(entry)
+    res["families"] = out
 
 
 # ---- timing helpers --------------------------------------------------------------------
@@ -282,8 +368,9 @@ def bench_windows(peer_mod, args, res):
               f"{args.episodes} episode(s)", flush=True)
         times, cmds, xis, active, solved = run_episodes(st_as, sig, args.episodes, args.seed)
         cpu = run_episodes.last_cpu
-        t_osqp, cmds_osqp, _, _, solved_osqp = run_episodes(st_osqp, sig, 1, args.seed,
-                                                            warm=False)
+        t_osqp, cmds_osqp, _, _, solved_osqp = run_episodes(st_osqp, sig, args.episodes,
+                                                            args.seed)
+        cpu_osqp = run_episodes.last_cpu
         # -- the peer on a spread of full windows of the first episode, and agreement.
         full_idx = np.arange(n_steps - h + 1)
         rng = np.random.default_rng(123 + h)
@@ -340,10 +427,14 @@ def bench_windows(peer_mod, args, res):
             if active_steps.size else None,
             "ours_stepper_active_set_thread_cpu": stats_ms(cpu),
             "ours_stepper_osqp": stats_ms(t_osqp),
-            # The OSQP stepper returns solved=False (the unmodulated fallback) where OSQP
-            # does not reach 1e-7; compare it with the active set where it did solve.
+            "ours_stepper_osqp_active_steps": stats_ms(t_osqp[active > 0])
+            if active_steps.size else None,
+            "ours_stepper_osqp_thread_cpu": stats_ms(cpu_osqp),
+            # The OSQP stepper returns solved=False (the unmodulated fallback) where no
+            # verified answer was found; compare it with the active set where it solved.
             "osqp_unsolved_steps": int((~solved_osqp).sum()),
-            "osqp_vs_active_set_rel_where_solved": rel_err(cmds[:n_steps][solved_osqp],
+            "max_violation_osqp": float(max(0.0, -(cmds_osqp @ g.T - c).min())),
+            "osqp_vs_active_set_rel_where_solved": rel_err(cmds[solved_osqp],
                                                            cmds_osqp[solved_osqp])
             if solved_osqp.any() else None,
             "build_s": {"active_set": build_as, "osqp": build_osqp},
@@ -385,6 +476,22 @@ def table(res) -> str:
         row(f"episode h={h}, thread CPU time", f"episode{h}",
             "ours_stepper_active_set_thread_cpu")
         row(f"episode h={h}, Drake OSQP", f"episode{h}", "ours_stepper_osqp")
+        if e["ours_stepper_osqp_active_steps"]:
+            row(f"episode h={h}, Drake OSQP, active steps", f"episode{h}",
+                "ours_stepper_osqp_active_steps")
+        row(f"episode h={h}, Drake OSQP, thread CPU time", f"episode{h}",
+            "ours_stepper_osqp_thread_cpu")
+    for e in res.get("families", []):
+        for solver in ("osqp", "active_set"):
+            o = e.get(f"ours_{solver}")
+            if o is None:
+                rows.append((f"family {e['family']}", solver, "error", "", "", "", "", ""))
+                continue
+            rows.append((f"family {e['family']} ({e.get('on_bound_fraction', 0):.0%} on a bound)",
+                         f"lcns_kmp_predict {solver}", f"{o['median_ms']:.4g}",
+                         f"{o['p99_ms']:.4g}", f"{e['peer']['median_ms']:.4g}",
+                         f"{e['peer']['p99_ms']:.4g}", f"{e[f'speedup_{solver}']:.1f}x",
+                         f"{e[f'agreement_rel_{solver}']:.1e}"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -399,6 +506,7 @@ def check_targets(res) -> dict:
     speedup = res["full"].get("speedup", nan)
     e25, e50 = res["episode25"]["ours_stepper_active_set"], \
         res["episode50"]["ours_stepper_active_set"]
+    o25 = res["episode25"]["ours_stepper_osqp"]
     act = min(res["episode25"]["active_fraction"], res["episode50"]["active_fraction"])
     checks = {
         "agreement <= 1e-6 relative": (agree, agree <= TARGETS["agreement_rel"]),
@@ -406,10 +514,28 @@ def check_targets(res) -> dict:
         "stepper N=25 median <= 0.25 ms": (e25["median_ms"],
                                            e25["median_ms"] <= TARGETS["stepper25_median_ms"]),
         "stepper N=25 p99 <= 1 ms": (e25["p99_ms"], e25["p99_ms"] <= TARGETS["stepper25_p99_ms"]),
+        "OSQP stepper N=25 median <= 0.25 ms": (
+            o25["median_ms"], o25["median_ms"] <= TARGETS["stepper25_median_ms"]),
+        "OSQP stepper N=25 p99 <= 1 ms": (o25["p99_ms"],
+                                          o25["p99_ms"] <= TARGETS["stepper25_p99_ms"]),
         "window N=50 <= 1 ms per step (median)": (
             e50["median_ms"], e50["median_ms"] <= TARGETS["stepper50_median_ms"]),
         "constraints active >= 30% of steps (h=25, h=50)": (act, act >= ACTIVE_TARGET),
     }
+    fams = res.get("families", [])
+    if fams:
+        ok = [e for e in fams if e.get("ours_osqp") is not None]
+        worst = min((e["speedup_osqp"] for e in ok), default=nan) if len(ok) == len(fams) \
+            else nan
+        agree_f = max((e["agreement_rel_osqp"] for e in ok), default=nan) \
+            if len(ok) == len(fams) else nan
+        checks["families: worst lcns_kmp_predict speed ratio >= 30x"] = (
+            worst, worst >= TARGETS["family_speedup"])
+        checks["families: worst agreement <= 1e-6 relative"] = (
+            agree_f, agree_f <= TARGETS["agreement_rel"])
+        viol = max((max(e["max_violation_osqp"], e.get("max_violation_active_set", 0.0))
+                    for e in ok), default=nan)
+        checks["families: max violation of our outputs <= 1e-7"] = (viol, viol <= 1e-7)
     return {k: {"value": float(v), "pass": bool(ok)} for k, (v, ok) in checks.items()}
 
 
@@ -435,6 +561,8 @@ def main(argv=None) -> int:
                  for d in threadpool_info()]
         print("[bench kmp] full trajectory N=500", flush=True)
         bench_full(peer_mod, args, res)
+        if args.families == "all":
+            bench_families(peer_mod, args, res)
         bench_windows(peer_mod, args, res)
     res["targets"] = check_targets(res)
     res["meta"] = {
@@ -456,6 +584,9 @@ def main(argv=None) -> int:
     for key in ("full", "window25", "window50"):
         for what, msg in res[key].get("errors", {}).items():
             print(f"ERROR {key}/{what}: {msg}")
+    for e in res.get("families", []):
+        for what, msg in e["errors"].items():
+            print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
         for f in res[key].get("oneshot_failures", [])[:3]:
             print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
     for h in (25, 50):
@@ -463,8 +594,9 @@ def main(argv=None) -> int:
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
               f"{e['active_fraction']:.0%} of {e['problem']['steps_per_episode'] * e['problem']['episodes']} "
               f"steps, all solved: {e['all_solved']}, max violation {e['max_violation']:.1e}; "
-              f"Drake OSQP stepper: {e['osqp_unsolved_steps']} of {e['problem']['steps_per_episode']} "
-              f"steps unsolved (fallback), elsewhere rel. diff "
+              f"Drake OSQP stepper: {e['osqp_unsolved_steps']} of "
+              f"{e['problem']['steps_per_episode'] * e['problem']['episodes']} steps unsolved "
+              f"(fallback), max violation {e['max_violation_osqp']:.1e}, elsewhere rel. diff "
               f"{e['osqp_vs_active_set_rel_where_solved'] or 0:.1e}")
     m = res["meta"]
     print(f"load average {m['load_before'][0]:.2f} before, {m['load_after'][0]:.2f} after; "

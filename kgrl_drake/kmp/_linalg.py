@@ -19,7 +19,8 @@ class SpdFactor:
     indefinite at rounding level); ``field`` names the input blamed when it is not."""
 
     def __init__(self, M: np.ndarray, field: str = "sigma"):
-        M = 0.5 * (M + M.T)
+        # M is symmetric by construction (a kernel matrix plus a block-diagonal of
+        # covariances); LAPACK reads its lower triangle only.
         scale = float(np.abs(M.diagonal()).max(initial=0.0)) or 1.0
         for jitter in _JITTERS:
             try:

@@ -65,6 +65,7 @@ class _Fit:
     A_mu: np.ndarray
     m0: np.ndarray
     P_cols: dict = field(default_factory=dict)
+    ASG_cols: dict = field(default_factory=dict)   # columns of A Sigma G, built with P's
     Q: np.ndarray | None = None        # the full symmetrised Q = G^T P, on demand
     H: np.ndarray | None = None
 
@@ -180,7 +181,6 @@ class LcNsKmp:
         self.working_set = (nf > WORKING_SET_MIN_ROWS) if working_set is None else bool(working_set)
         self._K = self._kern(s, s)
         self._mu_flat = mu.reshape(-1)
-        self._Sigma = blockdiag(sigma)
         if self.n_constraints:
             self._C = self.c.reshape(-1)
             # Sigma_n g_{n,f}: the non-zero block of column n*F+f of Sigma G_bar.
@@ -198,6 +198,14 @@ class LcNsKmp:
     # ---- kernel helpers ---------------------------------------------------------------
     def _kern(self, a, b) -> np.ndarray:
         return block_kernel(self.kernel, a, b, self.n_outputs, self.with_velocity)
+
+    def _kern_apply(self, a, b, x: np.ndarray) -> np.ndarray:
+        """block_kernel(a, b) @ x for x (len(b) D,): with a plain kernel the block kernel is
+        k(a, b) kron I_D, so this is k(a, b) @ x.reshape(len(b), D), without the kron."""
+        if self.with_velocity:
+            return self._kern(a, b) @ x
+        kab = np.asarray(self.kernel(np.atleast_1d(a), np.atleast_1d(b)), float)
+        return (kab @ x.reshape(kab.shape[1], -1)).reshape(-1)
 
     # G_bar = blockdiag(G_n) with G_n = [g_n1 .. g_nF] (D x F); rows of alpha are n*F + f.
     def _Gt(self, x: np.ndarray) -> np.ndarray:
@@ -229,7 +237,9 @@ class LcNsKmp:
             P = np.einsum("ikd,kd->ik", H3[:, n, :], self.G[n, f])
         elif missing.size:
             SG = self._SigmaG_cols(missing)
-            P = SG - fit.gamma * blockdiag_apply(self.sigma, fit.fac.solve(SG))
+            ASG = fit.fac.solve(SG)
+            P = SG - fit.gamma * blockdiag_apply(self.sigma, ASG)
+            fit.ASG_cols.update(zip(missing.tolist(), ASG.T))
         if missing.size:
             for i, col in zip(missing.tolist(), P.T):
                 fit.P_cols[i] = col
@@ -244,7 +254,11 @@ class LcNsKmp:
     def _fit(self, gamma: float) -> _Fit:
         """The :class:`_Fit` of ``gamma`` (built once)."""
         if gamma not in self._fits:
-            fac = SpdFactor(self._K + gamma * self._Sigma)
+            M = self._K.copy()                       # K + gamma Sigma, blocks in place
+            N, D = self.n_points, self.output_size
+            idx = np.arange(N)
+            M.reshape(N, D, N, D)[idx, :, idx, :] += gamma * self.sigma
+            fac = SpdFactor(M)
             A_mu = fac.solve(self._mu_flat)
             m0 = self._mu_flat - gamma * blockdiag_apply(self.sigma, A_mu)
             self._fits[gamma] = _Fit(gamma, fac, A_mu, m0)
@@ -286,8 +300,7 @@ class LcNsKmp:
         except (np.linalg.LinAlgError, sla.LinAlgError):
             raise XiSizeError("s_xi", "the null-space kernel matrix K_ is singular (repeated "
                                       "s_xi?)") from None
-        Khat = self._kern(self.s, s_xi)
-        A_Kz = fit.fac.solve(Khat @ z)
+        A_Kz = fit.fac.solve(self._kern_apply(self.s, s_xi, z))
         return s_xi, z, A_Kz
 
     # ---- the dual QP ------------------------------------------------------------------
@@ -391,7 +404,6 @@ class LcNsKmp:
         if xi is None and s_xi is not None:
             raise XiSizeError("xi", "s_xi given without xi")
         fit = self._fit(gamma)
-        k_star = self._kern(sq, self.s)
         w = fit.A_mu.copy()                          # eta(s*) = k* w + null-space term
         m = fit.m0
         if xi is not None:
@@ -402,14 +414,17 @@ class LcNsKmp:
         eta_ref = None
         if self.n_constraints:
             alpha, eta_ref = self._solve_alpha(fit, m)
-            if np.any(alpha):
-                w += fit.fac.solve(self._SigmaG_alpha(alpha))        # A Sigma G alpha
+            rows = np.flatnonzero(alpha)                            # w += A Sigma G alpha
+            if rows.size and all(i in fit.ASG_cols for i in rows.tolist()):
+                w += np.column_stack([fit.ASG_cols[i] for i in rows.tolist()]) @ alpha[rows]
+            elif rows.size:
+                w += fit.fac.solve(self._SigmaG_alpha(alpha))
             self.alpha_ = alpha
         else:
             self.alpha_ = np.zeros(0)
-        out = k_star @ w
+        out = self._kern_apply(sq, self.s, w)
         if xi is not None and self.beta > 0:
-            out += (self.beta / gamma) * (self._kern(sq, s_xi) @ z)
+            out += (self.beta / gamma) * self._kern_apply(sq, s_xi, z)
         out = out.reshape(len(sq), self.output_size)
         if eta_ref is not None:
             at, ref = self._reference_matches(sq)
