@@ -41,7 +41,7 @@ from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solv
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
 # LcNsKmp._solve_working_set); rows added per round at most.
 WORKING_SET_MIN_ROWS = 100
-WORKING_SET_BATCH = 100
+WORKING_SET_BATCH = 50
 # A query input within this (relative) distance of a reference input is that reference
 # point: it gets the output at the references, the one the constraints are checked on.
 REFERENCE_MATCH_RTOL = 1e-12
@@ -314,7 +314,8 @@ class LcNsKmp:
         columns of the rows that ever bind are built (one solve each), and they are cached
         per gamma across predictions."""
         return solve_working_set(q, lambda rows: self._Q_cols(fit, rows),
-                                 lambda Q, qw: self._qp(len(qw)).solve(Q, qw),
+                                 lambda Q, qw, a0: self._qp(len(qw)).solve(Q, qw, a0,
+                                                                           a0 > 0),
                                  WORKING_SET_BATCH)
 
     def _raise_unsolved(self, sol: QpSolution) -> None:

@@ -133,8 +133,9 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100,
                       initial=None) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
-    ``columns(rows) -> Q[:, rows]`` (n, len(rows)); ``subsolve(Q_WW, q_W) -> QpSolution``
-    solves the QP restricted to a working set W (alpha = 0 elsewhere). Rows whose gradient
+    ``columns(rows) -> Q[:, rows]`` (n, len(rows)); ``subsolve(Q_WW, q_W, alpha0_W) ->
+    QpSolution`` solves the QP restricted to a working set W (alpha = 0 elsewhere),
+    warm-started from the previous round's alpha (zero on the rows just added). Rows whose gradient
     (= constraint residual) is still negative are added, at most ``batch`` per round, the
     most violated first. At the end the restricted KKT conditions plus "every other
     residual >= 0" are the full KKT conditions, so the answer is exact. W only grows, so
@@ -164,7 +165,9 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100,
         W = np.concatenate([W, cand])
         QW = np.hstack([QW, columns(cand)])
         QWW = QW[W]
-        sol = subsolve(0.5 * (QWW + QWW.T), q[W])
+        alpha0 = np.zeros(len(W))
+        alpha0[:len(sol.alpha)] = sol.alpha
+        sol = subsolve(0.5 * (QWW + QWW.T), q[W], alpha0)
         if not sol.success:
             break
         r = q + QW @ sol.alpha

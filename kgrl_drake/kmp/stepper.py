@@ -274,7 +274,8 @@ class RecedingHorizonStepper:
         # Constraint generation on the window's rows: usually 0-3 of them bind, so the
         # solver sees a tiny QP (OSQP's iterations cost ~40 us each on the full window).
         sol = solve_working_set(q, lambda rows: maps.Q[:, rows],
-                                lambda Qw, qw: self._qp(len(qw)).solve(Qw, qw),
+                                lambda Qw, qw, a0: self._qp(len(qw)).solve(Qw, qw, a0,
+                                                                           a0 > 0),
                                 initial=None if active is None else np.flatnonzero(active))
         if not sol.success:
             return None
