@@ -2,7 +2,7 @@
 
     kgrl bench kmp [--quick] [--json out/bench/kmp.json] [--repeats R] [--episodes E]
 
-Measured in one run, on the same problems, for both libraries (issue 2, section 5):
+Measured in one run, on the same problems, for both libraries:
 
 1. ``full``: a whole trajectory, N = 500 reference points, O = 2, F = 2, one xi at
    t = 3.2 s. Ours: ``lcns_kmp_predict`` (functional API, Drake OSQP, everything built
@@ -19,7 +19,7 @@ Measured in one run, on the same problems, for both libraries (issue 2, section 
 4. Agreement: max |ours - peer| / max |peer| on every problem above (for the episodes: at
    the steps where the peer was timed, all with full windows).
 5. ``families``: whole trajectories, N = 500, O = 2, F = 2 (x <= upper, y >= lower at
-   every point), over the problem families of the speed issue: inputs on [0, 1] (the
+   every point), over these problem families: inputs on [0, 1] (the
    authors' convention; with l = 2 the kernel matrix is near singular) and [0, 10];
    lambda, beta from 0.1 to 10 (and the authors' defaults lambda = beta = 6 on [0, 1]);
    bounds placed so that the unconstrained prediction breaks them at 10 %, 30 % or 50 %

@@ -18,7 +18,8 @@ Eq. (16)               :mod:`kgrl_drake.kmp.qp` (the dual QP, minimisation form)
 =====================  ===============================================================
 
 The paper's Eq. (15) prints A = (K + lambda Sigma)^{-1}; the checked form is
-A = (K + gamma Sigma)^{-1} (``shared/design/lc-ns-kmp-math.md``).
+A = (K + gamma Sigma)^{-1}: it reproduces a primal weight-space QP solved with an explicit
+finite basis (``tests/kmp/test_oracle.py``).
 """
 from kgrl_drake.kmp.demonstrations import Demonstrations
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, KmpInputError, NonFiniteError,

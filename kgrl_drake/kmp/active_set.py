@@ -2,8 +2,8 @@
 
     minimise  1/2 alpha^T Q alpha + q^T alpha     subject to  alpha >= 0,
 
-with Q = G^T (K A Sigma) G symmetric positive semi-definite and q = G^T m - C (math note,
-"The dual QP for alpha"). The gradient Q alpha + q is the vector of constraint residuals
+with Q = G^T (K A Sigma) G symmetric positive semi-definite and q = G^T m - C
+(:mod:`kgrl_drake.kmp.qp`). The gradient Q alpha + q is the vector of constraint residuals
 g_{n,f}^T eta(s_n) - c_{n,f} at the reference points, so the KKT conditions
 
     alpha >= 0,   Q alpha + q >= 0,   alpha_i (Q alpha + q)_i = 0

@@ -409,7 +409,7 @@ class LcNsKmp:
         m = fit.m0
         if xi is not None:
             s_xi, z, A_Kz = self._xi_terms(xi, s_xi, fit)
-            # m = m0 + beta Sigma A K^ z (math note: the xi-modulated prediction).
+            # m = m0 + beta Sigma A K^ z (the xi-modulated prediction at the references).
             m = m + self.beta * blockdiag_apply(self.sigma, A_Kz)
             w -= (self.beta / gamma) * A_Kz
         eta_ref = None

@@ -11,10 +11,13 @@ Everything that does not depend on xi is computed in ``__init__``. Per window::
     q(xi)      = q0 + Q1 xi                               (dual QP linear term)
     command    = c0 + C1 xi + C2 alpha                    (Eq. 17 at s* = s_n)
 
-with c0 = k* A mu, C1 = (beta/gamma)(k^* - k* A K^) K_^{-1}, C2 = k* A Sigma G,
-q0 = G^T K A mu - C and Q1 = beta G^T Sigma A K^ K_^{-1}. With a uniform grid and a
-stationary kernel (the time-driven case), K, K^ and K_ are the same for every full window
-and are built once.
+Since s_n is the window's first reference point, Eq. (15) there is written with
+K A = I - gamma Sigma A (from (K + gamma Sigma) A = I): c0 + C1 xi = m_0, the xi-modulated unconstrained
+output m = mu - gamma Sigma A mu + beta Sigma A K^ K_^{-1} xi at s_n, and C2 = (H G)_0 with
+H = K A Sigma = Sigma - gamma Sigma A Sigma; the dual QP is built from the same map
+(q = G^T m - C, Q = G^T H G). The command is then checked against the constraints of s_n
+(to 1e-7) before it is returned. With a uniform grid and a stationary kernel (the
+time-driven case), K, K^ and K_ are the same for every full window and are built once.
 """
 from __future__ import annotations
 
@@ -88,13 +91,13 @@ class RecedingHorizonStepper:
     here), plus ``horizon`` h >= 1 and ``precompute`` (True: build every window in
     ``__init__``; False: build a window on first use and keep it).
 
-    ``solver`` defaults to ``"active-set"`` here (not ``"osqp"`` as in ``LcNsKmp``): the
-    exact active-set solver (:func:`kgrl_drake.kmp.active_set.solve_nnqp`, warm-started
-    from the previous step's active set) is what meets the per-step budget of issue 2
-    (median <= 0.25 ms at h = 25; the Drake OSQP program costs a setup per call). It
-    falls back to the Drake OSQP program when it does not converge, and
-    ``solver="osqp"`` (or ``"clarabel"``) selects the Drake reference path, which the
-    tests compare it against (to 1e-7).
+    ``solver``: ``"active-set"`` (the default here, kept for compatibility), ``"osqp"``
+    (Drake ``MathematicalProgram`` + OSQP, the default of ``LcNsKmpSystem``) or
+    ``"clarabel"``; each runs along :data:`kgrl_drake.kmp.qp.FALLBACK_CHAIN` and all give
+    the same command to 1e-7. Every step solves on a working set of the window's rows
+    (:func:`kgrl_drake.kmp.qp.solve_working_set`), warm-started from the previous step's
+    active set, so the solver sees the few rows that bind (``kgrl bench kmp`` times both
+    solvers per step). :meth:`with_solver` switches the solver and shares the windows.
 
     ``step(n, xi)`` is pure in n: the only state kept between calls is the built windows
     and the Drake programs, so a LeafSystem can hold n and the last command in its Context.
@@ -201,7 +204,7 @@ class RecedingHorizonStepper:
               robust: bool = False) -> _Maps:
         """The window's :class:`_Maps` from one Cholesky factor L L^T = K + g Sigma and one
         triangular solve Y = L^{-1} [Sigma G, K^, mu, Sigma]; products X^T Y of its blocks
-        are x^T A y. The command is written at the reference point s_n (math note, Eq. 15
+        are x^T A y. The command is written at the reference point s_n (Eq. 15
         with K A = I - g Sigma A)::
 
             command = m_0 + (H G)_0 alpha,   H = K A Sigma = Sigma - g Sigma A Sigma,

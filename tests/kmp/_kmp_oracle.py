@@ -1,4 +1,4 @@
-"""Finite-basis oracle of the math note: k = phi^T phi for B Gaussian bumps, and the primal
+"""Finite-basis oracle: k = phi^T phi for B Gaussian bumps, and the primal
 weight-space LC-NS-KMP QP solved independently (SLSQP for the active set, then an exact KKT
 solve on it, verified)."""
 from __future__ import annotations
@@ -46,7 +46,7 @@ def theta(kernel: BumpKernel, s: float, n_out: int, with_velocity: bool) -> np.n
 
 def primal_predict(kernel, s, mu, sigma, s_query, *, lam, beta, G=None, c=None, xi=None,
                    s_xi=None, with_velocity=False):
-    """Solve the primal of the math note's oracle and return Theta(s*)^T w at s_query."""
+    """Solve the oracle's primal and return Theta(s*)^T w at s_query."""
     D = mu.shape[1]
     O = D // 2 if with_velocity else D
     Phi = np.hstack([theta(kernel, sn, O, with_velocity) for sn in s])      # (BO, ND)

@@ -2,7 +2,7 @@
 
 Problems: min 1/2 a^T Q a + q^T a, a >= 0, with Q PSD, often singular (opposite rows g and
 -g, more rows than outputs, duplicated rows), shaped like the LC-NS-KMP dual
-Q = G^T M G, q = G^T m - C (math note).
+Q = G^T M G, q = G^T m - C.
 """
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The math note's finite-basis oracle: the kernelised LC-NS-KMP (dual QP, Eq. 15/16) equals
+"""The finite-basis oracle: the kernelised LC-NS-KMP (dual QP, Eq. 15/16) equals
 the primal weight-space QP solved independently, to <= 1e-6."""
 import numpy as np
 import pytest

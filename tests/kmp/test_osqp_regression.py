@@ -1,6 +1,6 @@
 """Regression: the Drake/OSQP reference path on ill-conditioned receding-horizon windows.
 
-The issue-2 benchmark found one-shot ``lcns_kmp_predict`` raising "jointly infeasible" on
+The KMP benchmark found one-shot ``lcns_kmp_predict`` raising "jointly infeasible" on
 about half of the 6D pose windows (h = 25 and 50), and the OSQP stepper falling back on a
 quarter of its steps, where Clarabel and the active-set solver solve them. Cause: Q scales
 with the covariance (|Q| ~ 1e-4 .. 1e-6), OSQP's dual-infeasibility test is absolute, so
