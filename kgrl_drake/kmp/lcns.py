@@ -64,8 +64,8 @@ class _Fit:
     fac: SpdFactor
     A_mu: np.ndarray
     m0: np.ndarray
+    X_cols: dict = field(default_factory=dict)     # columns of L^{-1} Sigma G (L L^T = K + gamma Sigma)
     P_cols: dict = field(default_factory=dict)
-    ASG_cols: dict = field(default_factory=dict)   # columns of A Sigma G, built with P's
     Q: np.ndarray | None = None        # the full symmetrised Q = G^T P, on demand
     H: np.ndarray | None = None
 
@@ -88,6 +88,12 @@ def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
             continue
         key = G[n].tobytes() + c[n].tobytes()
         if key not in cache:
+            # A witness first: the least-norm solution of G_n eta = c_n meets every row
+            # when the rows are independent (a box, a half-plane); the LP decides the rest.
+            eta = np.linalg.lstsq(G[n], c[n], rcond=None)[0]
+            if np.all(G[n] @ eta >= c[n] - 1e-12 * max(1.0, float(np.abs(c[n]).max()))):
+                cache[key] = False
+                continue
             o = G.shape[2]
             # Feasibility LP: min 0 s.t. -G_n eta <= -c_n, eta free.
             res = linprog(np.zeros(o), A_ub=-G[n], b_ub=-c[n], bounds=[(None, None)] * o,
@@ -225,9 +231,20 @@ class LcNsKmp:
         out[n, :, np.arange(len(rows))] = self._SGblocks[n, f]
         return out.reshape(N * D, len(rows))
 
+    def _X(self, fit: _Fit, rows) -> np.ndarray:
+        """Columns ``rows`` of X = L^{-1} Sigma G (cached): Q = G^T Sigma G - gamma X^T X."""
+        rows = [int(i) for i in rows]
+        missing = np.array([i for i in rows if i not in fit.X_cols], dtype=int)
+        if missing.size:
+            fit.X_cols.update(zip(missing.tolist(),
+                                  fit.fac.half_solve(self._SigmaG_cols(missing)).T))
+        if not rows:
+            return np.zeros((self.n_points * self.output_size, 0))
+        return np.column_stack([fit.X_cols[i] for i in rows])
+
     def _P(self, fit: _Fit, rows) -> np.ndarray:
-        """Columns ``rows`` of P = K A Sigma G = Sigma G - gamma Sigma A Sigma G (ND, k):
-        how the output at the references moves with alpha (cached per gamma)."""
+        """Columns ``rows`` of P = K A Sigma G = H G (ND, k), H = Sigma - gamma Sigma A Sigma
+        (or the explicit PSD H): how the output at the references moves with alpha."""
         rows = [int(i) for i in rows]
         missing = np.array([i for i in rows if i not in fit.P_cols], dtype=int)
         if missing.size and fit.H is not None:
@@ -237,12 +254,9 @@ class LcNsKmp:
             P = np.einsum("ikd,kd->ik", H3[:, n, :], self.G[n, f])
         elif missing.size:
             SG = self._SigmaG_cols(missing)
-            ASG = fit.fac.solve(SG)
-            P = SG - fit.gamma * blockdiag_apply(self.sigma, ASG)
-            fit.ASG_cols.update(zip(missing.tolist(), ASG.T))
+            P = SG - fit.gamma * blockdiag_apply(self.sigma, fit.fac.solve(SG))
         if missing.size:
-            for i, col in zip(missing.tolist(), P.T):
-                fit.P_cols[i] = col
+            fit.P_cols.update(zip(missing.tolist(), P.T))
         if not rows:
             return np.zeros((self.n_points * self.output_size, 0))
         return np.column_stack([fit.P_cols[i] for i in rows])
@@ -250,6 +264,22 @@ class LcNsKmp:
     def _Q_cols(self, fit: _Fit, rows) -> np.ndarray:
         """Columns of Q = G^T K A Sigma G = G^T P (not symmetrised)."""
         return self._Gt(self._P(fit, rows))
+
+    def _gram(self, fit: _Fit, rows, cols=None) -> np.ndarray:
+        """Q[rows][:, cols] (cols defaults to rows, then symmetrised). Fast form:
+        G^T Sigma G (block diagonal: rows of one point) minus gamma X^T X, one triangular
+        solve per column; with the explicit PSD H: G^T H G."""
+        rows = np.asarray(rows, dtype=int)
+        square = cols is None
+        cols = rows if square else np.asarray(cols, dtype=int)
+        if fit.H is not None:
+            Q = self._Q_cols(fit, cols)[rows]
+        else:
+            F = self.n_constraints
+            (nr, fr), (nc, fc) = np.divmod(rows, F), np.divmod(cols, F)
+            GSG = (self.G[nr, fr] @ self._SGblocks[nc, fc].T) * (nr[:, None] == nc[None, :])
+            Q = GSG - fit.gamma * (self._X(fit, rows).T @ self._X(fit, cols))
+        return 0.5 * (Q + Q.T) if square else Q
 
     def _fit(self, gamma: float) -> _Fit:
         """The :class:`_Fit` of ``gamma`` (built once)."""
@@ -274,8 +304,7 @@ class LcNsKmp:
 
     def _full_Q(self, fit: _Fit) -> np.ndarray:
         if fit.Q is None:
-            Q = self._Q_cols(fit, range(self.n_points * self.n_constraints))
-            fit.Q = 0.5 * (Q + Q.T)
+            fit.Q = self._gram(fit, np.arange(self.n_points * self.n_constraints))
         return fit.Q
 
     def _xi_terms(self, xi, s_xi, fit: _Fit):
@@ -309,14 +338,32 @@ class LcNsKmp:
             self._qps[size] = NonNegativeQp(size, self.solver)
         return self._qps[size]
 
-    def _solve_working_set(self, fit: _Fit, q: np.ndarray) -> QpSolution:
-        """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): only the
-        columns of the rows that ever bind are built (one solve each), and they are cached
-        per gamma across predictions."""
-        return solve_working_set(q, lambda rows: self._Q_cols(fit, rows),
+    def _solve_working_set(self, fit: _Fit, q: np.ndarray, m: np.ndarray) -> QpSolution:
+        """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): Q is built
+        on the working set only (cached per gamma across predictions), and each round's
+        residuals are those of the output itself (:meth:`_output`)."""
+        nf = len(q)
+
+        def residual(W, a):
+            alpha = np.zeros(nf)
+            alpha[W] = a
+            return self._output(fit, m, alpha)[1]
+
+        grown = {"W": np.zeros(0, dtype=int), "Q": np.zeros((0, 0))}
+
+        def gram(W):
+            # W only grows (old rows first): add the new rows' blocks to the last Q_WW.
+            old, new = grown["W"], W[len(grown["W"]):]
+            B = self._gram(fit, old, new)
+            grown["Q"] = np.block([[grown["Q"], B], [B.T, self._gram(fit, new)]])
+            grown["W"] = W.copy()
+            return grown["Q"]
+
+        return solve_working_set(q, gram, residual,
                                  lambda Q, qw, a0: self._qp(len(qw)).solve(Q, qw, a0,
                                                                            a0 > 0),
-                                 WORKING_SET_BATCH)
+                                 WORKING_SET_BATCH,
+                                 columns=lambda rows: self._Q_cols(fit, rows))
 
     def _raise_unsolved(self, sol: QpSolution) -> None:
         raise_if_infeasible(self.G, self.c, self.s)
@@ -338,16 +385,24 @@ class LcNsKmp:
                            sol.min_residual, sol.status)
 
     def _output(self, fit: _Fit, m: np.ndarray, alpha: np.ndarray):
-        """The output at the references, eta = m + P alpha (Eq. 15 at s* = s_n, written
-        with K A = I - gamma Sigma A so that it is the map the dual QP was built from), and
-        its constraint values G^T eta - C."""
-        rows = np.flatnonzero(alpha)
-        eta = m + self._P(fit, rows) @ alpha[rows] if rows.size else m.copy()
-        return eta, self._Gt(eta) - self._C
+        """The output at the references, eta = m + H G alpha (Eq. 15 at s* = s_n, written
+        with K A = I - gamma Sigma A so that it is the map the dual QP was built from), its
+        constraint values G^T eta - C, and A Sigma G alpha (None for alpha = 0)."""
+        if not np.any(alpha):
+            eta = m.copy()
+            return eta, self._Gt(eta) - self._C, None
+        v = self._SigmaG_alpha(alpha)                                  # Sigma G alpha
+        ASGa = fit.fac.solve(v)
+        if fit.H is not None:
+            N, F, D = self.G.shape
+            eta = m + fit.H @ np.einsum("nfd,nf->nd", self.G, alpha.reshape(N, F)).reshape(-1)
+        else:
+            eta = m + v - fit.gamma * blockdiag_apply(self.sigma, ASGa)
+        return eta, self._Gt(eta) - self._C, ASGa
 
     def _solve_alpha(self, fit: _Fit, m: np.ndarray):
         """alpha of Eq. (16) and the output at the references, checked on that output:
-        (alpha, eta (ND,)). When rounding in an ill-conditioned K + gamma Sigma breaks the
+        (alpha, eta (ND,), A Sigma G alpha or None). When rounding in an ill-conditioned K + gamma Sigma breaks the
         solve or makes the output disagree with the dual residual, the fit switches to an
         explicit PSD output map (:meth:`_Fit.make_robust`) and solves again; if the output
         still violates a constraint, :class:`QpSolveError` says by how much."""
@@ -359,7 +414,7 @@ class LcNsKmp:
                     break
                 fit.make_robust(self.sigma)
             if self.working_set:
-                sol = self._solve_working_set(fit, q)
+                sol = self._solve_working_set(fit, q, m)
             else:
                 sol = self._qp(len(q)).solve(self._full_Q(fit), q)
             self.last_status_ = sol.status if attempt == "fast" else \
@@ -368,9 +423,9 @@ class LcNsKmp:
                 if sol.ray is not None or attempt == "robust":
                     self._raise_unsolved(sol)
                 continue
-            eta, r = self._output(fit, m, sol.alpha)
+            eta, r, ASGa = self._output(fit, m, sol.alpha)
             if r.min() >= -ACCEPT_TOL:
-                return sol.alpha, eta
+                return sol.alpha, eta, ASGa
             worst = min(worst, float(r.min()))
         raise QpSolveError(
             f"solver: the dual QP was solved ({sol.status}) but the output violates the "
@@ -414,12 +469,9 @@ class LcNsKmp:
             w -= (self.beta / gamma) * A_Kz
         eta_ref = None
         if self.n_constraints:
-            alpha, eta_ref = self._solve_alpha(fit, m)
-            rows = np.flatnonzero(alpha)                            # w += A Sigma G alpha
-            if rows.size and all(i in fit.ASG_cols for i in rows.tolist()):
-                w += np.column_stack([fit.ASG_cols[i] for i in rows.tolist()]) @ alpha[rows]
-            elif rows.size:
-                w += fit.fac.solve(self._SigmaG_alpha(alpha))
+            alpha, eta_ref, ASGa = self._solve_alpha(fit, m)
+            if ASGa is not None:
+                w += ASGa                                           # A Sigma G alpha
             self.alpha_ = alpha
         else:
             self.alpha_ = np.zeros(0)

@@ -129,27 +129,28 @@ def rescale(Q: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return 0.5 * (Qs + Qs.T) / t, qs / t, u
 
 
-def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100,
-                      initial=None) -> QpSolution:
+def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
+                      initial=None, columns=None) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
-    ``columns(rows) -> Q[:, rows]`` (n, len(rows)); ``subsolve(Q_WW, q_W, alpha0_W) ->
-    QpSolution`` solves the QP restricted to a working set W (alpha = 0 elsewhere),
-    warm-started from the previous round's alpha (zero on the rows just added). Rows whose gradient
-    (= constraint residual) is still negative are added, at most ``batch`` per round, the
-    most violated first. At the end the restricted KKT conditions plus "every other
-    residual >= 0" are the full KKT conditions, so the answer is exact. W only grows, so
-    it stops after at most n rounds. Columns are requested once each.
+    ``gram(W) -> Q[W][:, W]`` (symmetric); ``residual(W, alpha_W) -> q + Q[:, W] alpha_W``
+    (n,), the constraint values with alpha on W (the callers compute them from the output
+    itself); ``subsolve(Q_WW, q_W, alpha0_W) -> QpSolution`` solves the QP restricted to W
+    (alpha = 0 elsewhere), warm-started from the previous round's alpha (zero on the rows
+    just added). Rows whose residual is still negative are added, at most ``batch`` per
+    round, the most violated first. At the end the restricted KKT conditions plus "every
+    other residual >= 0" are the full KKT conditions, so the answer is exact. W only
+    grows, so it stops after at most n rounds.
 
     ``initial``: rows that start in W (a warm start, e.g. the previous solution's support).
 
     A certificate of the restricted problem (a ray on W) is one of the full problem too
-    (Q d = Q[:, W] d_W); it is re-checked with the full columns and returned as ``ray``
-    (n,), or dropped if it does not pass :func:`certify_ray` there.
+    (Q d = Q[:, W] d_W); it is re-checked with the full columns ``columns(rows) ->
+    Q[:, rows]`` and returned as ``ray`` (n,), or dropped if it does not pass
+    :func:`certify_ray` there (or if ``columns`` is None).
     """
     n = len(q)
     W = np.zeros(0, dtype=int)
-    QW = np.zeros((n, 0))
     r = q.copy()
     sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
     seed = np.zeros(0, dtype=int) if initial is None else np.asarray(initial, dtype=int)
@@ -163,28 +164,27 @@ def solve_working_set(q: np.ndarray, columns, subsolve, batch: int = 100,
             cand = np.union1d(cand, seed)
             seed = seed[:0]
         W = np.concatenate([W, cand])
-        QW = np.hstack([QW, columns(cand)])
-        QWW = QW[W]
         alpha0 = np.zeros(len(W))
         alpha0[:len(sol.alpha)] = sol.alpha
-        sol = subsolve(0.5 * (QWW + QWW.T), q[W], alpha0)
+        sol = subsolve(gram(W), q[W], alpha0)
         if not sol.success:
             break
-        r = q + QW @ sol.alpha
+        r = residual(W, sol.alpha)
     alpha = np.zeros(n)
     ray = None
     if len(W):
         alpha[W] = sol.alpha
-        if not sol.success and sol.ray is not None and certify_ray(QW, q, sol.ray, rows=W):
+        if (not sol.success and sol.ray is not None and columns is not None
+                and certify_ray(columns(W), q, sol.ray, rows=W)):
             ray = np.zeros(n)
             ray[W] = sol.ray
-    min_res = float((q + QW @ alpha[W]).min(initial=np.inf))
+        if not sol.success:
+            r = residual(W, sol.alpha)
+    min_res = float(r.min(initial=np.inf))
     status = sol.status if ray is not None or sol.success or not sol.status.startswith(
         "DualInfeasible") else "unconfirmed dual-infeasibility claim on the working set"
     return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), status, min_res,
                       ray=ray)
-
-
 
 
 class _DrakeNnqp:

@@ -276,10 +276,13 @@ class RecedingHorizonStepper:
         q = maps.q0 + maps.Q1 @ xi
         # Constraint generation on the window's rows: usually 0-3 of them bind, so the
         # solver sees a tiny QP (OSQP's iterations cost ~40 us each on the full window).
-        sol = solve_working_set(q, lambda rows: maps.Q[:, rows],
+        Q = maps.Q
+        sol = solve_working_set(q, lambda W: Q[np.ix_(W, W)],
+                                lambda W, a: q + Q[:, W] @ a,
                                 lambda Qw, qw, a0: self._qp(len(qw)).solve(Qw, qw, a0,
                                                                            a0 > 0),
-                                initial=None if active is None else np.flatnonzero(active))
+                                initial=None if active is None else np.flatnonzero(active),
+                                columns=lambda rows: Q[:, rows])
         if not sol.success:
             return None
         out = cmd + maps.C2 @ sol.alpha

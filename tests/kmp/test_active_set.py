@@ -83,7 +83,7 @@ def kmp_like_problem(rng, n_points, out_dim, kind, m_scale=1.0):
     return Q, G.T @ m - C
 
 
-@settings(max_examples=20)
+@settings(max_examples=20, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), n_points=st.integers(1, 8),
        out_dim=st.integers(1, 3), kind=st.sampled_from(["box", "redundant", "generic"]))
 def test_kmp_like_matches_clarabel(seed, n_points, out_dim, kind):
@@ -102,7 +102,7 @@ def test_kmp_like_matches_clarabel(seed, n_points, out_dim, kind):
     assert np.allclose(Q @ alpha, Q @ ref, atol=1e-6)
 
 
-@settings(max_examples=20)
+@settings(max_examples=20, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 30), rank_frac=st.floats(0.2, 1.0),
        dup=st.booleans())
 def test_random_psd_matches_osqp_and_clarabel(seed, n, rank_frac, dup):

@@ -22,7 +22,7 @@ STEPPER = RecedingHorizonStepper(S, MU, SIGMA, horizon=10, beta=2.0, G=G, c=C)
 xi_arrays = arrays(float, (2, O), elements=st.floats(-5, 5, allow_nan=False))
 
 
-@settings(max_examples=15)
+@settings(max_examples=15, derandomize=True)
 @given(xi=xi_arrays, s_xi=st.lists(st.floats(0.0, 4.0), min_size=2, max_size=2, unique=True)
        .filter(lambda v: abs(v[0] - v[1]) > 0.05))
 def test_constraints_hold_at_every_reference_point(xi, s_xi):
@@ -31,7 +31,7 @@ def test_constraints_hold_at_every_reference_point(xi, s_xi):
     assert residual.min() >= -1e-6, residual.min()
 
 
-@settings(max_examples=10)
+@settings(max_examples=10, derandomize=True)
 @given(seed=st.integers(0, 2 ** 31 - 1), scale=st.floats(0.1, 10.0))
 def test_stepper_commands_hold_constraints_for_random_xi(seed, scale):
     rng = np.random.default_rng(seed)

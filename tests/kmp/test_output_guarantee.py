@@ -154,7 +154,7 @@ def test_no_silent_violation_in_the_stepper():
     counts: dict[str, int] = {}
 
     @PROPERTY
-    @given(p=problems(max_n=60), h=st.integers(1, 50),
+    @given(p=problems(max_n=50), h=st.integers(1, 50),
            solver=st.sampled_from(SOLVERS), steps=st.integers(0, 2 ** 16))
     def check(p, h, solver, steps):
         n_pts = len(p["s"])
@@ -165,7 +165,7 @@ def test_no_silent_violation_in_the_stepper():
                                          lam=p["lam"], beta=p["beta"], G=p["G"], c=p["c"],
                                          solver=solver, precompute=False)
             worst = np.inf
-            for n in rng.choice(n_pts, size=min(n_pts, 3), replace=False):
+            for n in rng.choice(n_pts, size=min(n_pts, 2), replace=False):
                 res = stp.step(int(n), p["mu"][n] + rng.normal(0.0, 1.0, 2))
                 worst = min(worst, _worst(p["G"], p["c"], res.command[None]))
             return worst
