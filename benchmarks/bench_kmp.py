@@ -584,11 +584,11 @@ def main(argv=None) -> int:
     for key in ("full", "window25", "window50"):
         for what, msg in res[key].get("errors", {}).items():
             print(f"ERROR {key}/{what}: {msg}")
+        for f in res[key].get("oneshot_failures", [])[:3]:
+            print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
     for e in res.get("families", []):
         for what, msg in e["errors"].items():
             print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
-        for f in res[key].get("oneshot_failures", [])[:3]:
-            print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
     for h in (25, 50):
         e = res[f"episode{h}"]
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
