@@ -98,6 +98,27 @@ def _factor(M: np.ndarray):
     return L
 
 
+def _independent(Q: np.ndarray, P: list[int], alpha: np.ndarray):
+    """A free set whose columns of Q are independent: the members of P, largest alpha
+    first, each kept only if its Schur complement against the kept ones is above
+    _SINGULAR_RTOL of its diagonal (a column that depends on them adds nothing to the
+    subproblem; its alpha is set to 0 by the caller). Returns (kept, L)."""
+    kept: list[int] = []
+    L = np.zeros((0, 0))
+    for i in sorted(P, key=lambda k: -alpha[k]):
+        qii = float(Q[i, i])
+        y = dtrtrs(L, Q[kept, i], lower=1)[0] if kept else np.zeros(0)
+        schur = qii - float(y @ y)
+        if schur > _SINGULAR_RTOL * max(qii, 0.0) and qii > 0:
+            k = len(kept)
+            Ln = np.zeros((k + 1, k + 1))
+            Ln[:k, :k] = L
+            Ln[k, :k] = y
+            Ln[k, k] = np.sqrt(schur)
+            kept, L = kept + [i], Ln
+    return kept, (L if kept else None)
+
+
 def _solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
     x, info = dpotrs(L, b, lower=1)
     if info != 0:  # pragma: no cover - only for malformed arguments
@@ -286,8 +307,11 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
             P = [i for i in P if i != leaving] + [j]
             iterations += 1
             L = _factor(sub(P))
-            if L is None:
-                raise not_converged("degenerate free set after a null-space swap")
+            if L is None:           # rounding made the swapped set dependent: thin it
+                P, L = _independent(Q, P, alpha)
+                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                if L is None:
+                    raise not_converged("degenerate free set after a null-space swap")
             if t == 0.0:
                 excluded.add(leaving)
 
@@ -320,8 +344,11 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
                 break
             iterations += 1
             L = _factor(sub(P))
-            if L is None:
-                raise not_converged("degenerate free set in the inner loop")
+            if L is None:           # rounding made the free set dependent: thin it
+                P, L = _independent(Q, P, alpha)
+                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                if L is None:
+                    break
 
     if P:
         # One step of iterative refinement: the subproblem gradient to round-off.

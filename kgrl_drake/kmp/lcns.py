@@ -379,9 +379,13 @@ class LcNsKmp:
                      f"(certificate: d >= 0 on them with Q d = 0 and q^T d < 0; points "
                      f"{sorted(set((rows // F).tolist()))[:10]})",
                 points=(), rows=rows)
+        size = float(np.abs(sol.alpha).max(initial=0.0))
+        why = (f"; the multipliers reach {size:.2g}: the constraints push where the output "
+               f"barely moves (nearly infeasible through the kernel, too close to certify)"
+               if size > 1e6 else "")
         raise QpSolveError(f"solver: {self.solver} found no verified solution, and the "
                            f"constraints are not certified infeasible (worst constraint "
-                           f"residual {sol.min_residual:.3g}; {sol.status})",
+                           f"residual {sol.min_residual:.3g}{why}; {sol.status})",
                            sol.min_residual, sol.status)
 
     def _output(self, fit: _Fit, m: np.ndarray, alpha: np.ndarray):

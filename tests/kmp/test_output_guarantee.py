@@ -71,6 +71,19 @@ def test_stepper_h40_commands_meet_the_constraint(solver):
         assert res.command[0] <= 0.1 + ACCEPT_TOL, (n, res.command)
 
 
+def test_a_nearly_infeasible_box_is_reported_with_its_worst_residual():
+    """Covariance eigenvalues 1e-11 .. 6e6 under a rotation: the box needs multipliers of
+    ~1e9, too large to certify either way. It raised 'osqp did not reach the constraints
+    (worst residual -2.81e+09)'; now QpSolveError carries the worst residual of the best
+    answer and says why."""
+    p = box_problem(19, 1.0, 12)
+    model = LcNsKmp(p["s"], p["mu"], p["sigma"], lam=p["lam"], beta=p["beta"], G=p["G"],
+                    c=p["c"])
+    with pytest.raises(QpSolveError, match="nearly infeasible through the kernel") as err:
+        model.predict(p["s"], xi=p["xi"][None], s_xi=[p["s_xi"]])
+    assert -1e-6 < err.value.min_residual < 0
+
+
 # ---- property tests -------------------------------------------------------------------
 def _rotation(theta):
     c, s = np.cos(theta), np.sin(theta)
@@ -85,7 +98,11 @@ def problems(draw, max_n=150):
     big = draw(st.integers(0, 19)) == 0
     n = draw(st.integers(40, max_n) if big else st.integers(2, 30))
     span = draw(st.sampled_from([1.0, 12.0]))
-    seed = draw(st.integers(0, 2 ** 32 - 1))
+    return box_problem(n, span, draw(st.integers(0, 2 ** 32 - 1)))
+
+
+def box_problem(n, span, seed):
+    """One problem of :func:`problems`, from its size, input span and seed."""
     rng = np.random.default_rng(seed)
     s = np.sort(rng.uniform(0.0, span, n))
     s = s[np.concatenate([[True], np.diff(s) > 1e-9 * span])]
