@@ -22,9 +22,9 @@ A = (K + gamma Sigma)^{-1}: it reproduces a primal weight-space QP solved with a
 finite basis (``tests/kmp/test_oracle.py``).
 """
 from kgrl_drake.kmp.demonstrations import Demonstrations
-from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, KmpInputError, NonFiniteError,
-                                   NonIncreasingInputError, NonPsdCovarianceError,
-                                   QpSolveError, ShapeError, XiSizeError)
+from kgrl_drake.kmp.errors import (DemonstrationsFileError, InfeasibleConstraintsError,
+                                   KmpInputError, NonFiniteError, NonIncreasingInputError,
+                                   NonPsdCovarianceError, QpSolveError, ShapeError, XiSizeError)
 from kgrl_drake.kmp.gmm import GMM, ReferenceTrajectory, fit_gmm, gmr, responsibilities
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
 from kgrl_drake.kmp.lcns import LcNsKmp, lcns_kmp_predict
@@ -36,5 +36,5 @@ __all__ = [
     "SquaredExponential", "block_kernel", "LcNsKmp", "lcns_kmp_predict", "NonNegativeQp",
     "RecedingHorizonStepper", "StepResult", "KmpInputError", "ShapeError", "NonFiniteError",
     "NonPsdCovarianceError", "NonIncreasingInputError", "XiSizeError",
-    "InfeasibleConstraintsError", "QpSolveError",
+    "InfeasibleConstraintsError", "QpSolveError", "DemonstrationsFileError",
 ]
