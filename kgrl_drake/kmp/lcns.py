@@ -41,7 +41,7 @@ from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solv
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
 # LcNsKmp._solve_working_set); rows added per round at most.
 WORKING_SET_MIN_ROWS = 100
-WORKING_SET_BATCH = 50
+WORKING_SET_BATCH = 200
 # A query input within this (relative) distance of a reference input is that reference
 # point: it gets the output at the references, the one the constraints are checked on.
 REFERENCE_MATCH_RTOL = 1e-12
