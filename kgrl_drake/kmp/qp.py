@@ -300,7 +300,10 @@ class NonNegativeQp:
         if any(key in status for key in INFEASIBLE_STATUSES):
             return self._exact(Q, q, None, f"{name} {status}, decided by the active-set solver")
         scale = max(1.0, float(alpha.max(initial=0.0)))
-        sol = self._exact(Q, q, alpha > 1e-9 * scale, f"{name} {status}, polished exactly")
+        start = alpha > 1e-9 * scale          # the iterate's support, and the caller's
+        if active is not None:
+            start |= active
+        sol = self._exact(Q, q, start, f"{name} {status}, polished exactly")
         if not sol.success and sol.ray is None:
             min_res, ok = self.verify(Q, q, alpha)
             if ok and status == "kSolutionFound":
