@@ -28,7 +28,9 @@ Measured in one run, on the same problems, for both libraries:
    family: times, speed ratio, agreement, the fraction of points where the constrained
    output sits on a bound, and both sides' worst violation; the worst family decides the
    targets (>= 30x, agreement <= 1e-6). The output check is never skipped: every
-   ``lcns_kmp_predict`` output is verified on the constraints inside the library.
+   ``lcns_kmp_predict`` output is verified on the constraints inside the library. Where
+   the two disagree by more than 1e-6, both answers are scored by the dual objective of
+   Eq. (16) (``dual_gap``), which the exact optimum minimises.
 
 Conventions matched to the peer (its source, ``src/lc-ns-kmp.cpp``): it enforces
 g^T eta >= c (whatever its docstring says), uses the same F rows at every point, puts one
@@ -174,6 +176,34 @@ def family_problem(span: float, frac: float, N: int = 500):
                 s_xi=0.32 * span)
 
 
+def dual_gap(P, lam, beta, ours_out, peer_out):
+    """Which answer is better where they disagree: both outputs written as eta = m + P
+    alpha with alpha >= 0 (ours exactly; the peer's by nonnegative least squares, whose
+    relative residual is returned too), then the dual objective 1/2 a^T Q a + q^T a of
+    Eq. (16), which the optimum minimises. Uses LcNsKmp's internal maps (a diagnostic).
+    Returns (f_ours, f_peer, fit residual of the peer's alpha)."""
+    from scipy.optimize import nnls
+
+    from kgrl_drake.kmp import LcNsKmp
+
+    s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi", "s_xi"))
+    model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=lam, beta=beta, G=g, c=c,
+                    working_set=False, solver="active-set")
+    eta = model.predict(s, xi=xi[None], s_xi=[s_xi])
+    fit = model._fit(lam + beta)
+    nf = model.alpha_.size
+    Pm, Q = model._P(fit, range(nf)), model._full_Q(fit)
+    m = eta.reshape(-1) - Pm @ model.alpha_
+    q = model._Gt(m) - model._C
+    d = peer_out.reshape(-1) - m
+    a_peer, resid = nnls(Pm, d, maxiter=50 * nf)
+
+    def f(a):
+        return float(0.5 * a @ Q @ a + q @ a)
+
+    return f(model.alpha_), f(a_peer), float(resid / max(np.linalg.norm(d), 1e-300))
+
+
 def bench_families(peer_mod, args, res):
     from kgrl_drake.kmp import lcns_kmp_predict
 
@@ -218,6 +248,10 @@ def bench_families(peer_mod, args, res):
             if solver == "osqp":
                 on_bound = np.abs(ours_out @ g.T - c) <= 1e-6
                 entry["on_bound_fraction"] = float(on_bound.any(axis=1).mean())
+                if entry["agreement_rel_osqp"] > TARGETS["agreement_rel"]:
+                    f_o, f_p, fit_res = dual_gap(P, lam, beta, ours_out, peer_out)
+                    entry["dual_objective"] = {"ours": f_o, "peer": f_p,
+                                               "peer_alpha_fit_residual": fit_res}
         out.append(entry)
     res["families"] = out
 
@@ -589,6 +623,11 @@ def main(argv=None) -> int:
     for e in res.get("families", []):
         for what, msg in e["errors"].items():
             print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
+        if "dual_objective" in e:
+            d = e["dual_objective"]
+            print(f"family {e['family']}: agreement {e['agreement_rel_osqp']:.1e}; dual "
+                  f"objective (Eq. 16, lower is better) ours {d['ours']:.10g}, peer "
+                  f"{d['peer']:.10g} (its alpha fitted to {d['peer_alpha_fit_residual']:.1e})")
     for h in (25, 50):
         e = res[f"episode{h}"]
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
