@@ -201,9 +201,9 @@ class _DrakeNnqp:
             self._solver = OsqpSolver()
             sid = OsqpSolver.id()
             # Relative tolerances on the rescaled problem (unit diagonal, max|q| = 1). OSQP
-            # only has to find the active set, the exact polish does the rest: 50
-            # iterations cost ~2 ms on a dense 100-row window, 4000 cost ~10 ms and gave
-            # the same polished answer (kgrl bench kmp, Drake OSQP stepper).
+            # only has to find the active set, the exact polish does the rest. On a dense
+            # 100-row stepper window 50 iterations took ~4 ms and 400 ~9 ms, with the same
+            # polished answer.
             for key, val in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("max_iter", 50),
                              ("eps_prim_inf", 1e-9), ("eps_dual_inf", 1e-9)):
                 self.options.SetOption(sid, key, val)
