@@ -2,8 +2,8 @@
 
     minimise  1/2 alpha^T Q alpha + q^T alpha     subject to  alpha >= 0,
 
-with Q = G^T (K A Sigma) G symmetric positive semi-definite and q = G^T m - C (math note,
-"The dual QP for alpha"). The gradient Q alpha + q is the vector of constraint residuals
+with Q = G^T (K A Sigma) G symmetric positive semi-definite and q = G^T m - C
+(:mod:`kgrl_drake.kmp.qp`). The gradient Q alpha + q is the vector of constraint residuals
 g_{n,f}^T eta(s_n) - c_{n,f} at the reference points, so the KKT conditions
 
     alpha >= 0,   Q alpha + q >= 0,   alpha_i (Q alpha + q)_i = 0
@@ -38,8 +38,8 @@ Failure reporting: the solver never loops forever (at most ``max_iter`` subprobl
 and never returns an unchecked answer. It **raises** :class:`NnqpNotConvergedError` (a
 ``RuntimeError``; the best iterate is attached as ``.alpha``) when the iteration limit is hit
 or the final KKT check fails, and :class:`NnqpInfeasibleError` when the dual is unbounded.
-Callers that must keep running (a LeafSystem, the stepper) catch these and fall back to the
-Drake OSQP/Clarabel path.
+The errors live in :mod:`kgrl_drake.kmp.errors`; :class:`kgrl_drake.kmp.qp.NonNegativeQp`
+catches them and goes on along its fallback chain.
 
 Symbol map: paper alpha -> ``alpha``; B1 = -1/2 Q; B2 = -q^T (Eq. 16).
 """
@@ -49,6 +49,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
+
+from kgrl_drake.kmp.errors import (NnqpError, NnqpInfeasibleError, NnqpNotConvergedError,
+                                   NonFiniteError, ShapeError)
 
 __all__ = [
     "NnqpError",
@@ -62,38 +65,6 @@ __all__ = [
 # A pivot (Schur complement) below this fraction of the entering diagonal entry means the
 # entering column is (numerically) a combination of the free ones.
 _SINGULAR_RTOL = 1e-11
-
-
-class NnqpError(Exception):
-    """Base class of the errors raised by :func:`solve_nnqp`."""
-
-
-class NnqpNotConvergedError(NnqpError, RuntimeError):
-    """No KKT point within ``max_iter`` subproblem solves, or the final KKT check failed.
-
-    ``alpha`` is the best iterate (feasible: alpha >= 0), ``active`` its support,
-    ``residual`` its natural KKT residual and ``iterations`` the solves used.
-    """
-
-    def __init__(self, message: str, alpha: np.ndarray, residual: float, iterations: int):
-        super().__init__(message)
-        self.alpha = alpha
-        self.active = alpha > 0
-        self.residual = residual
-        self.iterations = iterations
-
-
-class NnqpInfeasibleError(NnqpError, ValueError):
-    """The dual is unbounded below, so the primal constraints are infeasible.
-
-    ``rows`` are the constraint rows (flat index n*F + f in the LC-NS-KMP layout) of the
-    certificate: a ray d >= 0 with Q d = 0 and q^T d < 0, given as ``ray`` (length n).
-    """
-
-    def __init__(self, message: str, rows, ray: np.ndarray):
-        super().__init__(message)
-        self.rows = tuple(int(r) for r in rows)
-        self.ray = ray
 
 
 @dataclass(frozen=True)
@@ -127,6 +98,27 @@ def _factor(M: np.ndarray):
     return L
 
 
+def _independent(Q: np.ndarray, P: list[int], alpha: np.ndarray):
+    """A free set whose columns of Q are independent: the members of P, largest alpha
+    first, each kept only if its Schur complement against the kept ones is above
+    _SINGULAR_RTOL of its diagonal (a column that depends on them adds nothing to the
+    subproblem; its alpha is set to 0 by the caller). Returns (kept, L)."""
+    kept: list[int] = []
+    L = np.zeros((0, 0))
+    for i in sorted(P, key=lambda k: -alpha[k]):
+        qii = float(Q[i, i])
+        y = dtrtrs(L, Q[kept, i], lower=1)[0] if kept else np.zeros(0)
+        schur = qii - float(y @ y)
+        if schur > _SINGULAR_RTOL * max(qii, 0.0) and qii > 0:
+            k = len(kept)
+            Ln = np.zeros((k + 1, k + 1))
+            Ln[:k, :k] = L
+            Ln[k, :k] = y
+            Ln[k, k] = np.sqrt(schur)
+            kept, L = kept + [i], Ln
+    return kept, (L if kept else None)
+
+
 def _solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
     x, info = dpotrs(L, b, lower=1)
     if info != 0:  # pragma: no cover - only for malformed arguments
@@ -138,29 +130,31 @@ def _validate(Q, q, active):
     Q = np.asarray(Q, dtype=float)
     q = np.asarray(q, dtype=float)
     if q.ndim != 1:
-        raise ValueError(f"q: expected a 1-D vector, got shape {q.shape}")
+        raise ShapeError("q", f"expected a 1-D vector, got shape {q.shape}")
     n = q.shape[0]
     if Q.shape != (n, n):
-        raise ValueError(f"Q: expected shape ({n}, {n}) to match q, got {Q.shape}")
+        raise ShapeError("Q", f"expected shape ({n}, {n}) to match q, got {Q.shape}")
     if not np.all(np.isfinite(q)):
-        raise ValueError("q: non-finite entries")
+        raise NonFiniteError("q", "non-finite entries")
     if not np.all(np.isfinite(Q)):
-        raise ValueError("Q: non-finite entries")
+        raise NonFiniteError("Q", "non-finite entries")
     if n and np.any(np.diag(Q) < -1e-12 * max(1.0, float(np.abs(Q).max()))):
         i = int(np.argmin(np.diag(Q)))
-        raise ValueError(f"Q: not positive semi-definite (Q[{i},{i}] = {Q[i, i]:g} < 0)")
+        raise ShapeError("Q", f"not positive semi-definite (Q[{i},{i}] = {Q[i, i]:g} < 0)")
     if active is not None:
         active = np.asarray(active)
         if active.dtype != bool:
             if active.ndim != 1 or (active.size and not np.issubdtype(active.dtype, np.integer)):
-                raise ValueError("active: expected a boolean mask of length n or integer indices")
+                raise ShapeError("active", "expected a boolean mask of length n or integer "
+                                           "indices")
             mask = np.zeros(n, dtype=bool)
             if active.size and (active.min() < 0 or active.max() >= n):
-                raise ValueError(f"active: indices must lie in [0, {n}), got {active.tolist()}")
+                raise ShapeError("active", f"indices must lie in [0, {n}), got "
+                                           f"{active.tolist()}")
             mask[active] = True
             active = mask
         elif active.shape != (n,):
-            raise ValueError(f"active: expected a mask of shape ({n},), got {active.shape}")
+            raise ShapeError("active", f"expected a mask of shape ({n},), got {active.shape}")
     return Q, q, active
 
 
@@ -313,8 +307,11 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
             P = [i for i in P if i != leaving] + [j]
             iterations += 1
             L = _factor(sub(P))
-            if L is None:
-                raise not_converged("degenerate free set after a null-space swap")
+            if L is None:           # rounding made the swapped set dependent: thin it
+                P, L = _independent(Q, P, alpha)
+                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                if L is None:
+                    raise not_converged("degenerate free set after a null-space swap")
             if t == 0.0:
                 excluded.add(leaving)
 
@@ -347,8 +344,11 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
                 break
             iterations += 1
             L = _factor(sub(P))
-            if L is None:
-                raise not_converged("degenerate free set in the inner loop")
+            if L is None:           # rounding made the free set dependent: thin it
+                P, L = _independent(Q, P, alpha)
+                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                if L is None:
+                    break
 
     if P:
         # One step of iterative refinement: the subproblem gradient to round-off.
