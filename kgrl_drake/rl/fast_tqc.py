@@ -1,0 +1,297 @@
+"""FastTQC: sb3-contrib's TQC with a faster gradient step that learns the same thing.
+
+``FastTQC(policy, env, **tqc_kwargs)`` is a drop-in for ``sb3_contrib.TQC``: same
+constructor, same networks, optimizers and save files (a FastTQC zip loads in stock TQC
+and back). Only :meth:`FastTQC.train` differs, and one of its updates gives the same
+losses and parameters as stock ``TQC.train`` on the same batch (to float32 rounding; the
+tests check 1e-5). Where stock time went on the narrow passage's settings (2×256 nets,
+batch 256, 25 quantiles, 2 critics, one thread; ``kgrl bench tqc`` measures both):
+
+- **The quantile Huber loss** (TQC paper, Eq. 10-11): stock builds the
+  (batch, critics, quantiles, targets) = 256×2×25×46 pairwise tensor and makes about 25
+  passes over it, forward and backward, most of them out of cache. Here the loss and its
+  gradient come in closed form from the sorted targets' prefix sums: with t sorted,
+  the pairs of one quantile x fall into four runs (t < x−1, x−1 ≤ t < x, x ≤ t ≤ x+1,
+  t > x+1) whose Huber sums are polynomials in x of the run's count, Σt and Σt².
+  Three ``searchsorted`` replace the pairwise tensor: O(B·C·Q·log T), in float64 so
+  that Σt² does not cancel.
+- **The critics**: the n critics' MLPs run as batched matmuls (their first layers, which
+  see the same input, as one wide matmul; later layers as one ``baddbmm``), so a forward
+  is three matmuls instead of 3n. The actor loss needs the critics' gradient with respect
+  to the action only, so it runs with detached critic weights: stock computes, and then
+  throws away, the critics' weight gradients there.
+- **The actor's squashed Gaussian** is sampled and scored without building
+  ``torch.distributions`` objects (same noise draw, same formula as SB3's
+  ``SquashedDiagGaussianDistribution``).
+- **Adam** runs with ``fused=True`` (one kernel per parameter instead of about a dozen
+  ops), the target update is one ``_foreach_lerp_``, and the logged values stay tensors
+  until the end of ``train`` (no ``.item()`` per step).
+
+``torch.compile`` is not used: on this CPU the step is matmul-bound once the loss is in
+closed form, and compiling costs more than a short run saves (``kgrl bench tqc`` reports
+the split). The thread count is the caller's choice: :func:`threads_per_trial` gives the
+cores per trial for a machine running several trials (torch's threads are global, so
+the trainer sets them once, with ``torch.set_num_threads``).
+
+Configurations outside the fast path (gSDE, critics that are not plain Linear+activation
+MLPs, a features extractor with parameters, batch norm) fall back to stock ``train``.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import torch as th
+from sb3_contrib import TQC
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from torch import nn
+
+# Elementwise activations the batched critic can apply to a (critics, batch, units) tensor.
+_ELEMENTWISE = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Sigmoid,
+                nn.Softplus, nn.Mish, nn.Identity)
+_HALF_LOG_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+def threads_per_trial(trials_per_machine: int, cpus: int | None = None) -> int:
+    """torch threads for one of ``trials_per_machine`` trials sharing this machine's CPUs.
+
+    The usable CPUs (the process's affinity, or ``cpus``) split evenly, at least one
+    each: two trials on two cores get one thread each, as two single-threaded trials
+    beat one two-threaded one there (the step is matmul-bound and matmuls at batch 256
+    scale poorly past one core).
+    """
+    if trials_per_machine < 1:
+        raise ValueError(f"trials_per_machine must be >= 1, got {trials_per_machine}")
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, int(cpus) // int(trials_per_machine))
+
+
+def sorted_rows(x: th.Tensor) -> th.Tensor:
+    """``th.sort(x, dim=-1).values`` of a tensor outside autograd; on the CPU through
+    NumPy's vectorised sort, about 10x faster than torch's for 50-wide rows."""
+    if x.device.type == "cpu" and not x.requires_grad:
+        return th.from_numpy(np.sort(x.numpy(), axis=-1))
+    return th.sort(x, dim=-1).values
+
+
+def quantile_huber_loss_and_grad(current: th.Tensor, target: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """Stock TQC's critic loss and its gradient, without the pairwise tensor.
+
+    ``current`` (B, C, Q) are the critics' quantiles at τ_i = (i + ½)/Q, ``target``
+    (B, T) the truncated target quantiles (any order). Returns the mean over (B, C, Q, T)
+    of |τ_i − 1(δ < 0)|·huber(δ), δ = t_j − x_i, huber(δ) = ½δ² if |δ| ≤ 1 else |δ| − ½
+    (``sb3_contrib.common.utils.quantile_huber_loss(..., sum_over_quantiles=False)``),
+    and d loss / d current, both in ``current``'s dtype.
+    """
+    B, C, Q = current.shape
+    T = target.shape[-1]
+    t = sorted_rows(target.detach().reshape(B, T).double())
+    zero = t.new_zeros(B, 1)
+    p1 = th.cat([zero, t.cumsum(-1)], dim=-1)      # p1[b, k] = Σ_{j<k} t_j (sorted)
+    p2 = th.cat([zero, (t * t).cumsum(-1)], dim=-1)
+    x = current.detach().double().reshape(B, C * Q)
+    tau = ((th.arange(Q, dtype=th.float32, device=current.device) + 0.5) / Q).double().repeat(C)
+    # Run boundaries: lo = #{t < x-1}, mid = #{t < x}, hi = #{t <= x+1}. At a boundary the
+    # two neighbouring pieces agree (huber and its slope are continuous; the weight jumps
+    # at δ = 0 where huber and its slope vanish), so ties may go either way.
+    idx = th.cat([th.searchsorted(t, x - 1.0), th.searchsorted(t, x),
+                  th.searchsorted(t, x + 1.0, right=True)], dim=-1)
+    s1_lo, s1_mid, s1_hi = p1.gather(1, idx).split(C * Q, dim=-1)
+    s2_lo, s2_mid, s2_hi = p2.gather(1, idx).split(C * Q, dim=-1)
+    lo, mid, hi = idx.double().split(C * Q, dim=-1)
+    total = p1[:, -1:]
+    # δ < 0 (weight 1 − τ): linear Σ(x − t − ½) below x−1, quadratic ½Σ(t − x)² up to x.
+    neg = lo * (x - 0.5) - s1_lo + 0.5 * ((s2_mid - s2_lo) - 2 * x * (s1_mid - s1_lo) + x * x * (mid - lo))
+    # δ ≥ 0 (weight τ): quadratic up to x+1, linear Σ(t − x − ½) above.
+    pos = (0.5 * ((s2_hi - s2_mid) - 2 * x * (s1_hi - s1_mid) + x * x * (hi - mid))
+           + (total - s1_hi) - (T - hi) * (x + 0.5))
+    # Σ_j w·clamp(δ, −1, 1) per quantile; d loss / dx = −that / N.
+    slope_neg = -lo + (s1_mid - s1_lo) - x * (mid - lo)
+    slope_pos = (s1_hi - s1_mid) - x * (hi - mid) + (T - hi)
+    n = B * C * Q * T
+    loss = ((1 - tau) * neg + tau * pos).sum() / n
+    grad = ((1 - tau) * slope_neg + tau * slope_pos) * (-1.0 / n)
+    return loss.to(current.dtype), grad.reshape(B, C, Q).to(current.dtype)
+
+
+class _QuantileHuberLoss(th.autograd.Function):
+    """:func:`quantile_huber_loss_and_grad` as an autograd op: the gradient is computed
+    with the loss, so backward is one multiply."""
+
+    @staticmethod
+    def forward(ctx, current: th.Tensor, target: th.Tensor) -> th.Tensor:
+        loss, grad = quantile_huber_loss_and_grad(current, target)
+        ctx.save_for_backward(grad)
+        return loss
+
+    @staticmethod
+    def backward(ctx, grad_output: th.Tensor):
+        (grad,) = ctx.saved_tensors
+        return grad * grad_output, None
+
+
+def quantile_huber_loss(current: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """Differentiable (in ``current``) closed-form TQC critic loss; see
+    :func:`quantile_huber_loss_and_grad`."""
+    return _QuantileHuberLoss.apply(current, target)
+
+
+class StackedCritics:
+    """The critics' ``q_networks`` (n identical Linear/activation MLPs) as batched matmuls.
+
+    Each layer of the n critics is one ``baddbmm`` over (critics, batch, units). Weights
+    are stacked at each call, so gradients flow back to the modules' own
+    parameters (which the optimizers and save files keep owning).
+    """
+
+    def __init__(self, q_networks):
+        nets = [list(net) for net in q_networks]
+        first = nets[0]
+        if not first or not isinstance(first[-1], nn.Linear):
+            raise TypeError("a critic must end with a Linear layer")
+        for net in nets:
+            kinds = [(type(m), getattr(m, "weight", th.empty(0)).shape) for m in net]
+            if kinds != [(type(m), getattr(m, "weight", th.empty(0)).shape) for m in first]:
+                raise TypeError("the critics differ in structure")
+            for m in net:
+                if not isinstance(m, (nn.Linear, *_ELEMENTWISE)):
+                    raise TypeError(f"unsupported critic layer {type(m).__name__}")
+                if isinstance(m, nn.Linear) and m.bias is None:
+                    raise TypeError("critic Linear layers must have a bias")
+        self.n = len(nets)
+        # Per position: the n Linear modules, or the activation module (stateless).
+        self.layers = [[net[k] for net in nets] if isinstance(first[k], nn.Linear) else first[k]
+                       for k in range(len(first))]
+
+    def __call__(self, x: th.Tensor, detach_weights: bool = False) -> th.Tensor:
+        """(B, in) → (B, n, out), as ``th.stack([qf(x) for qf in q_networks], dim=1)``."""
+        h = None
+        for layer in self.layers:
+            if not isinstance(layer, list):
+                h = layer(h)
+                continue
+            weights = [m.weight.detach() if detach_weights else m.weight for m in layer]
+            biases = [m.bias.detach() if detach_weights else m.bias for m in layer]
+            # The first layer sees the same input in every critic (an expanded view, no copy).
+            inputs = x.expand(self.n, *x.shape) if h is None else h
+            h = th.baddbmm(th.stack(biases).unsqueeze(1), inputs, th.stack(weights).transpose(1, 2))
+        return h.transpose(0, 1)
+
+
+def _squashed_gaussian_sample(actor, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """``actor.action_log_prob(obs)`` without distribution objects: same noise draw
+    (one ``normal_`` of the mean's shape), same formula as SB3's
+    ``SquashedDiagGaussianDistribution``; log_prob as (B, 1)."""
+    mean, log_std, _ = actor.get_action_dist_params(obs)
+    std = log_std.exp()
+    gaussian = mean + th.empty_like(mean).normal_() * std
+    actions = th.tanh(gaussian)
+    log_prob = (-((gaussian - mean) ** 2) / (2 * std ** 2) - std.log() - _HALF_LOG_2PI).sum(dim=1)
+    log_prob = log_prob - th.log(1 - actions ** 2 + actor.action_dist.epsilon).sum(dim=1)
+    return actions, log_prob.reshape(-1, 1)
+
+
+def _use_fused_adam(optimizers) -> None:
+    """Switch Adam param groups to the fused kernel (same update rule, fewer ops)."""
+    for opt in optimizers:
+        if type(opt) is not th.optim.Adam:
+            continue
+        for group in opt.param_groups:
+            if not group.get("fused") and not group.get("differentiable") and not group.get("capturable"):
+                group["fused"], group["foreach"] = True, False
+
+
+class FastTQC(TQC):
+    """``sb3_contrib.TQC`` with a faster :meth:`train`; see the module docstring."""
+
+    def _fast_path_reason(self) -> str | None:
+        """Why this configuration must use stock ``train`` (None: it need not)."""
+        if self.use_sde:
+            return "gSDE"
+        if self.batch_norm_stats:
+            return "batch norm in the critics"
+        for module in (self.actor.features_extractor, self.critic.features_extractor):
+            if not isinstance(module, FlattenExtractor) or any(True for _ in module.parameters()):
+                return "a features extractor with parameters"
+        try:
+            StackedCritics(self.critic.q_networks)
+        except TypeError as err:
+            return str(err)
+        return None
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self._fast_path_reason() is not None:
+            return super().train(gradient_steps, batch_size)
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        _use_fused_adam(optimizers)
+
+        critics = StackedCritics(self.critic.q_networks)
+        targets = StackedCritics(self.critic_target.q_networks)
+        critic_params = list(self.critic.parameters())
+        target_params = list(self.critic_target.parameters())
+        n_target = self.critic.quantiles_total - self.top_quantiles_to_drop_per_net * self.critic.n_critics
+        log_ent = self.log_ent_coef if self.ent_coef_optimizer is not None else None
+        # Per step: critic loss, actor loss, ent_coef, ent_coef loss (tensors until the end).
+        logged: list[th.Tensor] = []
+
+        def critic_input(obs, actions):
+            return th.cat([self.critic.extract_features(obs, self.critic.features_extractor), actions], dim=1)
+
+        for gradient_step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            actions_pi, log_prob = _squashed_gaussian_sample(self.actor, data.observations)
+
+            if log_ent is not None:
+                ent_coef = th.exp(log_ent.detach())
+                ent_coef_loss = -(log_ent * (log_prob + self.target_entropy).detach()).mean()
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+                ent_coef_loss = th.zeros((), device=self.device)
+
+            with th.no_grad():
+                next_actions, next_log_prob = _squashed_gaussian_sample(self.actor, data.next_observations)
+                next_quantiles = targets(critic_input(data.next_observations, next_actions))
+                # Sort and drop the top quantiles of the mixture (TQC paper, Eq. 8).
+                next_quantiles = sorted_rows(next_quantiles.reshape(batch_size, -1))[:, :n_target]
+                target_quantiles = next_quantiles - ent_coef * next_log_prob
+                target_quantiles = data.rewards + (1 - data.dones) * discounts * target_quantiles
+
+            current_quantiles = critics(critic_input(data.observations, data.actions))
+            critic_loss = quantile_huber_loss(current_quantiles, target_quantiles)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            # The actor's loss differentiates the critics in the action only.
+            qf_pi = critics(critic_input(data.observations, actions_pi), detach_weights=True)
+            qf_pi = qf_pi.mean(dim=2).mean(dim=1, keepdim=True)
+            actor_loss = (ent_coef * log_prob - qf_pi).mean()
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                with th.no_grad():  # Polyak averaging, as stable_baselines3's polyak_update
+                    th._foreach_lerp_(target_params, critic_params, self.tau)
+            logged.append(th.stack([critic_loss.detach(), actor_loss.detach(),
+                                    ent_coef.detach().reshape(()), ent_coef_loss.detach()]))
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if logged:
+            means = th.stack(logged).mean(dim=0).tolist()
+            self.logger.record("train/ent_coef", means[2])
+            self.logger.record("train/actor_loss", means[1])
+            self.logger.record("train/critic_loss", means[0])
+            if log_ent is not None:
+                self.logger.record("train/ent_coef_loss", means[3])
