@@ -15,9 +15,10 @@ COMMANDS = {
     "sim": "simulate a task's diagram with a given policy (optionally recording meshcat HTML)",
     "demos": "generate demonstrations for a task",
     "train": "train TQC on a task with a method (kgrl, residual, safe-residual); resumable",
+    "sweep": "train methods x seeds on Ray, each a resumable `kgrl train` run",
     "eval": "evaluate a trained policy",
     "plot": "plot training runs (Fig. 5/6 style, mean ± std over seeds)",
-    "bench": "run a benchmark script from benchmarks/ (kmp, bnc, narrow-passage)",
+    "bench": "run a benchmark script from benchmarks/ (kmp, bnc, narrow-passage, tqc)",
 }
 
 

@@ -1,0 +1,98 @@
+"""``kgrl sweep``: train every method × seed on Ray, each a resumable ``kgrl train`` run.
+
+    kgrl sweep --task narrow-passage --methods kgrl,residual --seeds 0,1,2 --episodes 100 \\
+               --out runs/sweep [--address auto | ray://host:10001] [--cpus-per-trial 1]
+
+Runs go to ``OUT/<method>_seed<S>/``. Without ``--address`` a local Ray starts here.
+Rerunning the same command resumes every unfinished run (after a killed driver, too); a
+larger ``--episodes`` extends them. ``OUT/sweep.json`` holds the summary; the exit code is
+1 if a trial failed (the summary names it).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+METHODS = ("kgrl", "residual", "safe-residual")
+
+
+def _int_list(text: str, field: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--{field} must be comma-separated integers, got {text!r}") from None
+    if not values:
+        raise ValueError(f"--{field} must not be empty")
+    if len(set(values)) != len(values):
+        raise ValueError(f"--{field} has duplicates: {text!r}")
+    return values
+
+
+def _methods(text: str) -> list[str]:
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ValueError(f"--methods must be a comma-separated subset of {', '.join(METHODS)}, got {text!r}")
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"--methods has duplicates: {text!r}")
+    return methods
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--task", default="narrow-passage",
+                        help="narrow-passage, bnc, or module:factory (default: narrow-passage)")
+    parser.add_argument("--methods", required=True, help="comma-separated, e.g. kgrl,residual,safe-residual")
+    parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
+    parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
+    parser.add_argument("--out", type=Path, required=True, help="sweep folder (one run folder per trial)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster to join: auto, or ray://host:10001 (default: a local Ray)")
+    parser.add_argument("--cpus-per-trial", type=float, default=1.0, metavar="C",
+                        help="Ray CPUs per trial (default 1)")
+    parser.add_argument("--num-cpus", type=int, default=None,
+                        help="CPUs of the local Ray (default: this machine's)")
+    parser.add_argument("--max-retries", type=int, default=3,
+                        help="retries of a trial whose worker or trainer is killed (default 3)")
+    parser.add_argument("--hyperparams", type=Path, default=None, help="YAML passed to every kgrl train")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="hyperparameter override passed to every kgrl train")
+    parser.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
+                        help="episodes between checkpoints (kgrl train's default if unset)")
+
+
+def trials_from_args(args) -> list:
+    from kgrl_drake.rl.sweep import Trial
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if not args.cpus_per_trial > 0:
+        raise ValueError(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
+    if args.max_retries < 0:
+        raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
+    extra: list[str] = []
+    if args.hyperparams is not None:
+        extra += ["--hyperparams", str(args.hyperparams.resolve())]
+    for override in args.overrides:
+        extra += ["--set", override]
+    if args.checkpoint_every is not None:
+        extra += ["--checkpoint-every", str(args.checkpoint_every)]
+    return [Trial(args.task, m, s, args.episodes, tuple(extra))
+            for s in _int_list(args.seeds, "seeds") for m in _methods(args.methods)]
+
+
+def main(args) -> int:
+    import json
+
+    from kgrl_drake.rl.sweep import run_sweep
+
+    trials = trials_from_args(args)
+    print(f"kgrl sweep: {len(trials)} trials ({args.task}, {args.episodes} episodes each) into {args.out}",
+          flush=True)
+    summary = run_sweep(trials, args.out, address=args.address, cpus_per_trial=args.cpus_per_trial,
+                        num_cpus=args.num_cpus, max_retries=args.max_retries,
+                        log=lambda line: print(line, flush=True))
+    print("\n".join(summary.lines()))
+    print(json.dumps({"ok": summary.ok, "failed": [r.trial.name for r in summary.failed],
+                      "summary": str(Path(args.out) / "sweep.json")}))
+    return 0 if summary.ok else 1

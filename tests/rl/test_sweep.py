@@ -1,0 +1,105 @@
+"""`kgrl sweep` / run_sweep on a local Ray, with the toy env through the real `kgrl train`."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from kgrl_drake import cli
+from kgrl_drake.rl.episodes import read_episodes
+from kgrl_drake.rl.sweep import SweepError, Trial, run_sweep
+from rl_helpers import HERE, TOY_TASK, TOY_YAML
+
+TOY_ARGS = ("--hyperparams", str(TOY_YAML))
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """One small local Ray for the module: its startup dominates a sweep of toy runs."""
+    import ray
+
+    path = os.environ.get("PYTHONPATH", "")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(HERE), path) if p)  # toy_env for kgrl train
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
+             object_store_memory=80 * 1024 ** 2)
+    yield
+    ray.shutdown()
+    os.environ["PYTHONPATH"] = path
+
+
+def episodes_of(run_dir):
+    return [r["episode"] for r in read_episodes(run_dir / "episodes.csv")]
+
+
+def test_two_trials_then_a_rerun_that_extends_them_without_duplicates(local_ray, tmp_path):
+    """Also: a third, failing trial stops neither of them, and the summary names it."""
+    trials = [Trial(TOY_TASK, m, 0, 1, TOY_ARGS) for m in ("kgrl", "residual")]
+    bad = Trial(TOY_TASK, "safe-residual", 0, 1, (*TOY_ARGS, "--set", "batch_size=-3"))
+    summary = run_sweep([*trials, bad], tmp_path, max_retries=0, log=None)
+    assert [r.trial.name for r in summary.results] == ["kgrl_seed0", "residual_seed0", "safe-residual_seed0"]
+    assert [r.trial.name for r in summary.failed] == ["safe-residual_seed0"]
+    assert "kgrl train exited with 2" in summary.failed[0].error and "batch_size" in summary.failed[0].error
+    assert any(line.startswith("failed: safe-residual_seed0") for line in summary.lines())
+    for name in ("kgrl_seed0", "residual_seed0"):
+        assert episodes_of(tmp_path / name) == [0]
+    saved = json.loads((tmp_path / "sweep.json").read_text())
+    assert saved["failed"] == ["safe-residual_seed0"]
+    assert [t["episodes_done"] for t in saved["trials"]] == [1, 1, 0]
+
+    longer = [Trial(TOY_TASK, m, 0, 2, TOY_ARGS) for m in ("kgrl", "residual")]
+    summary = run_sweep(longer, tmp_path, log=None)
+    assert summary.ok, summary.lines()
+    for name in ("kgrl_seed0", "residual_seed0"):
+        assert episodes_of(tmp_path / name) == [0, 1]
+    assert [r.attempts for r in summary.results] == [1, 1]
+
+
+def test_a_trial_whose_worker_is_killed_is_retried_and_resumes(local_ray, tmp_path):
+    trial = Trial(TOY_TASK, "kgrl", 3, 40, (*TOY_ARGS, "--checkpoint-every", "2"))
+    run_dir, pid_file = tmp_path / trial.name, tmp_path / "logs" / f"{trial.name}.pid"
+    killed: list[int] = []
+
+    def kill_after_a_checkpoint():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if list((run_dir / "checkpoints").glob("ep_*")) and pid_file.is_file():
+                worker = int(pid_file.read_text().split()[0])
+                os.kill(worker, signal.SIGKILL)  # the Ray worker running this trial
+                killed.append(worker)
+                return
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_after_a_checkpoint)
+    killer.start()
+    summary = run_sweep([trial], tmp_path, max_retries=2, log=None)
+    killer.join()
+    assert killed, "the trial finished before a checkpoint could be killed"
+    (result,) = summary.results
+    assert result.ok, summary.lines()
+    assert result.attempts == 2
+    assert episodes_of(run_dir) == list(range(40))  # none lost, none twice
+    log = (tmp_path / "logs" / f"{trial.name}.log").read_text()
+    assert f"worker pid {killed[0]}" in log and log.count("== attempt on ") == 2
+
+
+def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsys):
+    with pytest.raises(SweepError, match="episodes"):
+        Trial(TOY_TASK, "kgrl", 0, 0)
+    with pytest.raises(SweepError, match="unique names"):
+        run_sweep([Trial(TOY_TASK, "kgrl", 0, 1)] * 2, tmp_path)
+    with pytest.raises(SweepError, match="name"):
+        Trial(TOY_TASK, "kgrl", 0, 1, name="../elsewhere")
+    for argv, field in ((["--seeds", "0,x"], "--seeds"), (["--methods", "kgrl,fancy"], "--methods"),
+                        (["--episodes", "0"], "--episodes"), (["--cpus-per-trial", "0"], "--cpus-per-trial")):
+        base = {"--methods": "kgrl", "--seeds": "0", "--episodes": "1"}
+        base.update(dict(zip(argv[::2], argv[1::2])))
+        args = ["sweep", "--task", TOY_TASK, "--out", str(tmp_path / "x")]
+        for key, value in base.items():
+            args += [key, value]
+        assert cli.main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert field in err and len(err.splitlines()) == 1 and "Traceback" not in err
