@@ -1,14 +1,17 @@
 """``kgrl bench narrow-passage``: KGRL vs residual RL vs safe residual RL (paper §IV-A).
 
     kgrl bench narrow-passage [--seeds 5] [--episodes 100] [--jobs 2] [--out out/bench/narrow_passage]
+                              [--address auto | ray://host:10001] [--cpus-per-trial 1]
 
 1. Env-only timing (the peer of training): each method's env rolled out with uniformly
    random actions, no learning, to get the wall time per episode and per step.
 2. Training: every method × seed with the same TQC settings (one YAML section per method,
    checked identical here), the same demonstrations (the env builds them; their
    fingerprint is compared across methods when the env exposes them), the same episode
-   budget and the same seeds, through :func:`kgrl_drake.rl.train.train` in ``--jobs``
-   parallel processes. Runs resume: rerunning the benchmark continues unfinished runs.
+   budget and the same seeds, as a sweep on Ray (:func:`kgrl_drake.rl.sweep.run_sweep`:
+   one resumable ``kgrl train`` per run, into ``<out>/runs/<method>_seed<S>``), on a local
+   Ray with ``--jobs`` CPUs or on the cluster at ``--address``. Runs resume: rerunning the
+   benchmark continues unfinished runs; a run whose worker dies is retried and resumes.
 3. The table (printed, and ``results.json``): per method the success rate (first
    episode, first 10, last 10, overall, the per-seed minimum), total constraint
    violations and wall collisions over training, obstacle cost in the first and last 10
@@ -27,7 +30,6 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +41,13 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="kgrl bench narrow-passage", description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=5, help="seeds per method: 0..N-1 (default 5)")
     p.add_argument("--episodes", type=int, default=100, help="training episodes per run (default 100)")
-    p.add_argument("--jobs", type=int, default=2, help="parallel training processes (default 2)")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="CPUs of the local Ray: parallel runs at one CPU each (default 2)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to run on: auto, or ray://host:10001 (default: a local Ray)")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0, help="Ray CPUs per run (default 1)")
+    p.add_argument("--max-retries", type=int, default=3,
+                   help="retries of a run whose worker is killed (default 3)")
     p.add_argument("--out", type=Path, default=Path("out/bench/narrow_passage"))
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     p.add_argument("--task", default="narrow-passage",
@@ -59,11 +67,27 @@ def parse_args(argv=None):
     for name in ("seeds", "episodes", "jobs", "env_episodes", "checkpoint_every", "round_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if not args.cpus_per_trial > 0:
+        p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
+    if args.max_retries < 0:
+        p.error(f"--max-retries must be >= 0, got {args.max_retries}")
     return args
 
 
 def run_dir(out: Path, method: str, seed: int) -> Path:
-    return out / "runs" / method / f"seed_{seed}"
+    return out / "runs" / f"{method}_seed{seed}"  # the sweep's run folder of (method, seed)
+
+
+def trials(args, episodes: int) -> list:
+    """The sweep's trials at an episode budget: every method × seed, seed-major."""
+    from kgrl_drake.rl.sweep import Trial
+
+    extra = ["--checkpoint-every", str(args.checkpoint_every)]
+    if args.hyperparams is not None:
+        extra += ["--hyperparams", str(Path(args.hyperparams).resolve())]
+    for override in args.overrides:
+        extra += ["--set", override]
+    return [Trial(args.task, m, s, episodes, tuple(extra)) for s in range(args.seeds) for m in args.methods]
 
 
 def _fingerprint_demos(env) -> str | None:
@@ -139,16 +163,6 @@ def gradient_step_ms(task, method, hyperparams, env_kwargs, steps=16) -> float:
     model.train(gradient_steps=steps, batch_size=batch)
     env.close()
     return 1e3 * (time.perf_counter() - started) / steps
-
-
-def _train_job(task, method, episodes, seed, out, hyperparams, overrides, checkpoint_every):
-    # Each worker is its own process: one torch thread, its own Drake env.
-    from kgrl_drake.rl.train import train
-
-    started = time.perf_counter()
-    train(task, method, episodes, seed, out, hyperparams=hyperparams, overrides=overrides,
-          progress=False, checkpoint_every=checkpoint_every)
-    return method, seed, time.perf_counter() - started
 
 
 def _method_stats(dirs: list[Path], budget: int) -> dict:
@@ -269,6 +283,7 @@ def targets(stats: dict, episodes: int) -> list[tuple[str, bool | None, str]]:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from kgrl_drake.rl.config import config_differences, resolve_config
+    from kgrl_drake.rl.episodes import atomic_write_text
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -291,12 +306,12 @@ def main(argv=None) -> int:
             print(f"  {m}: {timing[m]['wall_per_episode_s']:.3f} s/episode, "
                   f"{timing[m]['wall_per_step_ms']:.2f} ms/step, {timing[m]['steps_mean']:.0f} steps, "
                   f"demos {timing[m]['demos_fingerprint']}", flush=True)
-        timing_path.write_text(json.dumps(timing, indent=1))
+        atomic_write_text(timing_path, json.dumps(timing, indent=1))
         prints = {timing[m]["demos_fingerprint"] for m in args.methods}
         if len(prints) > 1:
             raise SystemExit(f"bench narrow-passage: the methods' envs use different demonstrations {prints}")
 
-        jobs = [(m, s) for s in range(args.seeds) for m in args.methods]  # seed-major: partial = balanced
+        n_runs = args.seeds * len(args.methods)
         hp0 = configs[args.methods[0]]["hyperparams"]
         grad_ms = gradient_step_ms(args.task, args.methods[0], hp0, env_kwargs)
         steps = float(np.mean([timing[m]["steps_mean"] for m in args.methods]))
@@ -304,44 +319,48 @@ def main(argv=None) -> int:
                                                      else hp0["train_freq"][0])
         step_ms = float(np.mean([timing[m]["wall_per_step_ms"] for m in args.methods]))
         per_run = args.episodes * steps * (updates_per_step * grad_ms + step_ms) / 1e3
-        parallel = max(1, min(args.jobs, os.cpu_count() or 1, len(jobs)))
+        parallel = max(1, min(int(args.jobs // args.cpus_per_trial), n_runs))
         estimate = {"gradient_step_ms": grad_ms, "steps_per_episode": steps, "per_run_s": per_run,
-                    "total_s": per_run * len(jobs) / parallel}
+                    "total_s": per_run * n_runs / parallel}
         timing["estimate"] = estimate
-        timing_path.write_text(json.dumps(timing, indent=1))
+        atomic_write_text(timing_path, json.dumps(timing, indent=1))
         print(f"estimate: {grad_ms:.1f} ms per gradient step, ~{steps:.0f} steps per episode -> "
-              f"~{per_run / 60:.0f} min per run, ~{estimate['total_s'] / 60:.0f} min for {len(jobs)} runs "
-              f"on {parallel} processes (if the cores are free)", flush=True)
-        print(f"training {len(jobs)} runs ({len(args.methods)} methods × {args.seeds} seeds × "
-              f"{args.episodes} episodes) in {args.jobs} processes", flush=True)
-        import multiprocessing as mp
+              f"~{per_run / 60:.0f} min per run, ~{estimate['total_s'] / 60:.0f} min for {n_runs} runs "
+              f"{parallel} at a time (if the cores are free)", flush=True)
+        print(f"training {n_runs} runs ({len(args.methods)} methods × {args.seeds} seeds × "
+              f"{args.episodes} episodes) as a Ray sweep "
+              f"({args.address or f'local, {args.jobs} CPUs'}; {args.cpus_per_trial:g} per run)", flush=True)
+        from kgrl_drake.rl.sweep import ray_session, run_sweep
 
         stages = list(range(args.round_episodes, args.episodes, args.round_episodes)) + [args.episodes]
-        pool = (ProcessPoolExecutor(max_workers=args.jobs, mp_context=mp.get_context("spawn"))
-                if args.jobs > 1 else None)  # one job: train here, no worker to start
-        try:
+        failed: list[str] = []
+        with ray_session(args.address, None if args.address else args.jobs):
             for stage in stages:
-                job_args = [(args.task, m, stage, s, run_dir(out, m, s), args.hyperparams,
-                             args.overrides, args.checkpoint_every) for m, s in jobs]
-                results = (as_completed([pool.submit(_train_job, *a) for a in job_args]) if pool
-                           else (_train_job(*a) for a in job_args))
-                for result in results:
-                    m, s, wall = result.result() if pool else result
-                    print(f"  {m} seed {s} at {stage} episodes ({wall:.0f} s this round, "
-                          f"{time.perf_counter() - started:.0f} s elapsed)", flush=True)
+                summary = run_sweep(trials(args, stage), out / "runs", cpus_per_trial=args.cpus_per_trial,
+                                    max_retries=args.max_retries,
+                                    log=lambda line, stage=stage: print(
+                                        f"{line} (round to {stage}; {time.perf_counter() - started:.0f} s elapsed)",
+                                        flush=True))
+                failed = [r.trial.name for r in summary.failed]
+                if failed:
+                    print("\n".join(summary.lines()), flush=True)
                 if stage != args.episodes:
                     print(f"round done: every run has {stage} episodes; interim table in "
                           f"{out / 'results.json'}", flush=True)
                     report(args, configs, timing, started, quiet=True)
-        finally:
-            if pool is not None:
-                pool.shutdown()
+        report(args, configs, timing, started, quiet=False)
+        if failed:
+            print(f"bench narrow-passage: failed runs: {', '.join(failed)} (logs in {out / 'runs' / 'logs'}); "
+                  f"rerun the command to resume them", file=sys.stderr)
+            return 1
+        return 0
     report(args, configs, timing, started, quiet=False)
     return 0
 
 
 def report(args, configs, timing, started, quiet: bool) -> None:
     """Table, targets, JSON and plots from the runs on disk (partial runs included)."""
+    from kgrl_drake.rl.episodes import atomic_write_text
     from kgrl_drake.rl.plot import plot_runs
 
     out = args.out
@@ -361,8 +380,8 @@ def report(args, configs, timing, started, quiet: bool) -> None:
         "plots": [str(p) for p in plots], "bench_wall_s": time.perf_counter() - started,
         "complete": all(stats[m].get("finished_runs") == args.seeds for m in args.methods),
     }
-    (out / "results.json").write_text(json.dumps(result, indent=1))
-    (out / "table.md").write_text("\n".join(lines) + "\n\n" + "\n".join(
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1))
+    atomic_write_text(out / "table.md", "\n".join(lines) + "\n\n" + "\n".join(
         f"{'PASS' if ok else 'FAIL'}  {t}: {d}" for t, ok, d in checks) + "\n")
     if quiet:
         return
