@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import threading
 import time
 
@@ -12,7 +13,7 @@ import pytest
 from kgrl_drake import cli
 from kgrl_drake.rl.episodes import read_episodes
 from kgrl_drake.rl.sweep import SweepError, Trial, run_sweep
-from rl_helpers import HERE, TOY_TASK, TOY_YAML
+from rl_helpers import HERE, TOY_TASK, TOY_YAML, kgrl_cmd, subprocess_env
 
 TOY_ARGS = ("--hyperparams", str(TOY_YAML))
 
@@ -103,3 +104,26 @@ def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsy
         assert cli.main(args) == 2
         err = capsys.readouterr().err.strip()
         assert field in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
+    """SIGKILL `kgrl sweep` (its local Ray goes with it) after a checkpoint; rerun the command."""
+    out = tmp_path / "sweep"
+    argv = kgrl_cmd("sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods", "kgrl",
+                    "--seeds", "4", "--episodes", "24", "--checkpoint-every", "2", "--num-cpus", "1",
+                    "--out", str(out))
+    driver = subprocess.Popen(argv, env=subprocess_env(), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    run_dir = out / "kgrl_seed4"
+    deadline = time.monotonic() + 180
+    while not list((run_dir / "checkpoints").glob("ep_*")) and time.monotonic() < deadline:
+        assert driver.poll() is None, "the sweep ended before it could be killed"
+        time.sleep(0.05)
+    driver.kill()
+    driver.wait()
+    partial = len(read_episodes(run_dir / "episodes.csv"))
+    assert 1 <= partial < 24
+    rerun = subprocess.run(argv, env=subprocess_env(), capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert episodes_of(run_dir) == list(range(24))  # none lost, none twice
+    assert json.loads((out / "sweep.json").read_text())["ok"]
