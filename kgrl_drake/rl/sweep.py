@@ -230,7 +230,10 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         raise SweepError("num_cpus applies to a local Ray only, not with an address")
     # Workers inherit the driver's import path (a local Ray; a cluster's nodes need the
     # package installed).
-    ray.init(address=address, **kwargs)
+    try:
+        ray.init(address=address, **kwargs)
+    except ConnectionError as err:
+        raise SweepError(f"address {address!r}: cannot connect to a Ray cluster ({err})") from None
     try:
         yield
     finally:

@@ -127,3 +127,13 @@ def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     assert episodes_of(run_dir) == list(range(24))  # none lost, none twice
     assert json.loads((out / "sweep.json").read_text())["ok"]
+
+
+def test_an_address_without_a_cluster_is_an_error_naming_it(tmp_path):
+    # Its own process: this module's local Ray would otherwise be reused.
+    env = {k: v for k, v in subprocess_env().items() if k != "RAY_ADDRESS"}
+    done = subprocess.run(kgrl_cmd("sweep", "--task", TOY_TASK, "--methods", "kgrl", "--seeds", "0",
+                                   "--episodes", "1", "--address", "auto", "--out", str(tmp_path)),
+                          env=env, capture_output=True, text=True, timeout=120)
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and "address 'auto'" in err[-1] and "Traceback" not in done.stderr
