@@ -7,7 +7,7 @@ losses and parameters as stock ``TQC.train`` on the same batch (to float32 round
 tests check 1e-5). Where stock time went on the narrow passage's settings (2×256 nets,
 batch 256, 25 quantiles, 2 critics, one thread; ``kgrl bench tqc`` measures both):
 
-- **The quantile Huber loss** (TQC paper, Eq. 10-11): stock builds the
+- **The quantile Huber loss** (Kuznetsov et al., 2020, as sb3-contrib computes it): stock builds the
   (batch, critics, quantiles, targets) = 256×2×25×46 pairwise tensor and makes about 25
   passes over it, forward and backward, most of them out of cache. Here the loss and its
   gradient come in closed form from the sorted targets' prefix sums: with t sorted,
@@ -15,9 +15,9 @@ batch 256, 25 quantiles, 2 critics, one thread; ``kgrl bench tqc`` measures both
   t > x+1) whose Huber sums are polynomials in x of the run's count, Σt and Σt².
   Three ``searchsorted`` replace the pairwise tensor: O(B·C·Q·log T), in float64 so
   that Σt² does not cancel.
-- **The critics**: the n critics' MLPs run as batched matmuls (their first layers, which
-  see the same input, as one wide matmul; later layers as one ``baddbmm``), so a forward
-  is three matmuls instead of 3n. The actor loss needs the critics' gradient with respect
+- **The critics**: the n critics' MLPs run as batched matmuls, one ``baddbmm`` per layer
+  (the first layer's shared input as an expanded view), so a forward is three matmuls
+  instead of 3n. The actor loss needs the critics' gradient with respect
   to the action only, so it runs with detached critic weights: stock computes, and then
   throws away, the critics' weight gradients there.
 - **The actor's squashed Gaussian** is sampled and scored without building
@@ -27,9 +27,9 @@ batch 256, 25 quantiles, 2 critics, one thread; ``kgrl bench tqc`` measures both
   ops), the target update is one ``_foreach_lerp_``, and the logged values stay tensors
   until the end of ``train`` (no ``.item()`` per step).
 
-``torch.compile`` is not used: on this CPU the step is matmul-bound once the loss is in
-closed form, and compiling costs more than a short run saves (``kgrl bench tqc`` reports
-the split). The thread count is the caller's choice: :func:`threads_per_trial` gives the
+``torch.compile`` is not used: once the loss is in closed form there is little
+elementwise work left for it to fuse, and its per-process compile time on a small CPU
+outweighs what it saves in short runs. The thread count is the caller's choice: :func:`threads_per_trial` gives the
 cores per trial for a machine running several trials (torch's threads are global, so
 the trainer sets them once, with ``torch.set_num_threads``).
 
@@ -261,7 +261,7 @@ class FastTQC(TQC):
             with th.no_grad():
                 next_actions, next_log_prob = _squashed_gaussian_sample(self.actor, data.next_observations)
                 next_quantiles = targets(critic_input(data.next_observations, next_actions))
-                # Sort and drop the top quantiles of the mixture (TQC paper, Eq. 8).
+                # TQC's truncation: sort the critics' pooled quantiles, drop the top ones.
                 next_quantiles = sorted_rows(next_quantiles.reshape(batch_size, -1))[:, :n_target]
                 target_quantiles = next_quantiles - ent_coef * next_log_prob
                 target_quantiles = data.rewards + (1 - data.dones) * discounts * target_quantiles
