@@ -59,32 +59,45 @@ def test_two_trials_then_a_rerun_that_extends_them_without_duplicates(local_ray,
     assert [r.attempts for r in summary.results] == [1, 1]
 
 
-def test_a_trial_whose_worker_is_killed_is_retried_and_resumes(local_ray, tmp_path):
+def test_a_trial_whose_worker_or_trainer_is_killed_is_retried_and_resumes(local_ray, tmp_path):
+    """Kill the trial's Ray worker after a checkpoint, then the retry's trainer process."""
     trial = Trial(TOY_TASK, "kgrl", 3, 40, (*TOY_ARGS, "--checkpoint-every", "2"))
     run_dir, pid_file = tmp_path / trial.name, tmp_path / "logs" / f"{trial.name}.pid"
     killed: list[int] = []
 
-    def kill_after_a_checkpoint():
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            if list((run_dir / "checkpoints").glob("ep_*")) and pid_file.is_file():
-                worker = int(pid_file.read_text().split()[0])
-                os.kill(worker, signal.SIGKILL)  # the Ray worker running this trial
-                killed.append(worker)
-                return
-            time.sleep(0.02)
+    def checkpoints():
+        return {p.name for p in (run_dir / "checkpoints").glob("ep_*")}
 
-    killer = threading.Thread(target=kill_after_a_checkpoint)
-    killer.start()
-    summary = run_sweep([trial], tmp_path, max_retries=2, log=None)
-    killer.join()
-    assert killed, "the trial finished before a checkpoint could be killed"
+    def kill_when(ready, which, deadline):
+        while time.monotonic() < deadline:
+            if ready() and pid_file.is_file():
+                pids = [int(p) for p in pid_file.read_text().split()]
+                os.kill(pids[which], signal.SIGKILL)
+                killed.append(pids[0])
+                return True
+            time.sleep(0.02)
+        return False
+
+    def killer():
+        deadline = time.monotonic() + 240
+        if not kill_when(lambda: bool(checkpoints()), 0, deadline):  # the Ray worker
+            return
+        seen = checkpoints()
+        # The retry (a new worker) writes a new checkpoint: kill its trainer.
+        kill_when(lambda: int(pid_file.read_text().split()[0]) != killed[0] and bool(checkpoints() - seen),
+                  1, deadline)
+
+    thread = threading.Thread(target=killer)
+    thread.start()
+    summary = run_sweep([trial], tmp_path, max_retries=3, log=None)
+    thread.join()
+    assert len(killed) == 2, "the trial finished before both kills"
     (result,) = summary.results
     assert result.ok, summary.lines()
-    assert result.attempts == 2
+    assert result.attempts == 3
     assert episodes_of(run_dir) == list(range(40))  # none lost, none twice
     log = (tmp_path / "logs" / f"{trial.name}.log").read_text()
-    assert f"worker pid {killed[0]}" in log and log.count("== attempt on ") == 2
+    assert f"worker pid {killed[0]}" in log and "exit code -9" in log
 
 
 def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsys):
