@@ -142,11 +142,19 @@ def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
     assert json.loads((out / "sweep.json").read_text())["ok"]
 
 
-def test_an_address_without_a_cluster_is_an_error_naming_it(tmp_path):
-    # Its own process: this module's local Ray would otherwise be reused.
-    env = {k: v for k, v in subprocess_env().items() if k != "RAY_ADDRESS"}
-    done = subprocess.run(kgrl_cmd("sweep", "--task", TOY_TASK, "--methods", "kgrl", "--seeds", "0",
-                                   "--episodes", "1", "--address", "auto", "--out", str(tmp_path)),
-                          env=env, capture_output=True, text=True, timeout=120)
-    err = done.stderr.strip().splitlines()
-    assert done.returncode == 2 and "address 'auto'" in err[-1] and "Traceback" not in done.stderr
+def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypatch):
+    # "auto" joins any Ray running on this machine (this module's own included), so the
+    # connection failure is Ray's answer, stood in for here.
+    import ray
+
+    def refuse(address=None, **kwargs):
+        raise ConnectionError(f"Could not find any running Ray instance at {address}")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", refuse)
+    with pytest.raises(SweepError, match="address 'ray://nowhere:10001': cannot connect"):
+        run_sweep([Trial(TOY_TASK, "kgrl", 0, 1)], tmp_path, address="ray://nowhere:10001")
+    code = cli.main(["sweep", "--task", TOY_TASK, "--methods", "kgrl", "--seeds", "0", "--episodes", "1",
+                     "--address", "auto", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "address 'auto'" in err and len(err.splitlines()) == 1
