@@ -76,6 +76,14 @@ def sorted_rows(x: th.Tensor) -> th.Tensor:
     return th.sort(x, dim=-1).values
 
 
+def argsort_rows(x: th.Tensor) -> th.Tensor:
+    """``th.argsort(x, dim=-1)`` of a tensor outside autograd (ties in any order); on the
+    CPU through NumPy's vectorised sort."""
+    if x.device.type == "cpu" and not x.requires_grad:
+        return th.from_numpy(np.argsort(x.numpy(), axis=-1))
+    return th.argsort(x, dim=-1)
+
+
 def quantile_huber_loss_and_grad(current: th.Tensor, target: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """Stock TQC's critic loss and its gradient, without the pairwise tensor.
 
@@ -93,6 +101,10 @@ def quantile_huber_loss_and_grad(current: th.Tensor, target: th.Tensor) -> tuple
     p2 = th.cat([zero, (t * t).cumsum(-1)], dim=-1)
     x = current.detach().double().reshape(B, C * Q)
     tau = ((th.arange(Q, dtype=th.float32, device=current.device) + 0.5) / Q).double().repeat(C)
+    # Work on each row's quantiles in ascending order (the sums do not depend on it): the
+    # binary searches below then run over monotone keys, about 2.5x faster on the CPU.
+    order = argsort_rows(x)
+    x, tau = x.gather(1, order), tau[order]
     # Run boundaries: lo = #{t < x-1}, mid = #{t < x}, hi = #{t <= x+1}. At a boundary the
     # two neighbouring pieces agree (huber and its slope are continuous; the weight jumps
     # at δ = 0 where huber and its slope vanish), so ties may go either way.
@@ -112,7 +124,8 @@ def quantile_huber_loss_and_grad(current: th.Tensor, target: th.Tensor) -> tuple
     slope_pos = (s1_hi - s1_mid) - x * (hi - mid) + (T - hi)
     n = B * C * Q * T
     loss = ((1 - tau) * neg + tau * pos).sum() / n
-    grad = ((1 - tau) * slope_neg + tau * slope_pos) * (-1.0 / n)
+    grad_sorted = ((1 - tau) * slope_neg + tau * slope_pos) * (-1.0 / n)
+    grad = th.empty_like(grad_sorted).scatter_(1, order, grad_sorted)
     return loss.to(current.dtype), grad.reshape(B, C, Q).to(current.dtype)
 
 
