@@ -13,7 +13,7 @@ def test_bench_trains_all_methods_through_the_sweep_and_writes_table_json_and_pl
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(HERE), os.environ.get("PYTHONPATH")) if p))
     out = tmp_path / "bench"
     code = cli.main(["bench", "narrow-passage", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML),
-                     "--seeds", "1", "--episodes", "2", "--round-episodes", "1", "--jobs", "2",
+                     "--seeds", "1", "--episodes", "2", "--round-episodes", "1", "--jobs", "3",
                      "--env-episodes", "1", "--out", str(out)])
     printed = capsys.readouterr().out
     assert code == 0
