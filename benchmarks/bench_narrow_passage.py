@@ -15,7 +15,7 @@
 3. The table (printed, and ``results.json``): per method the success rate (first
    episode, first 10, last 10, overall, the per-seed minimum), total constraint
    violations and wall collisions over training, obstacle cost in the first and last 10
-   episodes, env-only wall time per episode, training wall time per run; then the issue's
+   episodes, env-only wall time per episode, training wall time per run; then the study's
    targets, each PASS/FAIL. Fig. 5/6 plots go to ``<out>/plots`` via
    :func:`kgrl_drake.rl.plot.plot_runs`.
 
