@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("kgrl", "residual", "safe-residual")
+from kgrl_drake.envs import methods
+
+METHODS = methods("narrow-passage")
 
 
 def parse_args(argv=None):

@@ -13,6 +13,8 @@ from typing import Any, Mapping
 #: name -> "module:Class" of an SB3 ``OffPolicyAlgorithm``.
 ALGOS: dict[str, str] = {
     "tqc": "sb3_contrib:TQC",
+    # TQC with a faster train() that makes the same update (kgrl bench tqc times both).
+    "fast_tqc": "kgrl_drake.rl.fast_tqc:FastTQC",
 }
 DEFAULT_ALGO = "tqc"
 #: Constructor arguments the training sets itself, never the hyperparameters.

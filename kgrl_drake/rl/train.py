@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -225,8 +226,8 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
 
     from kgrl_drake.rl.callbacks import EpisodeBoundaries, elapsed_clock, restore_rngs, resume
 
-    # One thread: reproducible reductions, and two runs can share two cores.
-    torch.set_num_threads(1)
+    # Reproducible reductions, and trials share the cores: one thread per trial by default; a sweep sets OMP_NUM_THREADS to its --cpus-per-trial.
+    torch.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "1") or 1)))
     hp, seed, episodes = config["hyperparams"], config["seed"], config["episodes"]
     cls = algo_class(config["algo"])
     kwargs = algo_kwargs(hp)
