@@ -37,7 +37,7 @@ from scipy.linalg.lapack import dposv
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable, JointActuatorIndex
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 __all__ = [
     "CartesianImpedanceController",
@@ -187,10 +187,10 @@ class CartesianImpedanceController(LeafSystem):
         if np.any(self._Kn < 0) or np.any(self._Dn < 0):
             raise ValueError("nullspace_stiffness and nullspace_damping must be >= 0")
 
-        self._ctx = plant.CreateDefaultContext()  # scratch for kinematics / dynamics only
+        default_ctx = plant.CreateDefaultContext()
         if q_nominal is None:
-            q_all = plant.GetPositions(self._ctx)
-            q_nominal = q_all if model_instance is None else plant.GetPositions(self._ctx, model_instance)
+            q_all = plant.GetPositions(default_ctx)
+            q_nominal = q_all if model_instance is None else plant.GetPositions(default_ctx, model_instance)
         self._q_nominal = np.asarray(q_nominal, dtype=float).reshape(-1)
         if self._q_nominal.shape != (nq,):
             raise ValueError(f"q_nominal must have {nq} entries, got {self._q_nominal.shape}")
@@ -202,7 +202,6 @@ class CartesianImpedanceController(LeafSystem):
         full = model_instance is None or np.array_equal(self._v_sel, np.arange(plant.num_velocities()))
         self._v_sel_all = True if full else None
         self._vv = np.ix_(self._v_sel, self._v_sel)
-        self._last_pose6_key, self._last_X_TCd = None, None
         self._R_TW_T = np.ascontiguousarray(self._R_WT.T)      # R_TW
         self._p_TW = self._X_TW.translation().copy()
         self._world_frame = plant.world_frame()
@@ -212,13 +211,27 @@ class CartesianImpedanceController(LeafSystem):
         self._Kn_qn = self._Kn * self._q_nominal
         self._G0 = np.hstack([-np.diag(self._Kn), -np.diag(self._Dn)])  # tau0 = Kn qn + G0 [q; v]
         self._rhs = np.zeros((nv, 7), order="F")
-        self._x_last = None
 
         self._state_port = self.DeclareVectorInputPort("estimated_state", nq + nv)
         self._pose_port = self.DeclareVectorInputPort("desired_pose", 6)
         self._pose_X_port = self.DeclareAbstractInputPort(
             "desired_pose_transform", AbstractValue.Make(RigidTransform()))
         self._twist_port = self.DeclareVectorInputPort("desired_twist", 6)
+        # Cache entries in the Context, not Python attributes: the plant's kinematics at the
+        # measured state (a plant Context per controller Context), and the desired pose as
+        # (R_TCd | p_TCd), recomputed only when its input changes (often constant for many
+        # plant steps). A Simulator reset or a second Context can never see stale values.
+        self._kinematics = self.DeclareCacheEntry(
+            "plant context at the estimated state",
+            ValueProducer(allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                          calc=self._calc_kinematics),
+            {self.input_port_ticket(self._state_port.get_index())})
+        self._desired = self.DeclareCacheEntry(
+            "desired pose (R_TCd | p_TCd) in T",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((3, 4))),
+                          calc=self._calc_desired),
+            {self.input_port_ticket(self._pose_port.get_index()),
+             self.input_port_ticket(self._pose_X_port.get_index())})
         self.DeclareVectorOutputPort("joint_torques", nv, self._calc_torques)
         self.DeclareVectorOutputPort("pose_error", 6, self._calc_pose_error)
 
@@ -250,49 +263,47 @@ class CartesianImpedanceController(LeafSystem):
     # The hot path runs once per plant step (500 Hz in the BNC world), so it works on plain
     # 3x3 / 6x7 numpy arrays: Drake's RigidTransform / RotationMatrix operators and
     # ToAngleAxis cost a pybind round trip (and an allocation) each.
-    def _set_state(self, x):
-        self._x_last = x
+    def _calc_kinematics(self, context, value) -> None:
+        x = self._state_port.Eval(context)
+        ctx = value.get_mutable_value()
         if self._instance is None:
-            self._plant.SetPositionsAndVelocities(self._ctx, x)
+            self._plant.SetPositionsAndVelocities(ctx, x)
         else:
-            self._plant.SetPositionsAndVelocities(self._ctx, self._instance, x)
-        return x[: self._nq], x[self._nq:]
+            self._plant.SetPositionsAndVelocities(ctx, self._instance, x)
 
-    def _desired_R_p_TC(self, context):
-        """(R_TCd 3x3, p_TCd 3) of the desired pose."""
+    def _calc_desired(self, context, value) -> None:
+        """(R_TCd 3x3 | p_TCd 3) of the desired pose."""
+        out = value.get_mutable_value()
         if self._pose_X_port.HasValue(context):
-            X = self._pose_X_port.Eval(context)
-            return X.rotation().matrix(), X.translation()
-        if self._pose_port.HasValue(context):
-            p6 = self._pose_port.Eval(context)
-            key = p6.tobytes()
-            if key != self._last_pose6_key:  # the command is often constant for many steps
-                self._last_X_TCd = _pose6_to_R_p(p6)
-                self._last_pose6_key = key
-            return self._last_X_TCd
-        raise RuntimeError(
-            "CartesianImpedanceController: connect the 'desired_pose' or the "
-            "'desired_pose_transform' input port (or FixValue one of them)")
+            out[:] = self._pose_X_port.Eval(context).GetAsMatrix34()
+        elif self._pose_port.HasValue(context):
+            R, p = _pose6_to_R_p(self._pose_port.Eval(context))
+            out[:, :3], out[:, 3] = R, p
+        else:
+            raise RuntimeError(
+                "CartesianImpedanceController: connect the 'desired_pose' or the "
+                "'desired_pose_transform' input port (or FixValue one of them)")
 
     def _pose_error_T(self, context):
-        """Sets the scratch context from the state input; returns (e in T, q, v)."""
-        q, v = self._set_state(self._state_port.Eval(context))
+        """Returns (e in T, the plant context at the measured state, x)."""
+        x = self._state_port.Eval(context)
+        ctx = self._kinematics.Eval(context)
         # [R_TC | R_TW p_WC] in one product with X_WC's 3x4 matrix; p_TC = R_TW p_WC + p_TW.
-        X_TC = self._R_TW_T.dot(self._frame.CalcPoseInWorld(self._ctx).GetAsMatrix34())
-        R_TCd, p_TCd = self._desired_R_p_TC(context)
+        X_TC = self._R_TW_T.dot(self._frame.CalcPoseInWorld(ctx).GetAsMatrix34())
+        X_TCd = self._desired.Eval(context)
+        R_TCd, p_TCd = X_TCd[:, :3], X_TCd[:, 3]
         # Rotation log of R_d R^T, expressed in T (R_TW log(R_WCd R_WC^T) = log(R_TCd R_TC^T)).
         e_T = self._e_T
         e_T[:3] = _rotation_log_matrix(R_TCd.dot(X_TC[:, :3].T))
         e_T[3:] = p_TCd - self._p_TW - X_TC[:, 3]
-        return e_T, q, v
+        return e_T, ctx, x
 
     def _calc_pose_error(self, context, output: BasicVector):
-        e_T, _, _ = self._pose_error_T(context)
-        output.SetFromVector(e_T)
+        output.SetFromVector(self._pose_error_T(context)[0])
 
     def _calc_torques(self, context, output: BasicVector):
-        plant, ctx = self._plant, self._ctx
-        e_T, q, v = self._pose_error_T(context)
+        plant = self._plant
+        e_T, ctx, x = self._pose_error_T(context)
         J_W = plant.CalcJacobianSpatialVelocity(
             ctx, JacobianWrtVariable.kV, self._frame, self._zero3,
             self._world_frame, self._world_frame)
@@ -303,7 +314,6 @@ class CartesianImpedanceController(LeafSystem):
             g = g[self._v_sel]
             M = M[self._vv]
         J = self._R6_TW.dot(J_W)                              # Jacobian with rows expressed in T
-        x = self._x_last
         # Task wrench in T, [torque; force]: F_T = K e + D (V_d - J v).
         F_T = self._K * e_T - self._D * J.dot(x[self._nq:])
         if self._twist_port.HasValue(context):
@@ -323,7 +333,7 @@ class CartesianImpedanceController(LeafSystem):
         _, lam_y, info_l = dposv(lam, A[:, 6])              # Λ J M^-1 tau0
         if info_m != 0 or info_l != 0:
             raise RuntimeError(f"CartesianImpedanceController: mass matrix or task inertia not "
-                               f"positive definite at q = {q} (dposv info {info_m}, {info_l})")
+                               f"positive definite at q = {x[:self._nq]} (dposv info {info_m}, {info_l})")
         # tau = J^T F_T - g + tau_ns = J^T (F_T - Λ J M^-1 tau0) + tau0 - g, clamped.
         tau = J.T.dot(F_T - lam_y)
         tau += tau0

@@ -271,3 +271,46 @@ def test_compliance_rotation_matches_inverse_stiffness():
     angle = rotation_log(X_TC.rotation())
     np.testing.assert_allclose(angle, tau_T / K[:3], rtol=0.10)
     assert np.linalg.norm(X_TC.translation()) < 1e-3
+
+
+def test_caches_live_in_the_context_two_contexts_never_mix():
+    """The controller keeps no per-evaluation state in Python attributes: two Contexts with
+    different states and desired poses, evaluated alternately, each give what a fresh
+    controller gives for them (the kinematics and the desired pose are cache entries)."""
+    from kgrl_drake.systems.impedance import CartesianImpedanceController
+
+    arm = build_arm()
+    ctrl = CartesianImpedanceController(arm.plant, arm.tcp, model_instance=arm.arm,
+                                        stiffness=[60.0] * 3 + [2000.0] * 3,
+                                        damping=[2.0] * 3 + [60.0] * 3)
+    fresh = CartesianImpedanceController(arm.plant, arm.tcp, model_instance=arm.arm,
+                                         stiffness=[60.0] * 3 + [2000.0] * 3,
+                                         damping=[2.0] * 3 + [60.0] * 3)
+    rng = np.random.default_rng(0)
+    setups = [(np.concatenate([Q_NOMINAL + rng.normal(0, 0.05, 7), rng.normal(0, 0.1, 7)]),
+               rng.normal(0, 0.01, 6)) for _ in range(2)]
+    contexts = []
+    for x, pose in setups:
+        c = ctrl.CreateDefaultContext()
+        ctrl.GetInputPort("estimated_state").FixValue(c, x)
+        ctrl.GetInputPort("desired_pose").FixValue(c, pose)
+        ctrl.GetInputPort("desired_twist").FixValue(c, np.zeros(6))
+        contexts.append(c)
+
+    def reference(x, pose):
+        c = fresh.CreateDefaultContext()
+        fresh.GetInputPort("estimated_state").FixValue(c, x)
+        fresh.GetInputPort("desired_pose").FixValue(c, pose)
+        fresh.GetInputPort("desired_twist").FixValue(c, np.zeros(6))
+        return fresh.GetOutputPort("joint_torques").Eval(c).copy()
+
+    expected = [reference(x, p) for x, p in setups]
+    for _ in range(3):
+        for c, e in zip(contexts, expected):
+            assert np.allclose(ctrl.GetOutputPort("joint_torques").Eval(c), e, atol=1e-12)
+    # a changed input invalidates the cache: a new desired pose gives new torques
+    x, _ = setups[0]
+    new_pose = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ctrl.GetInputPort("desired_pose").FixValue(contexts[0], new_pose)
+    assert np.allclose(ctrl.GetOutputPort("joint_torques").Eval(contexts[0]), reference(x, new_pose),
+                       atol=1e-12)
