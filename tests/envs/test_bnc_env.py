@@ -156,12 +156,12 @@ def test_random_actions_keep_the_commanded_xy_box(env):
 
 
 def test_physical_violations_count_a_forced_excursion(env):
-    """Push the plug 5 mm out of the box right after the reset: the monitor counts the
+    """Push the plug 6 mm past the tolerance right after the reset: the monitor counts the
     policy steps it stays beyond xy_limit + tracking_tolerance and reports the largest
     measured excursion; the commands stayed inside the box throughout."""
     st = env.models.settings
     pose = np.array(env.kgrl.start_pose, dtype=float)
-    pose[0] = st.xy_limit + 0.003
+    pose[0] = st.xy_limit + st.tracking_tolerance + 0.006
 
     def shove(e):
         e.bnc.set_initial_pose(e.context, pose)
@@ -271,7 +271,9 @@ def test_collision_terminates_with_minus_50(demos):
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
-    assert last["force"] > 1.0  # the filtered F/T force, the scenario's criterion
+    # the scenario's criterion: the filtered F/T force went over the threshold
+    cm = env.bnc.collision_monitor
+    assert cm.GetOutputPort("max_force").Eval(cm.GetMyContextFromRoot(env.context))[0] > 2.0
 
 
 @pytest.mark.parametrize("kwargs, match", [
