@@ -1,4 +1,4 @@
-"""``kgrl bench bnc``: the BNC world's figures (issue 3 targets), peers in the same run.
+"""``kgrl bench bnc``: the BNC world's figures against their targets, peers in the same run.
 
     kgrl bench bnc [--seeds 20] [--json out/bench/bnc.json] [--driver arm|gantry] [--demos FILE]
 
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     from kgrl_drake.kmp import Demonstrations
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
 
-    scenario = load_scenario(**({"driver": args.driver} if args.driver else {}))
+    scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
     t0 = time.perf_counter()
     demos = (Demonstrations.load(args.demos) if args.demos
              else generate_demonstrations(n=5, seed=0, scenario=scenario))
@@ -106,13 +106,13 @@ def main(argv=None) -> int:
     import os
 
     load = os.getloadavg()
-    print(f"\nBNC benchmark, driver={scenario['driver']}, {n} seeds, load average {load[0]:.1f}, "
+    print(f"\nBNC benchmark, driver={scenario.driver}, {n} seeds, load average {load[0]:.1f}, "
           f"{platform.node()} ({demo_wall:.1f} s to record 5 demonstrations)")
     w = max(len(a) for a, _, _ in table)
     print(f"{'figure'.ljust(w)}  {'measured':>22}  target")
     for a, b, c in table:
         print(f"{a.ljust(w)}  {b:>22}  {c}")
-    out = {"driver": scenario["driver"], "seeds": n, "scripted": S, "replay": R,
+    out = {"driver": scenario.driver, "seeds": n, "scripted": S, "replay": R,
            "replay_nominal": {k: replay_nominal[k] for k in ("locked", "success", "max_force",
                                                              "max_penetration")},
            "per_seed": {"scripted": [{k: v for k, v in r.items() if k != "final_pose"}

@@ -1,141 +1,144 @@
 # BNC bayonet insertion (paper §IV-B, simulated). Read by kgrl_drake.tasks.bnc.load_scenario
 # and turned into a Drake diagram by kgrl_drake.tasks.bnc.build_bnc_diagram.
 # Units: metres, seconds, radians unless a key ends in _deg.
+# Everything sits under the top-level key `bnc:` (the schema's child name).
 
-plant:
-  # 500 Hz plant and controller step. Measured (kgrl_drake.tasks.bnc.run_episode, scripted
-  # insertion, arm): 1 ms gave 1.37 simulated s per CPU s in contact, 2 ms gave 2.80, with
-  # the same lock, peak force (11.7 vs 10.2 N) and interpenetration (0.10 vs 0.09 mm); jams
-  # at 90 N stay stable at 2 ms.
-  time_step: 0.002
-  # SAP solver. Point contact: measured faster than hydroelastic here (drake-notes: 12.6 vs
-  # 6.4 real-time factor on a peg-in-hole), and hydroelastic jammed at 0.1 mm clearance.
-  # `lagged` is SAP with Hunt-Crossley dissipation (drake:hunt_crossley_dissipation per
-  # geometry). Measured on the scripted insertion: lagged, sap and similar all lock with
-  # peak forces 11.7 / 13.6 / 11.7 N and equal speed within noise; see bench_bnc.py.
-  discrete_contact_approximation: lagged
-  contact_model: point
-  # Contact stiffness is set per geometry in models/bnc/*.sdf (1e6 N/m each, 5e5 N/m per
-  # pair): 10 N penetrates 0.02 mm, well inside the 0.2 mm radial clearance.
+bnc:
+  plant_config:
+    # 500 Hz plant and controller step. Measured (kgrl_drake.tasks.bnc.run_episode, scripted
+    # insertion, arm): 1 ms gave 1.37 simulated s per CPU s in contact, 2 ms gave 2.80, with
+    # the same lock, peak force (11.7 vs 10.2 N) and interpenetration (0.10 vs 0.09 mm); jams
+    # at 90 N stay stable at 2 ms.
+    time_step: 0.002
+    # SAP solver. Point contact: measured faster than hydroelastic here (docs/drake-facts.md,
+    # "Contact": 12.6 vs 6.4 real-time factor on a peg-in-hole), and hydroelastic jammed at
+    # 0.1 mm clearance.
+    # `lagged` is SAP with Hunt-Crossley dissipation (drake:hunt_crossley_dissipation per
+    # geometry). Measured on the scripted insertion: lagged, sap and similar all lock with
+    # peak forces 11.7 / 13.6 / 11.7 N and equal speed within noise; see bench_bnc.py.
+    discrete_contact_approximation: lagged
+    contact_model: point
+    # Contact stiffness is set per geometry in models/bnc/*.sdf (1e6 N/m each, 5e5 N/m per
+    # pair): 10 N penetrates 0.02 mm, well inside the 0.2 mm radial clearance.
 
-# The models that do not depend on the driver. The builder adds the jack weld (nominal
-# pose + the episode's error) and the driver (gantry or arm) with its plug weld.
-directives:
-  - add_model:
-      name: task_board
-      file: package://kgrl_drake_models/bnc/task_board.sdf
-  - add_weld:
-      parent: world
-      child: task_board::board_top
-      X_PC:
-        translation: [0.55, 0.0, 0.10]
-  - add_model:
-      name: bnc_jack
-      file: package://kgrl_drake_models/bnc/bnc_jack.sdf
-  - add_model:
-      name: bnc_plug
-      file: package://kgrl_drake_models/bnc/bnc_plug.sdf
-
-jack:
-  parent_frame: task_board::board_top
-  child_frame: bnc_jack::jack_base
-  nominal_xy: [0.0, 0.0]                 # on the board
-  nominal_yaw_deg: 0.0
-  mu: 0.3                                # nominal friction of the jack's surfaces
-
-# Per-episode uncertainty (seeded). The robot acts in the NOMINAL target frame.
-uncertainty:
-  xy_sigma: 0.0007                       # 0.7 mm, per axis
-  yaw_sigma_deg: 1.0
-  friction_scale: [0.7, 1.3]             # uniform factor on the jack's mu
-
-# Which device carries the plug:
-#   gantry: a 6-DoF Cartesian gantry whose joints are [x y z a_z a_y a_x] in the nominal
-#           target frame, with SAP's implicit PD actuators = a Cartesian impedance.
-#   arm:    the iiwa14 with kgrl_drake.systems.CartesianImpedanceController.
-driver: arm
-
-gantry:
-  # Joint order [x y z a_z a_y a_x]. The same stiffness as the arm's impedance below, so
-  # the gantry is a fast stand-in for the arm world (damping is implicit here: SAP's PD).
-  stiffness: [2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0]   # N/m, N m/rad
-  damping: [60.0, 60.0, 60.0, 0.5, 0.5, 0.5]              # N s/m, N m s/rad
-  effort_limits: [40.0, 40.0, 40.0, 5.0, 5.0, 5.0]        # N, N m
-
-arm:
+  # The models that do not depend on the driver. The builder adds the jack weld (nominal
+  # pose + the episode's error) and the driver (gantry or arm) with its plug weld.
   directives:
     - add_model:
-        name: iiwa14
-        file: package://kgrl_drake_models/iiwa14/iiwa14.sdf
+        name: task_board
+        file: package://kgrl_drake_models/bnc/task_board.sdf
     - add_weld:
         parent: world
-        child: iiwa14::iiwa_link_0
-    - add_weld:
-        parent: iiwa14::iiwa_flange
-        child: bnc_plug::plug_mount
-  q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
-  # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
-  stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
-  damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
-  nullspace_stiffness: 10.0
-  torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
+        child: task_board::board_top
+        X_PC:
+          translation: [0.55, 0.0, 0.10]
+    - add_model:
+        name: bnc_jack
+        file: package://kgrl_drake_models/bnc/bnc_jack.sdf
+    - add_model:
+        name: bnc_plug
+        file: package://kgrl_drake_models/bnc/bnc_plug.sdf
 
-lock:
-  depth_tol: 0.0005                      # ceiling within 0.5 mm of the jack's top face
-  lateral_tol: 0.001
-  tilt_tol_deg: 5.0
-  angle_tol_deg: 8.0                     # within 8 deg of the slot's closed end
-  period: 0.01                           # the latch needs no more than 100 Hz
+  jack:
+    parent_frame: task_board::board_top
+    child_frame: bnc_jack::jack_base
+    nominal_xy: [0.0, 0.0]                 # on the board
+    nominal_yaw_deg: 0.0
+    mu: 0.3                                # nominal friction of the jack's surfaces
 
-# The one collision criterion (r_T = -50 in the env; `collision` in kgrl sim and the
-# benchmarks): an arm link touching the board or jack, the arm's external joint torques
-# (the plant's generalized contact forces, low-pass filtered) above a per-joint threshold
-# (how the paper's torque-controlled robot detects collisions), or the filtered F/T force.
-monitor:
-  period: 0.002                          # update period of the wrench sensor and the monitor
-  wrench_cutoff_hz: 30.0                 # F/T sensor low-pass
-  # N, the filtered F/T force on the plug: 1.4 times the largest peak of the five recorded
-  # demonstrations (9-18 N when the plug drops onto the seat; the KGRL mean peaks at 6 N).
-  force_threshold: 25.0
-  torque_cutoff_hz: 10.0                 # external joint torque low-pass
-  # N m per joint: about the torques a 30 N tool force makes at the insertion pose
-  # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A
-  # scripted insertion peaks at 0.1 of these (kgrl sim --json: max_joint_torque_ratio).
-  joint_torque_thresholds: [15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0]
+  # Per-episode uncertainty (seeded). The robot acts in the NOMINAL target frame.
+  uncertainty:
+    xy_sigma: 0.0007                       # 0.7 mm, per axis
+    yaw_sigma_deg: 1.0
+    friction_scale: [0.7, 1.3]             # uniform factor on the jack's mu
 
-episode:
-  duration: 7.0
+  # Which device carries the plug:
+  #   gantry: a 6-DoF Cartesian gantry whose joints are [x y z a_z a_y a_x] in the nominal
+  #           target frame, with SAP's implicit PD actuators = a Cartesian impedance.
+  #   arm:    the iiwa14 with kgrl_drake.systems.CartesianImpedanceController.
+  driver: arm
 
-# KGRL on this task (kgrl_drake.envs.bnc, paper §IV-B). Measured with
-# `kgrl bench bnc-kgrl`; the reasons for each value:
-kgrl:
-  policy_period: 0.05        # 20 Hz policy over the 500 Hz plant: 113 steps of 5.6 s
-  horizon: 10                # h = 10 points = 0.5 s per receding-horizon window
-  l: 2.0                     # the paper's kernel exp(-l (s_i - s_j)^2), s in seconds
-  # lam << beta: at a = 0 the command is the GMR mean (the null-space term restores what
-  # the KMP's zero-mean prior shrinks; with lam = beta = 1 the mean drifted 1-2 mm off
-  # the demonstrations before the landing); gamma = lam + beta sets the null space's size.
-  lam: 0.05
-  beta: 1.0
-  n_components: 8            # GMM components (BIC's choice on the 5 demonstrations)
-  xy_limit: 0.002            # Eq. 21: |x|, |y| <= 2 mm at every reference point
-  # The KMP's output units (m or rad per unit): 1 mm for positions, so (1 mm)^2 of
-  # demonstrated covariance weighs like the unit kernel; 0.1 rad for the twist a_z, whose
-  # turn varies by ~8 deg between demonstrations; 1 rad for the tilts.
-  output_unit: [0.001, 0.001, 0.001, 0.1, 1.0, 1.0]
-  # xi_n = mu_n + diag(xi_scale) a, one fixed scale per output in m / rad. The command's
-  # reach at |a_j| = 1 then follows the demonstrations' spread: x, y ~1.5-2 mm from the
-  # approach to the landing (2-3 sigma of the 0.7 mm pose error), 0.1-0.3 mm once the
-  # sleeve is on the jack; the twist ~5-9 deg during the turn, ~0 while inserting.
-  xi_scale: [0.02, 0.02, 0.004, 0.5, 0.05, 0.05]
-  # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
-  # above every demonstrated speed (lateral <= 8 mm/s, z <= 20 mm/s, the turn 50 deg/s),
-  # so it shapes only exploration: a full-reach jump across the box in one period would
-  # reach 80 mm/s, overshoot the box by 1.7 mm and strike the jack at 20-36 N.
-  max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
-  solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
-  settle_time: 1.0           # s after the reference's end before the time limit
-  # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (the impedance's
-  # free-space overshoot at the speed limit is below 0.6 mm).
-  tracking_tolerance: 0.001
-  demonstrations: {n: 5, seed: 0, samples: 400}
+  gantry:
+    # Joint order [x y z a_z a_y a_x]. The same stiffness as the arm's impedance below, so
+    # the gantry is a fast stand-in for the arm world (damping is implicit here: SAP's PD).
+    stiffness: [2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0]   # N/m, N m/rad
+    damping: [60.0, 60.0, 60.0, 0.5, 0.5, 0.5]              # N s/m, N m s/rad
+    effort_limits: [40.0, 40.0, 40.0, 5.0, 5.0, 5.0]        # N, N m
+
+  arm:
+    directives:
+      - add_model:
+          name: iiwa14
+          file: package://kgrl_drake_models/iiwa14/iiwa14.sdf
+      - add_weld:
+          parent: world
+          child: iiwa14::iiwa_link_0
+      - add_weld:
+          parent: iiwa14::iiwa_flange
+          child: bnc_plug::plug_mount
+    q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
+    # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
+    stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
+    damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
+    nullspace_stiffness: 10.0
+    torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
+
+  lock:
+    depth_tol: 0.0005                      # ceiling within 0.5 mm of the jack's top face
+    lateral_tol: 0.001
+    tilt_tol_deg: 5.0
+    angle_tol_deg: 8.0                     # within 8 deg of the slot's closed end
+    period: 0.01                           # the latch needs no more than 100 Hz
+
+  # The one collision criterion (r_T = -50 in the env; `collision` in kgrl sim and the
+  # benchmarks): an arm link touching the board or jack, the arm's external joint torques
+  # (the plant's generalized contact forces, low-pass filtered) above a per-joint threshold
+  # (how the paper's torque-controlled robot detects collisions), or the filtered F/T force.
+  monitor:
+    period: 0.002                          # update period of the wrench sensor and the monitor
+    wrench_cutoff_hz: 30.0                 # F/T sensor low-pass
+    # N, the filtered F/T force on the plug: 1.4 times the largest peak of the five recorded
+    # demonstrations (9-18 N when the plug drops onto the seat; the KGRL mean peaks at 6 N).
+    force_threshold: 25.0
+    torque_cutoff_hz: 10.0                 # external joint torque low-pass
+    # N m per joint: about the torques a 30 N tool force makes at the insertion pose
+    # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A
+    # scripted insertion peaks at 0.1 of these (kgrl sim --json: max_joint_torque_ratio).
+    joint_torque_thresholds: [15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0]
+
+  episode:
+    duration: 7.0
+
+  # KGRL on this task (kgrl_drake.envs.bnc, paper §IV-B). Measured with
+  # `kgrl bench bnc-kgrl`; the reasons for each value:
+  kgrl:
+    policy_period: 0.05        # 20 Hz policy over the 500 Hz plant: 113 steps of 5.6 s
+    horizon: 10                # h = 10 points = 0.5 s per receding-horizon window
+    l: 2.0                     # the paper's kernel exp(-l (s_i - s_j)^2), s in seconds
+    # lam << beta: at a = 0 the command is the GMR mean (the null-space term restores what
+    # the KMP's zero-mean prior shrinks; with lam = beta = 1 the mean drifted 1-2 mm off
+    # the demonstrations before the landing); gamma = lam + beta sets the null space's size.
+    lam: 0.05
+    beta: 1.0
+    n_components: 8            # GMM components (BIC's choice on the 5 demonstrations)
+    xy_limit: 0.002            # Eq. 21: |x|, |y| <= 2 mm at every reference point
+    # The KMP's output units (m or rad per unit): 1 mm for positions, so (1 mm)^2 of
+    # demonstrated covariance weighs like the unit kernel; 0.1 rad for the twist a_z, whose
+    # turn varies by ~8 deg between demonstrations; 1 rad for the tilts.
+    output_unit: [0.001, 0.001, 0.001, 0.1, 1.0, 1.0]
+    # xi_n = mu_n + diag(xi_scale) a, one fixed scale per output in m / rad. The command's
+    # reach at |a_j| = 1 then follows the demonstrations' spread: x, y ~1.5-2 mm from the
+    # approach to the landing (2-3 sigma of the 0.7 mm pose error), 0.1-0.3 mm once the
+    # sleeve is on the jack; the twist ~5-9 deg during the turn, ~0 while inserting.
+    xi_scale: [0.02, 0.02, 0.004, 0.5, 0.05, 0.05]
+    # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
+    # above every demonstrated speed (lateral <= 8 mm/s, z <= 20 mm/s, the turn 50 deg/s),
+    # so it shapes only exploration: a full-reach jump across the box in one period would
+    # reach 80 mm/s, overshoot the box by 1.7 mm and strike the jack at 20-36 N.
+    max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
+    solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
+    settle_time: 1.0           # s after the reference's end before the time limit
+    # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (the impedance's
+    # free-space overshoot at the speed limit is below 0.6 mm).
+    tracking_tolerance: 0.001
+    demonstrations: {n: 5, seed: 0, samples: 400}

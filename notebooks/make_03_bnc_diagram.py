@@ -22,28 +22,24 @@ from kgrl_drake.tasks.bnc import load_scenario, DEFAULT_SCENARIO
 
 scenario = load_scenario()
 print(DEFAULT_SCENARIO.name)
-print("plant:", scenario["plant"])
-print("driver:", scenario["driver"])
-print("uncertainty:", scenario["uncertainty"])"""),
+print("plant:", scenario.plant_config)
+print("driver:", scenario.driver)
+print("uncertainty:", scenario.uncertainty)"""),
     new_markdown_cell("""## 1. Plant and scene graph from the model directives
 
 SAP with point contact (see the YAML for the measured reasons). The models are offline:
 `models/package.xml` registers `package://kgrl_drake_models/...`."""),
-    new_code_cell("""from pydrake.multibody.parsing import Parser, LoadModelDirectivesFromString, ProcessModelDirectives
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    new_code_cell("""from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
-from kgrl_drake.tasks.bnc.builder import _directives_yaml
-from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML
+from kgrl_drake import resources
 
 builder = DiagramBuilder()
-pc = scenario["plant"]
-plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-    time_step=pc["time_step"], discrete_contact_approximation=pc["discrete_contact_approximation"],
-    contact_model=pc["contact_model"]), builder)
+plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
 parser = Parser(plant)
-parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
-ProcessModelDirectives(LoadModelDirectivesFromString(
-    _directives_yaml(scenario["directives"] + scenario["arm"]["directives"])), plant, parser)
+parser.package_map().AddPackageXml(str(resources.models_package_xml()))
+ProcessModelDirectives(ModelDirectives(directives=scenario.directives + scenario.arm.directives),
+                       plant, parser)
 for i in range(plant.num_model_instances()):
     from pydrake.multibody.tree import ModelInstanceIndex
     m = ModelInstanceIndex(i)

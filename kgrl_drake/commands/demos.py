@@ -35,7 +35,7 @@ def main(args) -> int:
     if args.task == "bnc":
         from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario
 
-        scenario = load_scenario(**({"driver": args.driver} if args.driver else {}))
+        scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
         demos = generate_demonstrations(n=n, seed=args.seed, n_samples=args.samples,
                                         scenario=scenario)
     else:

@@ -36,7 +36,7 @@ def main(args) -> int:
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
 
     overrides = {"driver": args.driver} if args.driver else {}
-    scenario = load_scenario(args.scenario, **overrides)
+    scenario = load_scenario(args.scenario, overrides=overrides)
     demos = None
     if args.policy == "replay":
         if args.demos:

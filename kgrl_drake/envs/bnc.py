@@ -31,7 +31,7 @@ class BncKgrlEnv(DrakeEnv):
 
     Args:
         method: ``"kgrl"``.
-        scenario: a BNC scenario path, a loaded scenario, or None (the default YAML).
+        scenario: a BNC scenario path, a loaded ``BncScenario``, or None (the default YAML).
         seed: seeds the first reset (the jack error draws) and the action space.
         demonstrations: a ``Demonstrations`` to learn from instead of the recorded ones.
         jack_error: a fixed ``JackError`` for every episode (overrides the draws).
@@ -41,15 +41,17 @@ class BncKgrlEnv(DrakeEnv):
         nominal: no jack error in any episode.
         command_source: ``"lc-ns-kmp"`` (KGRL) or ``"vanilla-kmp"`` (the "LfD alone"
             baseline: the vanilla KMP's trajectory; the actions are ignored).
-        overrides: scenario fields by dotted path with ``__`` for the dots (e.g.
-            ``kgrl__beta=2.0``, ``uncertainty__xy_sigma=0.001``).
+        overrides: scenario fields on top, as a nested mapping of its top-level fields,
+            e.g. ``kgrl={"beta": 2.0}, monitor={"force_threshold": 2.0}`` — what
+            ``env_kwargs.kgrl.beta=2.0`` parses to
+            (``kgrl_drake.tasks.scenarios.parse_overrides``).
     """
 
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, demonstrations=None, jack_error=None,
                  fixed_error_seed: int | None = None, nominal: bool = False,
                  command_source: str = "lc-ns-kmp", **overrides):
-        from kgrl_drake.tasks.bnc import JackError, draw_jack_error, load_scenario, validate_scenario
+        from kgrl_drake.tasks.bnc import BncScenario, JackError, draw_jack_error, load_scenario
         from kgrl_drake.tasks.bnc.kgrl import fit_from_scenario
         from kgrl_drake.tasks.bnc.kgrl_diagram import build_kgrl_diagram
         from kgrl_drake.tasks.bnc.kgrl_systems import (EPISODE_COLUMNS, INFO_TYPES, OBS_CLIP,
@@ -70,16 +72,12 @@ class BncKgrlEnv(DrakeEnv):
                                              or not isinstance(fixed_error_seed, int)
                                              or fixed_error_seed < 0):
             raise ValueError(f"fixed_error_seed: expected an integer >= 0, got {fixed_error_seed!r}")
-        if isinstance(scenario, dict):
-            if overrides:
-                raise ValueError(f"overrides: unknown keys {sorted(overrides)} (give a scenario "
-                                 f"path or None to override scenario fields)")
-            sc = validate_scenario(scenario)
+        if isinstance(scenario, BncScenario):
+            sc = load_scenario(defaults=scenario, overrides=overrides)
         else:
-            sc = load_scenario(scenario, **overrides)
-        if sc["driver"] != "arm":
-            raise ValueError(f"scenario field 'driver': the KGRL env needs the arm, got "
-                             f"{sc['driver']!r}")
+            sc = load_scenario(scenario, overrides=overrides)
+        if sc.driver != "arm":
+            raise ValueError(f"driver: the KGRL env needs the arm, got {sc.driver!r}")
         self.method, self.scenario = m, sc
         self.models = fit_from_scenario(sc, demonstrations)
         self.kgrl = build_kgrl_diagram(sc, self.models, command_source=command_source)

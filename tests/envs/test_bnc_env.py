@@ -114,7 +114,8 @@ def test_the_reach_scales_with_the_demonstrations_spread(demos):
     """The same xi scale on demonstrations with twice the lateral spread gives a larger
     lateral reach at the landing: exploration follows the data, not a calibration."""
     from kgrl_drake.kmp import Demonstrations
-    from kgrl_drake.tasks.bnc.kgrl import KgrlSettings, fit_bnc_kgrl
+    from kgrl_drake.tasks.bnc.kgrl import fit_bnc_kgrl
+    from kgrl_drake.tasks.bnc.scenario import KgrlSettings
 
     eta = demos.eta.copy()
     mean_xy = eta[:, :, :2].mean(axis=0, keepdims=True)
@@ -243,9 +244,9 @@ def test_seeded_reset_is_reproducible_and_moves_the_jack(env):
     plant = env.bnc.plant
     pctx = plant.GetMyContextFromRoot(env.context)
     X_board_top = plant.GetFrameByName("jack_top").CalcPose(pctx, plant.GetFrameByName("board_top"))
-    jk = env.scenario["jack"]
-    X_expected = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"]) + err.dyaw),
-                                [jk["nominal_xy"][0] + err.dx, jk["nominal_xy"][1] + err.dy, 0.0]) \
+    jk = env.scenario.jack
+    X_expected = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk.nominal_yaw_deg) + err.dyaw),
+                                [jk.nominal_xy[0] + err.dx, jk.nominal_xy[1] + err.dy, 0.0]) \
         @ RigidTransform([0.0, 0.0, 0.013])  # jack_base is 13 mm below jack_top
     assert np.allclose(X_board_top.GetAsMatrix4(), X_expected.GetAsMatrix4(), atol=1e-12)
     assert np.allclose(env.bnc.X_WT_true(err).GetAsMatrix4(),
@@ -264,7 +265,9 @@ def test_a_fixed_error_seed_is_the_same_error_every_episode(demos):
 
 def test_collision_terminates_with_minus_50(demos):
     env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
-                       monitor__force_threshold=2.0)
+                       monitor={"force_threshold": 2.0})
+    assert env.scenario.monitor.force_threshold == 2.0  # a nested override of one field
+    assert env.scenario.monitor.period == 0.002
     ro = rollout(env, lambda k, obs: np.zeros(6))
     last = ro["info"][-1]
     assert ro["terminated"] and not last["is_success"]
@@ -276,18 +279,20 @@ def test_collision_terminates_with_minus_50(demos):
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(method="residual"), "method"),
-    (dict(kgrl__policy_period=0.0), "kgrl.policy_period"),
-    (dict(kgrl__xi_scale=[1, 2, 3]), "kgrl.xi_scale"),
-    (dict(kgrl__beta=0.0), "kgrl.beta"),
-    (dict(kgrl__horizon=0), "kgrl.horizon"),
-    (dict(kgrl__tracking_tolerance=0.0), "kgrl.tracking_tolerance"),
-    (dict(kgrl__tracking_tolerance=-0.001), "kgrl.tracking_tolerance"),
-    (dict(kgrl__solver="cvx"), "kgrl.solver"),
-    (dict(kgrl__bogus=1), "kgrl"),
+    (dict(kgrl={"policy_period": 0.0}), r"^bnc\.kgrl\.policy_period: must be > 0"),
+    (dict(kgrl={"xi_scale": [1, 2, 3]}), r"^bnc\.kgrl\.xi_scale: expected 6 numbers"),
+    (dict(kgrl={"beta": 0.0}), r"^bnc\.kgrl\.beta: must be > 0"),
+    (dict(kgrl={"horizon": 0}), r"^bnc\.kgrl\.horizon: must be >= 1"),
+    (dict(kgrl={"tracking_tolerance": 0.0}), r"^bnc\.kgrl\.tracking_tolerance: must be > 0"),
+    (dict(kgrl={"tracking_tolerance": -0.001}), r"^bnc\.kgrl\.tracking_tolerance"),
+    (dict(kgrl={"solver": "cvx"}), r"^bnc\.kgrl\.solver: expected one of"),
+    (dict(kgrl={"bogus": 1}), r"^bnc\.kgrl\.bogus: unknown field"),
+    (dict(kgrl__beta=2.0), r"^bnc\.kgrl__beta: unknown field"),  # the old syntax is refused
+    (dict(monitor={"force_threshold": -1.0}), r"^bnc\.monitor\.force_threshold: must be > 0"),
     (dict(jack_error=(0.001, 0.0)), "jack_error"),
     (dict(fixed_error_seed=3, nominal=True), "nominal"),
     (dict(fixed_error_seed=-1), "fixed_error_seed"),
-    (dict(driver="gantry"), "driver"),
+    (dict(driver="gantry"), r"^driver: the KGRL env needs the arm"),
     (dict(command_source="replay"), "command_source"),
 ])
 def test_errors_name_the_field(demos, kwargs, match):

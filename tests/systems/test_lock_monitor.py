@@ -36,7 +36,7 @@ def gantry_world():
     """A BNC world on the fast gantry driver, inputs exported (no policy)."""
     from kgrl_drake.tasks.bnc import build_bnc_diagram, load_scenario
 
-    return build_bnc_diagram(load_scenario(driver="gantry"))
+    return build_bnc_diagram(load_scenario(overrides={"driver": "gantry"}))
 
 
 def _simulate(bnc, times, poses):

@@ -1,12 +1,17 @@
-"""The BNC world: scripted insertion locks, hold does not, scenario errors name the field,
+"""The BNC world: scripted insertion locks, hold does not, the typed scenario (defaults = YAML,
+overrides, errors name the field path),
 uncertainty is seeded, the builder puts the jack where the error says, `kgrl demos`."""
 import math
 
 import numpy as np
 import pytest
 
-from kgrl_drake.tasks.bnc import (JackError, ScenarioError, build_bnc_diagram, draw_jack_error,
-                                  load_scenario, run_episode, validate_scenario)
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+
+from kgrl_drake.tasks.bnc import (BncScenario, JackError, KgrlSettings, ScenarioError,
+                                  build_bnc_diagram, draw_jack_error, load_scenario, run_episode,
+                                  scenario_yaml)
 
 
 @pytest.fixture(scope="module")
@@ -19,13 +24,13 @@ def test_scripted_insertion_with_nominal_pose_locks(scenario):
     assert result["driver"] == "arm"
     assert result["locked"], f"scripted insertion did not lock: {result['final_lock_status']}"
     assert result["success"] and not result["collision"]
-    assert 0.5 < result["max_force"] < scenario["monitor"]["force_threshold"]
+    assert 0.5 < result["max_force"] < scenario.monitor.force_threshold
     assert result["max_penetration"] <= 0.5e-3
 
 
 def test_scripted_insertion_on_the_gantry_locks_under_pose_error():
     # The scripted demonstrator knows the true jack pose, so the error must not matter.
-    s = load_scenario(driver="gantry")
+    s = load_scenario(overrides={"driver": "gantry"})
     err = JackError(dx=0.0009, dy=-0.0006, dyaw=math.radians(1.5), friction_scale=1.3)
     result = run_episode(s, policy="scripted", jack_error=err, duration=5.6)
     assert result["locked"], result["final_lock_status"]
@@ -37,45 +42,67 @@ def test_hold_does_not_lock(scenario):
     assert result["final_lock_status"][0] > 0.02  # still 30 mm above the seat
 
 
-@pytest.mark.parametrize("path, value, match", [
-    ("plant.time_step", -0.001, "plant.time_step"),
-    ("plant.discrete_contact_approximation", "tamsi", "plant.discrete_contact_approximation"),
-    ("driver", "hexapod", "driver"),
-    ("uncertainty.xy_sigma", "big", "uncertainty.xy_sigma"),
-    ("uncertainty.friction_scale", [1.3, 0.7], "uncertainty.friction_scale"),
-    ("arm.stiffness", [1.0, 2.0], "arm.stiffness"),
-    ("lock.angle_tol_deg", 0, "lock.angle_tol_deg"),
-    ("jack.parent_frame", "board_top", "jack.parent_frame"),
+@pytest.mark.parametrize("override, match", [
+    ("plant_config.time_step=-0.001", r"^bnc\.plant_config\.time_step: must be > 0"),
+    ("plant_config.time_step=0.02", r"^bnc\.plant_config\.time_step: must be <= 0\.01"),
+    ("plant_config.discrete_contact_approximation=fancy",
+     r"^bnc\.plant_config\.discrete_contact_approximation: expected one of"),
+    ("driver=hexapod", r"^bnc\.driver: expected one of \['gantry', 'arm'\]"),
+    ("uncertainty.xy_sigma=big", r"^bnc\.uncertainty\.xy_sigma: "),
+    ("uncertainty.friction_scale=[1.3, 0.7]", r"^bnc\.uncertainty\.friction_scale: .*low <= high"),
+    ("arm.stiffness=[1.0, 2.0]", r"^bnc\.arm\.stiffness: expected 6 numbers"),
+    ("gantry.damping=[1, 1, 1, 1, 1, -1]", r"^bnc\.gantry\.damping: every entry must be >= 0"),
+    ("lock.angle_tol_deg=0", r"^bnc\.lock\.angle_tol_deg: must be > 0"),
+    ("jack.parent_frame=board_top", r"^bnc\.jack\.parent_frame: expected 'model::frame'"),
+    ("jack.nmae=1", r"^bnc\.jack\.nmae: unknown field"),
+    ("directives=[]", r"^bnc\.directives: expected a non-empty list"),
+    ("arm.directives=[{add_model: {nmae: x}}]", r"^bnc\.arm\.directives\[0\]\.add_model\.nmae: unknown"),
+    ("kgrl.demonstrations.n=0", r"^bnc\.kgrl\.demonstrations\.n: must be >= 1"),
+    ("kgrl.solver=cvx", r"^bnc\.kgrl\.solver: expected one of"),
 ])
-def test_scenario_errors_name_the_field(scenario, path, value, match):
-    bad = {**scenario}
-    import copy
-
-    bad = copy.deepcopy(scenario)
-    node = bad
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[k]
-    node[keys[-1]] = value
-    with pytest.raises(ScenarioError, match=match.replace(".", r"\.")):
-        validate_scenario(bad)
+def test_scenario_errors_name_the_field_path(override, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(overrides=[override])
 
 
-def test_missing_field_is_named(scenario):
-    import copy
-
-    bad = copy.deepcopy(scenario)
-    del bad["jack"]["mu"]
-    with pytest.raises(ScenarioError, match=r"jack\.mu.*missing"):
-        validate_scenario(bad)
+def test_default_scenario_matches_the_yaml():
+    # The dataclass defaults are the YAML's values (the YAML carries the reasons).
+    assert scenario_yaml(BncScenario()) == scenario_yaml(load_scenario())
 
 
-def test_bad_directive_names_directives(scenario):
-    import copy
+def test_scenario_is_typed_with_drake_structs(scenario):
+    assert isinstance(scenario.plant_config, MultibodyPlantConfig)
+    assert (scenario.plant_config.time_step, scenario.plant_config.contact_model,
+            scenario.plant_config.discrete_contact_approximation) == (0.002, "point", "lagged")
+    assert all(isinstance(d, ModelDirective) for d in scenario.directives + scenario.arm.directives)
+    assert [d.add_model.name for d in scenario.directives if d.add_model] == [
+        "task_board", "bnc_jack", "bnc_plug"]
+    assert isinstance(scenario.kgrl, KgrlSettings) and scenario.kgrl.lam == 0.05
 
-    bad = copy.deepcopy(scenario)
-    bad["directives"][0]["add_model"]["file"] = "package://kgrl_drake_models/bnc/nope.sdf"
-    with pytest.raises(ScenarioError, match="directives"):
+
+def test_overrides_nested_and_dotted_agree():
+    nested = load_scenario(overrides={"kgrl": {"beta": 2.0}, "monitor": {"force_threshold": 2.0}})
+    dotted = load_scenario(overrides=["kgrl.beta=2.0", "monitor.force_threshold=2.0"])
+    assert scenario_yaml(nested) == scenario_yaml(dotted)
+    assert (nested.kgrl.beta, nested.monitor.force_threshold) == (2.0, 2.0)
+    assert nested.kgrl.lam == 0.05  # the rest of the section is the YAML's
+    base = load_scenario()
+    again = load_scenario(defaults=base, overrides={"driver": "gantry"})
+    assert again.driver == "gantry" and base.driver == "arm"
+
+
+def test_world_fingerprint_follows_the_scenario(scenario):
+    from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
+
+    assert world_fingerprint(scenario) == world_fingerprint(load_scenario())
+    assert world_fingerprint(scenario) != world_fingerprint(
+        load_scenario(overrides=["jack.mu=0.31"]))
+
+
+def test_bad_directive_names_directives():
+    bad = load_scenario(overrides={"directives": [
+        {"add_model": {"name": "task_board", "file": "package://kgrl_drake_models/bnc/nope.sdf"}}]})
+    with pytest.raises(ScenarioError, match=r"^directives"):
         build_bnc_diagram(bad)
 
 
@@ -92,14 +119,12 @@ def test_uncertainty_draws_are_seeded_and_have_the_set_spread(scenario):
 
 
 def test_builder_places_the_jack_with_the_error():
-    s = load_scenario(driver="gantry")
+    s = load_scenario(overrides={"driver": "gantry"})
     err = JackError(dx=0.0007, dy=-0.0004, dyaw=math.radians(1.0))
-    bnc = build_bnc_diagram(s, jack_error=err)
-    X = bnc.X_TnomT
+    bnc = build_bnc_diagram(s)
+    X = bnc.X_TnomT(err)
     # T's z axis points into the board, so the planar error shows as (dx, -dy) in T_nom.
     np.testing.assert_allclose(np.abs(X.translation()[:2]), [0.0007, 0.0004], atol=1e-9)
     assert abs(X.translation()[2]) < 1e-12
     assert X.rotation().ToAngleAxis().angle() == pytest.approx(math.radians(1.0), rel=1e-9)
-    nominal = build_bnc_diagram(s)
-    assert nominal.X_TnomT.IsExactlyIdentity() or np.allclose(
-        nominal.X_TnomT.GetAsMatrix4(), np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(bnc.X_TnomT(JackError()).GetAsMatrix4(), np.eye(4), atol=1e-12)

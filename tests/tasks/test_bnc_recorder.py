@@ -35,7 +35,7 @@ def test_recording_the_driven_plug(meshcat):
 
     from kgrl_drake.tasks.bnc import build_bnc_diagram, load_scenario
 
-    bnc = build_bnc_diagram(load_scenario(driver="gantry"))
+    bnc = build_bnc_diagram(load_scenario(overrides={"driver": "gantry"}))
     start = bnc.start_pose()
     rec = PoseSliderRecorder(meshcat, start)
     builder = DiagramBuilder()

@@ -1,7 +1,7 @@
 """The BNC connector task (paper §IV-B), simulated in Drake.
 
 Public API:
-- ``load_scenario(path=None, **overrides)``, ``validate_scenario(dict)``, ``ScenarioError``
+- ``load_scenario(path=None, *, overrides=None, defaults=None) -> BncScenario``, ``ScenarioError``
 - ``build_bnc_diagram(scenario, *, policy=None, meshcat=None) -> BncDiagram`` (``BncDiagram.apply_jack_error(context, error)``)
 - ``JackError``, ``draw_jack_error(scenario, seed)``
 - ``run_episode(scenario=None, *, policy="scripted", seed=0, nominal=False, ...) -> dict``
@@ -17,8 +17,9 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "load_scenario": "scenario", "validate_scenario": "scenario", "ScenarioError": "scenario",
-    "DEFAULT_SCENARIO": "scenario",
+    "load_scenario": "scenario", "BncScenario": "scenario", "ScenarioError": "scenario",
+    "DEFAULT_SCENARIO": "scenario", "scenario_yaml": "scenario",
+    "KgrlSettings": "scenario", "DemoSettings": "scenario",
     "JackError": "uncertainty", "draw_jack_error": "uncertainty",
     "build_bnc_diagram": "builder", "BncDiagram": "builder", "X_JT": "builder",
     "run_episode": "episode", "make_policy": "episode",

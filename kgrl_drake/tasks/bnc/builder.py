@@ -30,14 +30,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import yaml
 from pydrake.geometry import ProximityProperties, RoleAssign, SceneGraph
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams  # noqa: F401
-from pydrake.multibody.parsing import (LoadModelDirectivesFromString, Parser,
-                                       ProcessModelDirectives)
-from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlant,
-                                     MultibodyPlantConfig)
+from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Multiplexer
@@ -45,39 +42,14 @@ from pydrake.systems.primitives import Multiplexer
 from kgrl_drake.systems.lock_monitor import LockMonitor
 from kgrl_drake.tasks.bnc.contact_stats import PlugContactStats
 from kgrl_drake.systems.impedance import pose6_to_rigid_transform, rigid_transform_to_pose6
-from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML, ScenarioError, validate_scenario
+from kgrl_drake import resources
+from kgrl_drake.tasks.bnc.scenario import BncScenario, ScenarioError
 from kgrl_drake.tasks.bnc.uncertainty import NOMINAL, JackError
 
 # The plug's locked pose in the jack frame: seated (P origin on J origin), P z = −J z,
 # lugs (J ±x) at the closed end of the slots (P ±x). See models/bnc/generate_bnc_models.py.
 X_JT = RigidTransform(RotationMatrix.MakeXRotation(math.pi), [0.0, 0.0, 0.0])
 PLUG_MODEL, JACK_MODEL, GANTRY_MODEL = "bnc_plug", "bnc_jack", "bnc_gantry"
-
-
-# ---- YAML with Drake's tags (!Rpy, !AngleAxis ...) kept intact ----------------------------------
-class _Tagged(dict):
-    def __init__(self, tag: str, value: dict):
-        super().__init__(value)
-        self.tag = tag
-
-
-class _Dumper(yaml.SafeDumper):
-    pass
-
-
-_Dumper.add_representer(_Tagged, lambda d, v: d.represent_mapping(v.tag, dict(v)))
-
-
-def _directives_yaml(directives: list) -> str:
-    return yaml.dump({"directives": directives}, Dumper=_Dumper, default_flow_style=None,
-                     sort_keys=False)
-
-
-def _weld(parent: str, child: str, X: RigidTransform) -> dict:
-    rpy = RollPitchYaw(X.rotation()).vector()
-    return {"add_weld": {"parent": parent, "child": child, "X_PC": {
-        "translation": [float(v) for v in X.translation()],
-        "rotation": _Tagged("!Rpy", {"deg": [float(math.degrees(a)) for a in rpy]})}}}
 
 
 class PlugPoseSensor(LeafSystem):
@@ -105,7 +77,7 @@ class BncDiagram:
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: SceneGraph
-    scenario: dict
+    scenario: BncScenario
     X_WT_nominal: RigidTransform          # the frame the robot acts in
     lock_monitor: LockMonitor
     contact_stats: PlugContactStats
@@ -118,10 +90,10 @@ class BncDiagram:
 
     def _X_PC(self, error: JackError) -> RigidTransform:
         """The jack weld's pose (child in parent) with ``error`` applied."""
-        jk = self.scenario["jack"]
-        return RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"])
+        jk = self.scenario.jack
+        return RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk.nominal_yaw_deg)
                                                             + error.dyaw),
-                              [jk["nominal_xy"][0] + error.dx, jk["nominal_xy"][1] + error.dy, 0.0])
+                              [jk.nominal_xy[0] + error.dx, jk.nominal_xy[1] + error.dy, 0.0])
 
     def X_WT_true(self, error: JackError) -> RigidTransform:
         """The true locked pose when the jack has ``error``."""
@@ -145,7 +117,7 @@ class BncDiagram:
         plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
         h["jack_child_frame"].SetPoseInParentFrame(plant_ctx, X_body_child)
         sg_ctx = self.scene_graph.GetMyMutableContextFromRoot(root_context)
-        mu = float(self.scenario["jack"]["mu"]) * error.friction_scale
+        mu = float(self.scenario.jack.mu) * error.friction_scale
         inspector = self.scene_graph.model_inspector()
         for gid in h["jack_geometries"]:
             props = ProximityProperties(inspector.GetProximityProperties(gid))
@@ -169,21 +141,21 @@ class BncDiagram:
             self.handles["set_arm_pose"](plant_context, pose_nominal)
 
 
-def _jack_frames(plant: MultibodyPlant, scenario: dict):
-    parent = scenario["jack"]["parent_frame"].split("::")
-    child = scenario["jack"]["child_frame"].split("::")
+def _jack_frames(plant: MultibodyPlant, scenario: BncScenario):
+    parent = scenario.jack.parent_frame.split("::")
+    child = scenario.jack.child_frame.split("::")
     try:
         parent_frame = plant.GetFrameByName(parent[1], plant.GetModelInstanceByName(parent[0]))
         child_frame = plant.GetFrameByName(child[1], plant.GetModelInstanceByName(child[0]))
     except RuntimeError as err:
-        raise ScenarioError(f"scenario field 'jack.parent_frame'/'jack.child_frame': {err}") from None
+        raise ScenarioError(f"jack.parent_frame / jack.child_frame: {err}") from None
     jack = plant.GetModelInstanceByName(JACK_MODEL)
     top = plant.GetFrameByName("jack_top", jack)
     X_child_top = child_frame.GetFixedPoseInBodyFrame().inverse() @ top.GetFixedPoseInBodyFrame()
     return parent_frame, child_frame, X_child_top
 
 
-def build_bnc_diagram(scenario: dict, *, policy=None, meshcat=None, start_pose=None,
+def build_bnc_diagram(scenario: BncScenario, *, policy=None, meshcat=None, start_pose=None,
                       publish_period: float = 1 / 32,
                       contact_visualizer: bool = False) -> BncDiagram:
     """Build the BNC world of ``scenario`` (see ``diagrams/bnc_insertion.yaml``), with the
@@ -195,35 +167,32 @@ def build_bnc_diagram(scenario: dict, *, policy=None, meshcat=None, start_pose=N
     start_pose: the plug's initial pose in T_nom (default: 30 mm above, at the
         slot-entry twist of −90°).
     """
-    scenario = validate_scenario(scenario)
-    pc = scenario["plant"]
+    if not isinstance(scenario, BncScenario):
+        raise TypeError(f"scenario: expected a BncScenario (load_scenario()), "
+                        f"got {type(scenario).__name__}")
     builder = DiagramBuilder()
-    config = MultibodyPlantConfig(time_step=pc["time_step"],
-                                  discrete_contact_approximation=pc["discrete_contact_approximation"],
-                                  contact_model=pc["contact_model"])
-    plant, scene_graph = AddMultibodyPlant(config, builder)
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
-    driver = scenario["driver"]
-    directives = list(scenario["directives"])
+    parser.package_map().AddPackageXml(str(resources.models_package_xml()))
+    driver = scenario.driver
+    directives = list(scenario.directives)
     field_name = "directives"
     if driver == "arm":
-        directives += scenario["arm"]["directives"]
-        field_name = "directives' or 'arm.directives"
+        directives += scenario.arm.directives
+        field_name = "directives / arm.directives"
     try:
-        ProcessModelDirectives(LoadModelDirectivesFromString(
-            _directives_yaml(directives)), plant, parser)
+        ProcessModelDirectives(ModelDirectives(directives=directives), plant, parser)
     except RuntimeError as err:
-        raise ScenarioError(f"scenario field '{field_name}': {err}") from None
+        raise ScenarioError(f"{field_name}: {str(err).strip().splitlines()[0]}") from None
     for name in (PLUG_MODEL, JACK_MODEL):
         if not plant.HasModelInstanceNamed(name):
-            raise ScenarioError(f"scenario field 'directives': no model named {name!r}")
+            raise ScenarioError(f"directives: no model named {name!r}")
 
     # The jack, welded at its nominal pose on the board.
     parent_frame, child_frame, X_child_top = _jack_frames(plant, scenario)
-    jk = scenario["jack"]
-    X_PC_nom = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"])),
-                              [*jk["nominal_xy"], 0.0])
+    jk = scenario.jack
+    X_PC_nom = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk.nominal_yaw_deg)),
+                              [*jk.nominal_xy, 0.0])
     plant.WeldFrames(parent_frame, child_frame, X_PC_nom)
     # T_nom in the jack's parent frame (the board): where the robot believes T is.
     X_parent_Tnom = X_PC_nom @ X_child_top @ X_JT
@@ -241,7 +210,7 @@ def build_bnc_diagram(scenario: dict, *, policy=None, meshcat=None, start_pose=N
                                   for gid in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
     for gid in handles["jack_geometries"]:  # the scenario's nominal friction
         props = ProximityProperties(inspector.GetProximityProperties(gid))
-        props.UpdateProperty("material", "coulomb_friction", CoulombFriction(jk["mu"], jk["mu"]))
+        props.UpdateProperty("material", "coulomb_friction", CoulombFriction(jk.mu, jk.mu))
         scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
     plant_context = plant.CreateDefaultContext()
     handles["X_W_parent"] = parent_frame.CalcPoseInWorld(plant_context)
@@ -270,16 +239,16 @@ def build_bnc_diagram(scenario: dict, *, policy=None, meshcat=None, start_pose=N
                 builder.ConnectInput(name, port)
 
     # Sensing.
-    lk = scenario["lock"]
+    lk = scenario.lock
     lock = builder.AddNamedSystem("lock_monitor", LockMonitor(
-        plant, plug_tip, jack_top, X_JT, depth_tol=lk["depth_tol"],
-        lateral_tol=lk["lateral_tol"], tilt_tol=math.radians(lk["tilt_tol_deg"]),
-        angle_tol=math.radians(lk["angle_tol_deg"]), period=lk["period"]))
+        plant, plug_tip, jack_top, X_JT, depth_tol=lk.depth_tol,
+        lateral_tol=lk.lateral_tol, tilt_tol=math.radians(lk.tilt_tol_deg),
+        angle_tol=math.radians(lk.angle_tol_deg), period=lk.period))
     builder.Connect(plant.get_body_poses_output_port(), lock.get_input_port(0))
     sensor = builder.AddNamedSystem("plug_pose_sensor", PlugPoseSensor(plant, plug_tip, X_WT_nom))
     builder.Connect(plant.get_body_poses_output_port(), sensor.get_input_port(0))
     stats = builder.AddNamedSystem("plug_contact_stats", PlugContactStats(
-        [plug_tip.body().index()], period=pc["time_step"]))
+        [plug_tip.body().index()], period=scenario.plant_config.time_step))
     builder.Connect(plant.get_contact_results_output_port(), stats.get_input_port(0))
     builder.ExportOutput(lock.GetOutputPort("locked"), "locked")
     builder.ExportOutput(lock.GetOutputPort("lock_status"), "lock_status")
@@ -315,12 +284,12 @@ def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) 
     (gantry,) = parser.AddModels(url="package://kgrl_drake_models/bnc/bnc_gantry.sdf")
     plant.WeldFrames(parent_frame, plant.GetFrameByName("gantry_base", gantry), X_parent_Tnom)
     plant.WeldFrames(plant.GetFrameByName("gantry_tool", gantry), plug_tip, RigidTransform())
-    g = scenario["gantry"]
+    g = scenario.gantry
     names = ["x", "y", "z", "rz", "ry", "rx"]
     for i, name in enumerate(names):
         act = plant.GetJointActuatorByName(f"gantry_joint_{name}", gantry)
-        act.set_controller_gains(PdControllerGains(p=g["stiffness"][i], d=g["damping"][i]))
-        act.set_effort_limit(g["effort_limits"][i])
+        act.set_controller_gains(PdControllerGains(p=g.stiffness[i], d=g.damping[i]))
+        act.set_effort_limit(g.effort_limits[i])
     plant.set_gravity_enabled(gantry, False)
     plant.set_gravity_enabled(plant.GetModelInstanceByName(PLUG_MODEL), False)
 
@@ -333,27 +302,27 @@ def _add_monitors(builder, plant, scenario, plug_tip, handles):
     from kgrl_drake.systems.collision import CollisionMonitor
     from kgrl_drake.systems.wrench import WrenchSensor
 
-    mon = scenario["monitor"]
+    mon = scenario.monitor
     plug_body = plug_tip.body()
     weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
                 if plant.get_joint(j).child_body().index() == plug_body.index())
     wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
-        plant, weld, sensor_frame=plug_tip, cutoff_hz=mon["wrench_cutoff_hz"],
-        period=mon["period"], tare_time=0.0))
+        plant, weld, sensor_frame=plug_tip, cutoff_hz=mon.wrench_cutoff_hz,
+        period=mon.period, tare_time=0.0))
     builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
     kw = {}
-    if scenario["driver"] == "arm":
+    if scenario.driver == "arm":
         iiwa = plant.GetModelInstanceByName("iiwa14")
         kw = dict(forbidden_bodies=[iiwa],
                   environment_bodies=[plant.GetModelInstanceByName(n)
                                       for n in ("task_board", JACK_MODEL)],
-                  joint_torque_thresholds=mon["joint_torque_thresholds"],
-                  torque_cutoff_hz=mon["torque_cutoff_hz"])
+                  joint_torque_thresholds=mon.joint_torque_thresholds,
+                  torque_cutoff_hz=mon.torque_cutoff_hz)
     collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
-        plant, force_threshold=mon["force_threshold"], period=mon["period"], **kw))
+        plant, force_threshold=mon.force_threshold, period=mon.period, **kw))
     builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
     builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
-    if scenario["driver"] == "arm":
+    if scenario.driver == "arm":
         builder.Connect(plant.get_generalized_contact_forces_output_port(iiwa),
                         collision.GetInputPort("external_joint_torques"))
     handles.update(wrench_sensor=wrench, collision_monitor=collision)
@@ -365,15 +334,15 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
     from kgrl_drake.systems.impedance import CartesianImpedanceController
     from kgrl_drake.tasks.bnc.policies import PoseRateToTwist
 
-    a = scenario["arm"]
+    a = scenario.arm
     iiwa = plant.GetModelInstanceByName("iiwa14")
-    q0 = np.asarray(a["q_nominal"], dtype=float)
+    q0 = np.asarray(a.q_nominal, dtype=float)
     plant.SetDefaultPositions(iiwa, q0)
     ctrl = builder.AddNamedSystem("impedance", CartesianImpedanceController(
         plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nom,
-        stiffness=np.asarray(a["stiffness"]), damping=np.asarray(a["damping"]),
-        nullspace_stiffness=a["nullspace_stiffness"], q_nominal=q0,
-        torque_limits=np.asarray(a["torque_limits"])))
+        stiffness=np.asarray(a.stiffness), damping=np.asarray(a.damping),
+        nullspace_stiffness=a.nullspace_stiffness, q_nominal=q0,
+        torque_limits=np.asarray(a.torque_limits)))
     builder.Connect(plant.get_state_output_port(iiwa), ctrl.GetInputPort("estimated_state"))
     builder.Connect(ctrl.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
     to_twist = builder.AddNamedSystem("pose_rate_to_twist", PoseRateToTwist())

@@ -16,7 +16,6 @@ simulating, in the same convention: seconds faster, for tests and quick experime
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from pathlib import Path
 
@@ -104,11 +103,13 @@ def world_fingerprint(scenario=None) -> str:
     models, and the code of the BNC task and the Drake systems. Two runs with the same
     value simulate the same world."""
     import kgrl_drake
-    from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML, load_scenario, scenario_dict
+    from kgrl_drake import resources
+    from kgrl_drake.tasks.bnc.scenario import load_scenario, scenario_yaml
 
     scenario = load_scenario() if scenario is None else scenario
-    h = hashlib.sha1(json.dumps(scenario_dict(scenario), sort_keys=True, default=str).encode())
-    models = Path(MODELS_PACKAGE_XML).parent
+    # The typed dump holds every field, Drake's structs included, in a fixed order.
+    h = hashlib.sha1(scenario_yaml(scenario).encode())
+    models = resources.models_package_xml().parent
     code = Path(kgrl_drake.__file__).parent
     files = (sorted((models / "bnc").glob("*.sdf")) + sorted((models / "iiwa14").glob("*.sdf"))
              + sorted((code / "tasks" / "bnc").glob("*.py"))

@@ -39,7 +39,7 @@ def make_policy(name: str, X_TnomT, *, seed: int = 0, demos=None, duration: floa
     raise ValueError(f"policy: expected one of {list(POLICIES)}, got {name!r}")
 
 
-def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 0,
+def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
                 nominal: bool = False, jack_error=None, demos=None, duration: float | None = None,
                 start_pose=None, record_html: str | Path | None = None, meshcat=None,
                 log_period: float | None = None, chunk: float = 0.05) -> dict:
@@ -73,7 +73,7 @@ def run_episode(scenario: dict | None = None, *, policy="scripted", seed: int = 
     scenario = load_scenario() if scenario is None else scenario
     if jack_error is None:
         jack_error = NOMINAL if nominal else draw_jack_error(scenario, seed)
-    duration = float(scenario["episode"]["duration"] if duration is None else duration)
+    duration = float(scenario.episode.duration if duration is None else duration)
     if not duration > 0:
         raise ValueError(f"duration: must be > 0, got {duration!r}")
     if record_html is not None and meshcat is None:

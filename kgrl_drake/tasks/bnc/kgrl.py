@@ -25,76 +25,15 @@ demonstrations (no constraints, no null space: (K + lam Sigma)^-1), ``kmp_mean``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from kgrl_drake.kmp import Demonstrations, RecedingHorizonStepper, ReferenceTrajectory, lcns_kmp_predict
+from kgrl_drake.tasks.bnc.scenario import BncScenario, KgrlSettings
 
-SOLVERS = ("osqp", "clarabel", "active-set")
 #: Units of the GMM fit: mm and degrees keep every output's spread well above EM's floor.
 FIT_UNIT = np.array([1e-3, 1e-3, 1e-3, math.pi / 180.0, math.pi / 180.0, math.pi / 180.0])
-
-
-@dataclass
-class DemoSettings:
-    """Which recorded demonstrations KGRL learns from (paper: 5 x 400)."""
-
-    n: int = 5
-    seed: int = 0
-    samples: int = 400
-
-    def __post_init__(self) -> None:
-        for name in ("n", "seed", "samples"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "seed" else 1):
-                raise ValueError(f"kgrl.demonstrations.{name}: expected an integer "
-                                 f"{'>= 0' if name == 'seed' else '>= 1'}, got {v!r}")
-        if self.samples < 2:
-            raise ValueError(f"kgrl.demonstrations.samples: expected >= 2, got {self.samples!r}")
-
-
-@dataclass
-class KgrlSettings:
-    """The scenario's ``kgrl`` section: the LC-NS-KMP and action settings of the env.
-    The YAML gives the measured reason for each value."""
-
-    policy_period: float = 0.05
-    horizon: int = 10
-    l: float = 2.0
-    lam: float = 1.0
-    beta: float = 1.0
-    n_components: int = 8
-    xy_limit: float = 0.002
-    output_unit: list[float] = field(default_factory=lambda: [1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0])
-    xi_scale: list[float] = field(default_factory=lambda: [0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
-    max_speed: list[float] = field(default_factory=lambda: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0])
-    solver: str = "osqp"
-    settle_time: float = 1.0
-    tracking_tolerance: float = 0.001
-    demonstrations: DemoSettings = field(default_factory=DemoSettings)
-
-    def __post_init__(self) -> None:
-        if isinstance(self.demonstrations, dict):
-            self.demonstrations = DemoSettings(**self.demonstrations)
-        for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"kgrl.{name}: must be a positive number, got {v!r}")
-        if isinstance(self.settle_time, bool) or not self.settle_time >= 0:
-            raise ValueError(f"kgrl.settle_time: must be >= 0, got {self.settle_time!r}")
-        for name in ("horizon", "n_components"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"kgrl.{name}: must be an integer >= 1, got {v!r}")
-        for name in ("xi_scale", "output_unit", "max_speed"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                raise ValueError(f"kgrl.{name}: expected 6 positive numbers [x y z a_z a_y a_x] "
-                                 f"(m, rad), got {getattr(self, name)!r}")
-            setattr(self, name, [float(v) for v in arr])
-        if self.solver not in SOLVERS:
-            raise ValueError(f"kgrl.solver: expected one of {list(SOLVERS)}, got {self.solver!r}")
 
 
 def box_constraints(n_points: int, xy_limit: float):
@@ -196,19 +135,13 @@ def exploration_envelope(models: BncKgrlModels) -> dict[str, np.ndarray]:
 _FITTED: dict[str, BncKgrlModels] = {}
 
 
-def kgrl_settings(scenario) -> KgrlSettings:
-    """The scenario's ``kgrl`` section as ``KgrlSettings``."""
-    section = scenario["kgrl"]
-    return section if isinstance(section, KgrlSettings) else KgrlSettings(**section)
-
-
-def fit_from_scenario(scenario, demonstrations: Demonstrations | None = None) -> BncKgrlModels:
+def fit_from_scenario(scenario: BncScenario, demonstrations: Demonstrations | None = None) -> BncKgrlModels:
     """``fit_bnc_kgrl`` on the scenario's settings and either ``demonstrations`` or the
     recorded ones it names (``kgrl.demonstrations``; cached on disk, and the fit in this
     process, by ``world_fingerprint`` and the settings)."""
     from kgrl_drake.tasks.bnc.demonstrations import bnc_demonstrations, world_fingerprint
 
-    settings = kgrl_settings(scenario)
+    settings = scenario.kgrl
     if demonstrations is not None:
         return fit_bnc_kgrl(settings, demonstrations)
     key = f"{world_fingerprint(scenario)}:{settings!r}"

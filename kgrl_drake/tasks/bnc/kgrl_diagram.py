@@ -62,7 +62,7 @@ def build_kgrl_diagram(scenario, models: BncKgrlModels, *,
     builder = DiagramBuilder()
     bnc = builder.AddNamedSystem("bnc_world", world.diagram)
     interp = builder.AddNamedSystem("command_interpolator", CommandInterpolator(
-        start, period, offset=scenario["plant"]["time_step"], max_speed=st.max_speed))
+        start, period, offset=scenario.plant_config.time_step, max_speed=st.max_speed))
     monitor = builder.AddNamedSystem("bnc_kgrl_monitor", BncKgrlMonitor(
         period, horizon_time, st.xy_limit, st.tracking_tolerance))
     if command_source == "lc-ns-kmp":

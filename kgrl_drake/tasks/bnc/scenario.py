@@ -1,164 +1,296 @@
-"""The BNC scenario: ``diagrams/bnc_insertion.yaml`` loaded and validated.
+"""The BNC scenario (paper §IV-B, simulated) as a typed Drake scenario.
 
-Every error names the offending field with its dotted path (``plant.time_step``,
-``uncertainty.xy_sigma`` ...), so a typo in the YAML is found at load time, not as a
-Drake exception halfway through a simulation.
+:class:`BncScenario` mirrors the ``bnc:`` mapping of ``diagrams/bnc_insertion.yaml`` field
+by field, with the YAML's values as its defaults (a test keeps the two equal; the YAML's
+comments give the measured reason for each value). As in ``manipulation``'s
+``LoadScenario``, the plant is a ``MultibodyPlantConfig`` and the models are
+``ModelDirective`` lists that the builder hands to ``ProcessModelDirectives``.
+
+:func:`load_scenario` reads the YAML with the generic loader of
+:mod:`kgrl_drake.tasks.scenarios` and applies overrides on top: a nested mapping
+(``load_scenario(overrides={"kgrl": {"beta": 2.0}})``) or dotted strings
+(``load_scenario(overrides=["driver=gantry", "episode.duration=4.0"])``). Every error is a
+one-line :class:`ScenarioError` that starts with the field's path, e.g.
+``bnc.uncertainty.xy_sigma: must be >= 0, got -1.0``.
 """
-from __future__ import annotations
 
-import copy
-import math
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Mapping
 
-import yaml
+import numpy as np
+from pydrake.common.schema import Rotation, Transform
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.multibody.parsing import AddModel, AddWeld, ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
-DEFAULT_SCENARIO = REPO_ROOT / "diagrams" / "bnc_insertion.yaml"
-MODELS_PACKAGE_XML = REPO_ROOT / "models" / "package.xml"
+from kgrl_drake import resources
+from kgrl_drake.tasks import scenarios
+from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
+                                        check_plant_config, check_vector)
 
-APPROXIMATIONS = ("sap", "lagged", "similar")
-CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
+DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
+#: The YAML mapping that holds the scenario (and the root of every error's field path).
+CHILD_NAME = "bnc"
 DRIVERS = ("gantry", "arm")
+SOLVERS = ("osqp", "clarabel", "active-set")
+#: Contact needs small steps: the 0.2 mm clearance is crossed in one step above this.
+MAX_TIME_STEP = 0.01
+
+__all__ = ["BncScenario", "ScenarioError", "load_scenario", "scenario_yaml", "DEFAULT_SCENARIO",
+           "CHILD_NAME", "Jack", "Uncertainty", "Gantry", "Arm", "Lock", "Monitor", "Episode",
+           "KgrlSettings", "DemoSettings"]
 
 
-class ScenarioError(ValueError):
-    """A scenario field is missing or invalid; the message starts with the field path."""
+def _vector(*values: float):
+    return field(default_factory=lambda: np.array(values, dtype=float))
 
 
-def _get(d: dict, path: str) -> Any:
-    node: Any = d
-    for key in path.split("."):
-        if not isinstance(node, dict) or key not in node:
-            raise ScenarioError(f"scenario field '{path}': missing")
-        node = node[key]
-    return node
+def _positive(name: str, value, size: int, *, allow_zero: bool = False) -> np.ndarray:
+    """``value`` as ``size`` finite numbers, each > 0 (>= 0 with ``allow_zero``)."""
+    array = check_vector(name, value, size)
+    if np.any(array < 0) or (not allow_zero and np.any(array == 0)):
+        raise ScenarioError(f"{name}: every entry must be {'>=' if allow_zero else '>'} 0, "
+                            f"got {array.tolist()}")
+    return array
 
 
-def _number(d: dict, path: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    v = _get(d, path)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"scenario field '{path}': expected a finite number, got {v!r}")
-    if positive and v <= 0:
-        raise ScenarioError(f"scenario field '{path}': must be > 0, got {v!r}")
-    if nonneg and v < 0:
-        raise ScenarioError(f"scenario field '{path}': must be >= 0, got {v!r}")
-    return float(v)
+def _frame_name(name: str, value) -> None:
+    if not isinstance(value, str) or "::" not in value:
+        raise ScenarioError(f"{name}: expected 'model::frame', got {value!r}")
 
 
-def _vector(d: dict, path: str, n: int, *, positive: bool = False,
-            nonneg: bool = False) -> list[float]:
-    v = _get(d, path)
-    if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise ScenarioError(f"scenario field '{path}': expected a list of {n} numbers, got {v!r}")
-    out = []
-    for i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ScenarioError(f"scenario field '{path}[{i}]': expected a finite number, got {x!r}")
-        if positive and x <= 0:
-            raise ScenarioError(f"scenario field '{path}[{i}]': must be > 0, got {x!r}")
-        if nonneg and x < 0:
-            raise ScenarioError(f"scenario field '{path}[{i}]': must be >= 0, got {x!r}")
-        out.append(float(x))
-    return out
+# ---- defaults = diagrams/bnc_insertion.yaml ----------------------------------------------------
+def _plant_config() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="lagged",
+                                contact_model="point")
 
 
-def _choice(d: dict, path: str, choices: tuple[str, ...]) -> str:
-    v = _get(d, path)
-    if v not in choices:
-        raise ScenarioError(f"scenario field '{path}': expected one of {list(choices)}, got {v!r}")
-    return v
+def _add_model(name: str, file: str) -> ModelDirective:
+    return ModelDirective(add_model=AddModel(name=name, file=file))
 
 
-def validate_scenario(scenario: dict) -> dict:
-    """Check every field the builder reads; return a deep copy. Raises ScenarioError."""
-    if not isinstance(scenario, dict):
-        raise ScenarioError(f"scenario: expected a mapping, got {type(scenario).__name__}")
-    s = copy.deepcopy(scenario)
-    _number(s, "plant.time_step", positive=True)
-    if s["plant"]["time_step"] > 0.01:
-        raise ScenarioError("scenario field 'plant.time_step': must be <= 0.01 s for contact, "
-                            f"got {s['plant']['time_step']!r}")
-    _choice(s, "plant.discrete_contact_approximation", APPROXIMATIONS)
-    _choice(s, "plant.contact_model", CONTACT_MODELS)
-    directives = _get(s, "directives")
-    if not isinstance(directives, list) or not directives:
-        raise ScenarioError("scenario field 'directives': expected a non-empty list of model "
-                            "directives")
-    for i, item in enumerate(directives):
-        if not isinstance(item, dict) or len(item) != 1:
-            raise ScenarioError(f"scenario field 'directives[{i}]': expected one directive "
-                                f"(add_model, add_weld, ...), got {item!r}")
-    for key in ("jack.parent_frame", "jack.child_frame"):
-        if not isinstance(_get(s, key), str) or "::" not in _get(s, key):
-            raise ScenarioError(f"scenario field '{key}': expected 'model::frame', "
-                                f"got {_get(s, key)!r}")
-    _vector(s, "jack.nominal_xy", 2)
-    _number(s, "jack.nominal_yaw_deg")
-    _number(s, "jack.mu", positive=True)
-    _number(s, "uncertainty.xy_sigma", nonneg=True)
-    _number(s, "uncertainty.yaw_sigma_deg", nonneg=True)
-    lo, hi = _vector(s, "uncertainty.friction_scale", 2, positive=True)
-    if lo > hi:
-        raise ScenarioError("scenario field 'uncertainty.friction_scale': expected [low, high] "
-                            f"with low <= high, got {[lo, hi]}")
-    driver = _choice(s, "driver", DRIVERS)
-    if driver == "gantry":
-        _vector(s, "gantry.stiffness", 6, positive=True)
-        _vector(s, "gantry.damping", 6, nonneg=True)
-        _vector(s, "gantry.effort_limits", 6, positive=True)
-    else:
-        if not isinstance(_get(s, "arm.directives"), list):
-            raise ScenarioError("scenario field 'arm.directives': expected a list")
-        _vector(s, "arm.q_nominal", 7)
-        _vector(s, "arm.stiffness", 6, positive=True)
-        _vector(s, "arm.damping", 6, nonneg=True)
-        _number(s, "arm.nullspace_stiffness", nonneg=True)
-        _vector(s, "arm.torque_limits", 7, positive=True)
-    _number(s, "lock.depth_tol", positive=True)
-    _number(s, "lock.lateral_tol", positive=True)
-    _number(s, "lock.tilt_tol_deg", positive=True)
-    _number(s, "lock.angle_tol_deg", positive=True)
-    _number(s, "lock.period", positive=True)
-    _number(s, "monitor.force_threshold", positive=True)
-    _number(s, "monitor.period", positive=True)
-    _number(s, "monitor.wrench_cutoff_hz", positive=True)
-    _number(s, "monitor.torque_cutoff_hz", positive=True)
-    _vector(s, "monitor.joint_torque_thresholds", 7, positive=True)
-    _number(s, "episode.duration", positive=True)
-    from kgrl_drake.tasks.bnc.kgrl import KgrlSettings
-
-    section = _get(s, "kgrl")
-    try:
-        KgrlSettings(**section)
-    except TypeError as err:  # an unknown or missing key
-        raise ScenarioError(f"scenario field 'kgrl': {err}") from None
-    except ValueError as err:
-        raise ScenarioError(f"scenario field '{str(err).split(':')[0]}': "
-                            f"{str(err).split(':', 1)[1].strip()}") from None
-    return s
+def _add_weld(parent: str, child: str, translation=None) -> ModelDirective:
+    weld = AddWeld(parent=parent, child=child)
+    if translation is not None:
+        weld.X_PC = Transform(translation=translation, rotation=Rotation())
+    return ModelDirective(add_weld=weld)
 
 
-def scenario_dict(scenario) -> dict:
-    """The scenario as plain data (for hashing and saving)."""
-    return copy.deepcopy(scenario)
+def _world_directives() -> list[ModelDirective]:
+    models = "package://kgrl_drake_models/bnc"
+    return [_add_model("task_board", f"{models}/task_board.sdf"),
+            _add_weld("world", "task_board::board_top", [0.55, 0.0, 0.10]),
+            _add_model("bnc_jack", f"{models}/bnc_jack.sdf"),
+            _add_model("bnc_plug", f"{models}/bnc_plug.sdf")]
 
 
-def load_scenario(path: str | Path | None = None, **overrides: Any) -> dict:
-    """Load and validate a BNC scenario (default ``diagrams/bnc_insertion.yaml``).
+def _arm_directives() -> list[ModelDirective]:
+    return [_add_model("iiwa14", "package://kgrl_drake_models/iiwa14/iiwa14.sdf"),
+            _add_weld("world", "iiwa14::iiwa_link_0"),
+            _add_weld("iiwa14::iiwa_flange", "bnc_plug::plug_mount")]
 
-    ``overrides`` replace fields by dotted path with ``__`` for the dots, e.g.
-    ``load_scenario(driver="gantry", episode__duration=4.0)``.
-    """
-    path = Path(path) if path is not None else DEFAULT_SCENARIO
-    if not path.exists():
-        raise FileNotFoundError(f"scenario file not found: {path}")
-    with open(path) as f:
-        scenario = yaml.safe_load(f)
-    for key, value in overrides.items():
-        keys = key.split("__")
-        node = scenario
-        for k in keys[:-1]:
-            node = node.setdefault(k, {})
-        node[keys[-1]] = value
-    return validate_scenario(scenario)
+
+# ---- the sections -------------------------------------------------------------------------------
+@dataclass
+class Jack:
+    """Where the jack is welded (nominal pose on its parent frame) and its friction."""
+
+    parent_frame: str = "task_board::board_top"
+    child_frame: str = "bnc_jack::jack_base"
+    nominal_xy: np.ndarray = _vector(0.0, 0.0)
+    nominal_yaw_deg: float = 0.0
+    mu: float = 0.3
+
+    def __post_init__(self):
+        _frame_name("parent_frame", self.parent_frame)
+        _frame_name("child_frame", self.child_frame)
+        self.nominal_xy = check_vector("nominal_xy", self.nominal_xy, 2)
+        check_number("nominal_yaw_deg", self.nominal_yaw_deg)
+        check_number("mu", self.mu, gt=0)
+
+
+@dataclass
+class Uncertainty:
+    """Per-episode jack error: dx, dy ~ N(0, xy_sigma²), dyaw ~ N(0, yaw_sigma²), friction
+    factor ~ U(friction_scale)."""
+
+    xy_sigma: float = 0.0007
+    yaw_sigma_deg: float = 1.0
+    friction_scale: np.ndarray = _vector(0.7, 1.3)
+
+    def __post_init__(self):
+        check_number("xy_sigma", self.xy_sigma, ge=0)
+        check_number("yaw_sigma_deg", self.yaw_sigma_deg, ge=0)
+        self.friction_scale = _positive("friction_scale", self.friction_scale, 2)
+        lo, hi = self.friction_scale
+        if lo > hi:
+            raise ScenarioError("friction_scale: expected [low, high] with low <= high, "
+                                f"got {self.friction_scale.tolist()}")
+
+
+@dataclass
+class Gantry:
+    """The 6-DoF gantry's PD actuators, joint order [x y z a_z a_y a_x]."""
+
+    stiffness: np.ndarray = _vector(2000.0, 2000.0, 2000.0, 60.0, 60.0, 60.0)
+    damping: np.ndarray = _vector(60.0, 60.0, 60.0, 0.5, 0.5, 0.5)
+    effort_limits: np.ndarray = _vector(40.0, 40.0, 40.0, 5.0, 5.0, 5.0)
+
+    def __post_init__(self):
+        self.stiffness = _positive("stiffness", self.stiffness, 6)
+        self.damping = _positive("damping", self.damping, 6, allow_zero=True)
+        self.effort_limits = _positive("effort_limits", self.effort_limits, 6)
+
+
+@dataclass
+class Arm:
+    """The iiwa14 and its Cartesian impedance (Drake's spatial order [rot; trans])."""
+
+    directives: list[ModelDirective] = field(default_factory=_arm_directives)
+    q_nominal: np.ndarray = _vector(0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0)
+    stiffness: np.ndarray = _vector(60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0)
+    damping: np.ndarray = _vector(2.0, 2.0, 2.0, 60.0, 60.0, 60.0)
+    nullspace_stiffness: float = 10.0
+    torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+
+    def __post_init__(self):
+        self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
+        self.stiffness = _positive("stiffness", self.stiffness, 6)
+        self.damping = _positive("damping", self.damping, 6, allow_zero=True)
+        check_number("nullspace_stiffness", self.nullspace_stiffness, ge=0)
+        self.torque_limits = _positive("torque_limits", self.torque_limits, 7)
+
+
+@dataclass
+class Lock:
+    """When the plug counts as locked (``kgrl_drake.systems.LockMonitor``)."""
+
+    depth_tol: float = 0.0005
+    lateral_tol: float = 0.001
+    tilt_tol_deg: float = 5.0
+    angle_tol_deg: float = 8.0
+    period: float = 0.01
+
+    def __post_init__(self):
+        for name in ("depth_tol", "lateral_tol", "tilt_tol_deg", "angle_tol_deg", "period"):
+            check_number(name, getattr(self, name), gt=0)
+
+
+@dataclass
+class Monitor:
+    """The one collision criterion (``kgrl_drake.systems.CollisionMonitor``) and the F/T
+    sensor's filter."""
+
+    period: float = 0.002
+    wrench_cutoff_hz: float = 30.0
+    force_threshold: float = 25.0
+    torque_cutoff_hz: float = 10.0
+    joint_torque_thresholds: np.ndarray = _vector(15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0)
+
+    def __post_init__(self):
+        for name in ("period", "wrench_cutoff_hz", "force_threshold", "torque_cutoff_hz"):
+            check_number(name, getattr(self, name), gt=0)
+        self.joint_torque_thresholds = _positive("joint_torque_thresholds",
+                                                 self.joint_torque_thresholds, 7)
+
+
+@dataclass
+class Episode:
+    duration: float = 7.0  # s, of ``run_episode``
+
+    def __post_init__(self):
+        check_number("duration", self.duration, gt=0)
+
+
+@dataclass
+class DemoSettings:
+    """Which recorded demonstrations KGRL learns from (paper: 5 x 400)."""
+
+    n: int = 5
+    seed: int = 0
+    samples: int = 400
+
+    def __post_init__(self):
+        for name, low in (("n", 1), ("seed", 0), ("samples", 2)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ScenarioError(f"{name}: expected an integer, got {value!r}")
+            check_number(name, int(value), ge=low)
+
+
+@dataclass
+class KgrlSettings:
+    """The LC-NS-KMP and action settings of the KGRL env (paper §IV-B, Eq. 17 and 21)."""
+
+    policy_period: float = 0.05
+    horizon: int = 10
+    l: float = 2.0  # noqa: E741 (the paper's symbol)
+    lam: float = 0.05
+    beta: float = 1.0
+    n_components: int = 8
+    xy_limit: float = 0.002  # Eq. 21 box
+    output_unit: np.ndarray = _vector(0.001, 0.001, 0.001, 0.1, 1.0, 1.0)
+    xi_scale: np.ndarray = _vector(0.02, 0.02, 0.004, 0.5, 0.05, 0.05)
+    max_speed: np.ndarray = _vector(0.02, 0.02, 0.04, 2.0, 2.0, 2.0)
+    solver: str = "osqp"
+    settle_time: float = 1.0
+    tracking_tolerance: float = 0.001
+    demonstrations: DemoSettings = field(default_factory=DemoSettings)
+
+    def __post_init__(self):
+        for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
+            check_number(name, getattr(self, name), gt=0)
+        check_number("settle_time", self.settle_time, ge=0)
+        for name in ("horizon", "n_components"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ScenarioError(f"{name}: expected an integer, got {value!r}")
+            check_number(name, int(value), ge=1)
+        for name in ("output_unit", "xi_scale", "max_speed"):  # [x y z a_z a_y a_x], m / rad
+            setattr(self, name, _positive(name, getattr(self, name), 6))
+        check_choice("solver", self.solver, SOLVERS)
+
+
+@dataclass
+class BncScenario:
+    """The whole BNC world: plant, models, jack, uncertainty, driver, monitors, KGRL."""
+
+    plant_config: MultibodyPlantConfig = field(default_factory=_plant_config)
+    # The models that do not depend on the driver; the builder adds the jack weld.
+    directives: list[ModelDirective] = field(default_factory=_world_directives)
+    jack: Jack = field(default_factory=Jack)
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    driver: str = "arm"
+    gantry: Gantry = field(default_factory=Gantry)
+    arm: Arm = field(default_factory=Arm)
+    lock: Lock = field(default_factory=Lock)
+    monitor: Monitor = field(default_factory=Monitor)
+    episode: Episode = field(default_factory=Episode)
+    kgrl: KgrlSettings = field(default_factory=KgrlSettings)
+
+    def __post_init__(self):
+        """Cross-field checks (each section's own ranges are checked by its dataclass)."""
+        check_plant_config(self.plant_config)
+        check_number("plant_config.time_step", self.plant_config.time_step, le=MAX_TIME_STEP)
+        if not self.directives:
+            raise ScenarioError("directives: expected a non-empty list of model directives")
+        check_choice("driver", self.driver, DRIVERS)
+
+
+def scenario_yaml(scenario: BncScenario) -> str:
+    """The scenario as YAML text (every field, Drake's structs included): what
+    ``world_fingerprint`` hashes and what a run records."""
+    return yaml_dump_typed(scenario, child_name=CHILD_NAME)
+
+
+def load_scenario(path: str | Path | None = None, *,
+                  overrides: Mapping[str, Any] | Iterable[str] | None = None,
+                  defaults: BncScenario | None = None) -> BncScenario:
+    """The scenario in ``path`` (default ``diagrams/bnc_insertion.yaml``) with
+    ``overrides`` on top: a nested mapping or ``key.sub=value`` strings. With ``defaults``
+    (an already loaded scenario) and no ``path``, only the overrides are applied to it."""
+    if path is None and defaults is None:
+        path = DEFAULT_SCENARIO
+    return scenarios.load_scenario(BncScenario, filename=path, child_name=CHILD_NAME,
+                                   defaults=defaults, overrides=overrides)

@@ -45,13 +45,14 @@ class JackError:
 NOMINAL = JackError()
 
 
-def draw_jack_error(scenario: dict, seed: int | np.random.Generator) -> JackError:
+def draw_jack_error(scenario, seed: int | np.random.Generator) -> JackError:
     """Draw one episode's error: dx, dy ~ N(0, xy_sigma²), dyaw ~ N(0, yaw_sigma²),
-    friction_scale ~ U(friction_scale). Same seed, same error."""
+    friction_scale ~ U(friction_scale) (the ``BncScenario``'s ``uncertainty``). Same seed,
+    same error."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(
         np.random.SeedSequence([int(seed), 0xB4C]))
-    u = scenario["uncertainty"]
-    dx, dy = rng.normal(0.0, u["xy_sigma"], size=2)
-    dyaw = rng.normal(0.0, math.radians(u["yaw_sigma_deg"]))
-    lo, hi = u["friction_scale"]
+    u = scenario.uncertainty
+    dx, dy = rng.normal(0.0, u.xy_sigma, size=2)
+    dyaw = rng.normal(0.0, math.radians(u.yaw_sigma_deg))
+    lo, hi = u.friction_scale
     return JackError(float(dx), float(dy), float(dyaw), float(rng.uniform(lo, hi)))
