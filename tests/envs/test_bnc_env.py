@@ -121,7 +121,10 @@ def test_the_reach_scales_with_the_demonstrations_spread(demos):
     mean_xy = eta[:, :, :2].mean(axis=0, keepdims=True)
     wide = eta.copy()
     wide[:, :, :2] = mean_xy + 2.0 * (eta[:, :, :2] - mean_xy)
-    st = KgrlSettings(solver="active-set")
+    # A reach below the Eq. 21 box, so that the box does not cap it: 4 mm lateral scale
+    # with lam = beta in plain mm / rad units.
+    st = KgrlSettings(solver="active-set", lam=1.0, output_unit=[1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0],
+                      xi_scale=[0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
     narrow_m = fit_bnc_kgrl(st, demos)
     wide_m = fit_bnc_kgrl(st, Demonstrations(demos.s, wide, demos.names, demos.input_name))
     s = narrow_m.reference.s
@@ -157,12 +160,13 @@ def test_random_actions_keep_the_commanded_xy_box(env):
 
 
 def test_physical_violations_count_a_forced_excursion(env):
-    """Push the plug 5 mm out of the box right after the reset: the monitor counts the
+    """Push the plug 8 mm out of the box right after the reset (the impedance pulls it
+    back to ~4.5 mm within the first 50 ms step, beyond the 3 mm tolerance): the monitor counts the
     policy steps it stays beyond xy_limit + tracking_tolerance and reports the largest
     measured excursion; the commands stayed inside the box throughout."""
     st = env.models.settings
     pose = np.array(env.kgrl.start_pose, dtype=float)
-    pose[0] = st.xy_limit + 0.003
+    pose[0] = st.xy_limit + 0.006
 
     def shove(e):
         e.bnc.set_initial_pose(e.context, pose)
@@ -274,7 +278,10 @@ def test_collision_terminates_with_minus_50(demos):
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
-    assert last["force"] > 1.0  # the filtered F/T force, the scenario's criterion
+    # The filtered F/T force, the scenario's criterion, went above the 2 N set here (the
+    # step's last sample may already be below it: the collision is latched).
+    cm = env.bnc.collision_monitor
+    assert cm.GetOutputPort("max_force").Eval(cm.GetMyContextFromRoot(env.context))[0] > 2.0
 
 
 @pytest.mark.parametrize("kwargs, match", [

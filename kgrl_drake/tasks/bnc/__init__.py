@@ -23,7 +23,7 @@ _EXPORTS = {
     "JackError": "uncertainty", "draw_jack_error": "uncertainty",
     "build_bnc_diagram": "builder", "BncDiagram": "builder", "X_JT": "builder",
     "run_episode": "episode", "make_policy": "episode",
-    "scripted_waypoints": "demonstrator", "generate_demonstrations": "demonstrator",
+    "scripted_waypoints": "demonstrator", "generate_demonstrations": "demonstrations",
     "PoseTrajectorySource": "policies", "POSE_NAMES": "policies",
     "PoseSliderRecorder": "recorder", "record_interactively": "recorder",
 }
