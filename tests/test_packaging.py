@@ -3,6 +3,7 @@ hyperparameters and benchmark scripts, and an installed copy finds them without 
 repository (through kgrl_drake.resources / importlib.resources)."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -79,7 +80,8 @@ def test_wheel_carries_the_data_and_the_metadata(wheel):
 @pytest.mark.slow
 def test_installed_wheel_runs_without_the_repository(wheel, tmp_path):
     """Install the wheel (dependencies from this environment) and use it from another
-    folder: the scenario, models and an env come from the installed package."""
+    folder: the scenarios, models and both tasks' envs come from the installed package, and
+    ``kgrl sim --task bnc`` runs a scripted insertion."""
     site = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--quiet",
                     "--target", str(site), str(wheel)], check=True, capture_output=True)
@@ -94,9 +96,22 @@ def test_installed_wheel_runs_without_the_repository(wheel, tmp_path):
         "env = make_env('narrow-passage', 'kgrl', seed=0)\n"
         "obs, info = env.reset(seed=0)\n"
         "obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))\n"
-        "print('ok', obs.shape, resources.scenario_path('narrow_passage'))\n")
+        "from kgrl_drake.tasks.bnc.demonstrations import kinematic_demonstrations\n"
+        "bnc = make_env('bnc', 'kgrl', seed=0, demonstrations=kinematic_demonstrations())\n"
+        "bnc_obs, _ = bnc.reset(seed=0)\n"
+        "bnc_obs, r, term, trunc, info = bnc.step(np.zeros(6, np.float32))\n"
+        "assert not term and np.isfinite(r), (term, r)\n"
+        "print('ok', obs.shape, bnc_obs.shape, resources.scenario_path('narrow_passage'),\n"
+        "      resources.scenario_path('bnc_insertion'))\n")
     env = {**os.environ, "PYTHONPATH": str(site)}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.startswith("ok (3,)") and str(site) in out.stdout
+    assert out.stdout.startswith("ok (3,) (") and str(site) in out.stdout
+    assert out.stdout.count(str(site)) == 2, out.stdout
+    sim = subprocess.run([sys.executable, "-m", "kgrl_drake.cli", "sim", "--task", "bnc",
+                          "--policy", "scripted", "--seed", "3", "--json"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert sim.returncode == 0, sim.stderr[-2000:]
+    result = json.loads(sim.stdout.strip().splitlines()[-1])
+    assert result["locked"] and result["success"] and not result["collision"], result

@@ -25,7 +25,7 @@ STATS_NAMES = ("force_now", "max_force", "penetration_now", "max_penetration",
 
 
 class PlugContactStats(LeafSystem):
-    """Input ``contact_results`` (the plant's); output ``contact_stats`` (6, see module)."""
+    """Input ``contact_results`` (the plant's); output ``contact_stats`` (the 5 STATS_NAMES)."""
 
     def __init__(self, plug_body_indices, *, period: float = 0.001):
         super().__init__()
