@@ -135,7 +135,8 @@ def exploration_envelope(models: BncKgrlModels) -> dict[str, np.ndarray]:
 _FITTED: dict[str, BncKgrlModels] = {}
 
 
-def fit_from_scenario(scenario: BncScenario, demonstrations: Demonstrations | None = None) -> BncKgrlModels:
+def fit_from_scenario(scenario: BncScenario,
+                      demonstrations: Demonstrations | None = None) -> BncKgrlModels:
     """``fit_bnc_kgrl`` on the scenario's settings and either ``demonstrations`` or the
     recorded ones it names (``kgrl.demonstrations``; cached on disk, and the fit in this
     process, by ``world_fingerprint`` and the settings)."""

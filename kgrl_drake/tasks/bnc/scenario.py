@@ -25,6 +25,7 @@ from pydrake.multibody.parsing import AddModel, AddWeld, ModelDirective
 from pydrake.multibody.plant import MultibodyPlantConfig
 
 from kgrl_drake import resources
+from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
                                         check_plant_config, check_vector)
@@ -33,7 +34,6 @@ DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
 CHILD_NAME = "bnc"
 DRIVERS = ("gantry", "arm")
-SOLVERS = ("osqp", "clarabel", "active-set")
 #: Contact needs small steps: the 0.2 mm clearance is crossed in one step above this.
 MAX_TIME_STEP = 0.01
 
