@@ -52,7 +52,8 @@ props = inspector.GetProximityProperties(plant.GetCollisionGeometriesForBody(plu
 print("point_contact_stiffness:", props.GetProperty("material", "point_contact_stiffness"), "N/m")"""),
     new_markdown_cell("""## 2. The whole world from the builder
 
-`build_bnc_diagram` adds the jack weld (nominal pose + the episode's error), the impedance
+`build_bnc_diagram` adds the jack weld (at its nominal pose; `BncDiagram.apply_jack_error`
+moves the jack in a Context by the episode's error), the impedance
 controller, the wrench sensor at the plug weld, the collision monitor, the lock monitor,
 the plug-pose sensor and the contact statistics. With `policy=None` it exports the
 `desired_pose` / `desired_pose_rate` inputs (what a learner drives)."""),
@@ -60,8 +61,8 @@ the plug-pose sensor and the contact statistics. With `policy=None` it exports t
 
 error = draw_jack_error(scenario, seed=4)
 print("episode 4's jack error:", {k: round(v, 5) for k, v in error.as_dict().items()})
-bnc = build_bnc_diagram(scenario, jack_error=error)
-print("X_TnomT (what the robot does not know):", np.round(bnc.X_TnomT.translation() * 1e3, 3), "mm")
+bnc = build_bnc_diagram(scenario)  # the jack at its nominal pose; apply_jack_error moves it
+print("X_TnomT (what the robot does not know):", np.round(bnc.X_TnomT(error).translation() * 1e3, 3), "mm")
 print("inputs :", [bnc.diagram.get_input_port(i).get_name() for i in range(bnc.diagram.num_input_ports())])
 print("outputs:", [bnc.diagram.get_output_port(i).get_name() for i in range(bnc.diagram.num_output_ports())])"""),
     new_markdown_cell("## 3. The system graph"),
