@@ -300,11 +300,18 @@ def test_collision_terminates_with_minus_50(demos):
     (dict(fixed_error_seed=3, nominal=True), "nominal"),
     (dict(fixed_error_seed=-1), "fixed_error_seed"),
     (dict(driver="gantry"), r"^driver: the KGRL env needs the arm"),
+    # a loaded BncScenario is used as it is (its driver), the overrides on top of it
+    (dict(scenario="loaded-gantry"), r"^driver: the KGRL env needs the arm"),
+    (dict(scenario="loaded-gantry", lock={"period": 0.0}), r"^bnc\.lock\.period: must be > 0"),
     (dict(command_source="replay"), "command_source"),
 ])
 def test_errors_name_the_field(demos, kwargs, match):
     kwargs = dict(kwargs)
     method = kwargs.pop("method", "kgrl")
+    if kwargs.get("scenario") == "loaded-gantry":
+        from kgrl_drake.tasks.bnc import load_scenario
+
+        kwargs["scenario"] = load_scenario(overrides={"driver": "gantry"})
     with pytest.raises(ValueError, match=match):
         make_bnc_env(method, demonstrations=demos, **kwargs)
 
