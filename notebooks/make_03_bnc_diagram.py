@@ -22,28 +22,24 @@ from kgrl_drake.tasks.bnc import load_scenario, DEFAULT_SCENARIO
 
 scenario = load_scenario()
 print(DEFAULT_SCENARIO.name)
-print("plant:", scenario["plant"])
-print("driver:", scenario["driver"])
-print("uncertainty:", scenario["uncertainty"])"""),
+print("plant:", scenario.plant_config)
+print("driver:", scenario.driver)
+print("uncertainty:", scenario.uncertainty)"""),
     new_markdown_cell("""## 1. Plant and scene graph from the model directives
 
 SAP with point contact (see the YAML for the measured reasons). The models are offline:
 `models/package.xml` registers `package://kgrl_drake_models/...`."""),
-    new_code_cell("""from pydrake.multibody.parsing import Parser, LoadModelDirectivesFromString, ProcessModelDirectives
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    new_code_cell("""from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
-from kgrl_drake.tasks.bnc.builder import _directives_yaml
-from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML
+from kgrl_drake import resources
 
 builder = DiagramBuilder()
-pc = scenario["plant"]
-plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-    time_step=pc["time_step"], discrete_contact_approximation=pc["discrete_contact_approximation"],
-    contact_model=pc["contact_model"]), builder)
+plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
 parser = Parser(plant)
-parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
-ProcessModelDirectives(LoadModelDirectivesFromString(
-    _directives_yaml(scenario["directives"] + scenario["arm"]["directives"])), plant, parser)
+parser.package_map().AddPackageXml(str(resources.models_package_xml()))
+ProcessModelDirectives(ModelDirectives(directives=scenario.directives + scenario.arm.directives),
+                       plant, parser)
 for i in range(plant.num_model_instances()):
     from pydrake.multibody.tree import ModelInstanceIndex
     m = ModelInstanceIndex(i)
@@ -56,7 +52,8 @@ props = inspector.GetProximityProperties(plant.GetCollisionGeometriesForBody(plu
 print("point_contact_stiffness:", props.GetProperty("material", "point_contact_stiffness"), "N/m")"""),
     new_markdown_cell("""## 2. The whole world from the builder
 
-`build_bnc_diagram` adds the jack weld (nominal pose + the episode's error), the impedance
+`build_bnc_diagram` adds the jack weld (at its nominal pose; `BncDiagram.apply_jack_error`
+moves the jack in a Context by the episode's error), the impedance
 controller, the wrench sensor at the plug weld, the collision monitor, the lock monitor,
 the plug-pose sensor and the contact statistics. With `policy=None` it exports the
 `desired_pose` / `desired_pose_rate` inputs (what a learner drives)."""),
@@ -64,8 +61,8 @@ the plug-pose sensor and the contact statistics. With `policy=None` it exports t
 
 error = draw_jack_error(scenario, seed=4)
 print("episode 4's jack error:", {k: round(v, 5) for k, v in error.as_dict().items()})
-bnc = build_bnc_diagram(scenario, jack_error=error)
-print("X_TnomT (what the robot does not know):", np.round(bnc.X_TnomT.translation() * 1e3, 3), "mm")
+bnc = build_bnc_diagram(scenario)  # the jack at its nominal pose; apply_jack_error moves it
+print("X_TnomT (what the robot does not know):", np.round(bnc.X_TnomT(error).translation() * 1e3, 3), "mm")
 print("inputs :", [bnc.diagram.get_input_port(i).get_name() for i in range(bnc.diagram.num_input_ports())])
 print("outputs:", [bnc.diagram.get_output_port(i).get_name() for i in range(bnc.diagram.num_output_ports())])"""),
     new_markdown_cell("## 3. The system graph"),

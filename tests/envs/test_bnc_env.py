@@ -114,13 +114,17 @@ def test_the_reach_scales_with_the_demonstrations_spread(demos):
     """The same xi scale on demonstrations with twice the lateral spread gives a larger
     lateral reach at the landing: exploration follows the data, not a calibration."""
     from kgrl_drake.kmp import Demonstrations
-    from kgrl_drake.tasks.bnc.kgrl import KgrlSettings, fit_bnc_kgrl
+    from kgrl_drake.tasks.bnc.kgrl import fit_bnc_kgrl
+    from kgrl_drake.tasks.bnc.scenario import KgrlSettings
 
     eta = demos.eta.copy()
     mean_xy = eta[:, :, :2].mean(axis=0, keepdims=True)
     wide = eta.copy()
     wide[:, :, :2] = mean_xy + 2.0 * (eta[:, :, :2] - mean_xy)
-    st = KgrlSettings(solver="active-set")
+    # A reach below the Eq. 21 box, so that the box does not cap it: 4 mm lateral scale
+    # with lam = beta in plain mm / rad units.
+    st = KgrlSettings(solver="active-set", lam=1.0, output_unit=[1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0],
+                      xi_scale=[0.004, 0.004, 0.002, 0.2, 0.05, 0.05])
     narrow_m = fit_bnc_kgrl(st, demos)
     wide_m = fit_bnc_kgrl(st, Demonstrations(demos.s, wide, demos.names, demos.input_name))
     s = narrow_m.reference.s
@@ -156,12 +160,13 @@ def test_random_actions_keep_the_commanded_xy_box(env):
 
 
 def test_physical_violations_count_a_forced_excursion(env):
-    """Push the plug 6 mm past the tolerance right after the reset: the monitor counts the
+    """Push the plug 8 mm out of the box right after the reset (the impedance pulls it
+    back to ~4.5 mm within the first 50 ms step, beyond the 3 mm tolerance): the monitor counts the
     policy steps it stays beyond xy_limit + tracking_tolerance and reports the largest
     measured excursion; the commands stayed inside the box throughout."""
     st = env.models.settings
     pose = np.array(env.kgrl.start_pose, dtype=float)
-    pose[0] = st.xy_limit + st.tracking_tolerance + 0.006
+    pose[0] = st.xy_limit + 0.006
 
     def shove(e):
         e.bnc.set_initial_pose(e.context, pose)
@@ -243,9 +248,9 @@ def test_seeded_reset_is_reproducible_and_moves_the_jack(env):
     plant = env.bnc.plant
     pctx = plant.GetMyContextFromRoot(env.context)
     X_board_top = plant.GetFrameByName("jack_top").CalcPose(pctx, plant.GetFrameByName("board_top"))
-    jk = env.scenario["jack"]
-    X_expected = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk["nominal_yaw_deg"]) + err.dyaw),
-                                [jk["nominal_xy"][0] + err.dx, jk["nominal_xy"][1] + err.dy, 0.0]) \
+    jk = env.scenario.jack
+    X_expected = RigidTransform(RotationMatrix.MakeZRotation(math.radians(jk.nominal_yaw_deg) + err.dyaw),
+                                [jk.nominal_xy[0] + err.dx, jk.nominal_xy[1] + err.dy, 0.0]) \
         @ RigidTransform([0.0, 0.0, 0.013])  # jack_base is 13 mm below jack_top
     assert np.allclose(X_board_top.GetAsMatrix4(), X_expected.GetAsMatrix4(), atol=1e-12)
     assert np.allclose(env.bnc.X_WT_true(err).GetAsMatrix4(),
@@ -264,37 +269,49 @@ def test_a_fixed_error_seed_is_the_same_error_every_episode(demos):
 
 def test_collision_terminates_with_minus_50(demos):
     env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
-                       monitor__force_threshold=2.0)
+                       monitor={"force_threshold": 2.0})
+    assert env.scenario.monitor.force_threshold == 2.0  # a nested override of one field
+    assert env.scenario.monitor.period == 0.002
     ro = rollout(env, lambda k, obs: np.zeros(6))
     last = ro["info"][-1]
     assert ro["terminated"] and not last["is_success"]
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
-    # the scenario's criterion: the filtered F/T force went over the threshold
+    # The filtered F/T force, the scenario's criterion, went above the 2 N set here (the
+    # step's last sample may already be below it: the collision is latched).
     cm = env.bnc.collision_monitor
     assert cm.GetOutputPort("max_force").Eval(cm.GetMyContextFromRoot(env.context))[0] > 2.0
 
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(method="residual"), "method"),
-    (dict(kgrl__policy_period=0.0), "kgrl.policy_period"),
-    (dict(kgrl__xi_scale=[1, 2, 3]), "kgrl.xi_scale"),
-    (dict(kgrl__beta=0.0), "kgrl.beta"),
-    (dict(kgrl__horizon=0), "kgrl.horizon"),
-    (dict(kgrl__tracking_tolerance=0.0), "kgrl.tracking_tolerance"),
-    (dict(kgrl__tracking_tolerance=-0.001), "kgrl.tracking_tolerance"),
-    (dict(kgrl__solver="cvx"), "kgrl.solver"),
-    (dict(kgrl__bogus=1), "kgrl"),
+    (dict(kgrl={"policy_period": 0.0}), r"^bnc\.kgrl\.policy_period: must be > 0"),
+    (dict(kgrl={"xi_scale": [1, 2, 3]}), r"^bnc\.kgrl\.xi_scale: expected 6 numbers"),
+    (dict(kgrl={"beta": 0.0}), r"^bnc\.kgrl\.beta: must be > 0"),
+    (dict(kgrl={"horizon": 0}), r"^bnc\.kgrl\.horizon: must be >= 1"),
+    (dict(kgrl={"tracking_tolerance": 0.0}), r"^bnc\.kgrl\.tracking_tolerance: must be > 0"),
+    (dict(kgrl={"tracking_tolerance": -0.001}), r"^bnc\.kgrl\.tracking_tolerance"),
+    (dict(kgrl={"solver": "cvx"}), r"^bnc\.kgrl\.solver: expected one of"),
+    (dict(kgrl={"bogus": 1}), r"^bnc\.kgrl\.bogus: unknown field"),
+    (dict(kgrl__beta=2.0), r"^bnc\.kgrl__beta: unknown field"),  # the old syntax is refused
+    (dict(monitor={"force_threshold": -1.0}), r"^bnc\.monitor\.force_threshold: must be > 0"),
     (dict(jack_error=(0.001, 0.0)), "jack_error"),
     (dict(fixed_error_seed=3, nominal=True), "nominal"),
     (dict(fixed_error_seed=-1), "fixed_error_seed"),
-    (dict(driver="gantry"), "driver"),
+    (dict(driver="gantry"), r"^driver: the KGRL env needs the arm"),
+    # a loaded BncScenario is used as it is (its driver), the overrides on top of it
+    (dict(scenario="loaded-gantry"), r"^driver: the KGRL env needs the arm"),
+    (dict(scenario="loaded-gantry", lock={"period": 0.0}), r"^bnc\.lock\.period: must be > 0"),
     (dict(command_source="replay"), "command_source"),
 ])
 def test_errors_name_the_field(demos, kwargs, match):
     kwargs = dict(kwargs)
     method = kwargs.pop("method", "kgrl")
+    if kwargs.get("scenario") == "loaded-gantry":
+        from kgrl_drake.tasks.bnc import load_scenario
+
+        kwargs["scenario"] = load_scenario(overrides={"driver": "gantry"})
     with pytest.raises(ValueError, match=match):
         make_bnc_env(method, demonstrations=demos, **kwargs)
 
