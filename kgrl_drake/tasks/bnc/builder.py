@@ -36,12 +36,13 @@ from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import PdControllerGains
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Multiplexer
 
-from kgrl_drake.systems.lock_monitor import LockMonitor
+from kgrl_drake.tasks.bnc.lock_monitor import LockMonitor
+from kgrl_drake.tasks.bnc.pose_sensor import PlugPoseSensor
 from kgrl_drake.tasks.bnc.contact_stats import PlugContactStats
-from kgrl_drake.systems.impedance import pose6_to_rigid_transform, rigid_transform_to_pose6
+from kgrl_drake.systems.impedance import pose6_to_rigid_transform
 from kgrl_drake import resources
 from kgrl_drake.tasks.bnc.scenario import BncScenario, ScenarioError
 from kgrl_drake.tasks.bnc.uncertainty import NOMINAL, JackError
@@ -50,24 +51,6 @@ from kgrl_drake.tasks.bnc.uncertainty import NOMINAL, JackError
 # lugs (J ±x) at the closed end of the slots (P ±x). See models/bnc/generate_bnc_models.py.
 X_JT = RigidTransform(RotationMatrix.MakeXRotation(math.pi), [0.0, 0.0, 0.0])
 PLUG_MODEL, JACK_MODEL, GANTRY_MODEL = "bnc_plug", "bnc_jack", "bnc_gantry"
-
-
-class PlugPoseSensor(LeafSystem):
-    """Output ``plug_pose`` (6): [x y z a_z a_y a_x] of P in a fixed frame T (Eq. in
-    §IV-B: the pose in the target frame), from the plant's ``body_poses`` input."""
-
-    def __init__(self, plant: MultibodyPlant, plug_frame, X_WT: RigidTransform):
-        super().__init__()
-        self._body = int(plug_frame.body().index())
-        self._X_BP = plug_frame.GetFixedPoseInBodyFrame()
-        self._X_TW = X_WT.inverse()
-        self._poses = self.DeclareAbstractInputPort(
-            "body_poses", plant.get_body_poses_output_port().Allocate())
-        self.DeclareVectorOutputPort("plug_pose", 6, self._calc)
-
-    def _calc(self, context, output: BasicVector) -> None:
-        X_WP = self._poses.Eval(context)[self._body] @ self._X_BP
-        output.SetFromVector(rigid_transform_to_pose6(self._X_TW @ X_WP))
 
 
 @dataclass
@@ -332,7 +315,7 @@ def _add_monitors(builder, plant, scenario, plug_tip, handles):
 def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
     """The iiwa14 with the Cartesian impedance controller on P (the compliance centre)."""
     from kgrl_drake.systems.impedance import CartesianImpedanceController
-    from kgrl_drake.tasks.bnc.policies import PoseRateToTwist
+    from kgrl_drake.systems.impedance import PoseRateToTwist
 
     a = scenario.arm
     iiwa = plant.GetModelInstanceByName("iiwa14")

@@ -9,11 +9,10 @@ A learner drives the builder's exported ``desired_pose`` input instead.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -70,33 +69,6 @@ class PoseTrajectorySource(Diagram):
     @property
     def end_time(self) -> float:
         return float(self.times[-1])
-
-
-def pose_rate_to_twist(p, p_dot) -> np.ndarray:
-    """dp/dt of p = [x y z a_z a_y a_x] → the twist [ω; v] in T.
-
-    With R = Rz(a_z) Ry(a_y) Rx(a_x):  ω = ȧ_z e_z + ȧ_y Rz e_y + ȧ_x Rz Ry e_x.
-    """
-    az, ay = float(p[3]), float(p[4])
-    cz, sz, cy, sy = math.cos(az), math.sin(az), math.cos(ay), math.sin(ay)
-    dz, dy, dx = float(p_dot[3]), float(p_dot[4]), float(p_dot[5])
-    # E = [[0, -sz, cz cy], [0, cz, sz cy], [1, 0, -sy]] applied to (ȧ_z, ȧ_y, ȧ_x).
-    return np.array([-sz * dy + cz * cy * dx, cz * dy + sz * cy * dx, dz - sy * dx,
-                     p_dot[0], p_dot[1], p_dot[2]], dtype=float)
-
-
-class PoseRateToTwist(LeafSystem):
-    """Inputs ``desired_pose`` (6), ``desired_pose_rate`` (6); output ``desired_twist``
-    (6) = [ω; v] in T (the convention of CartesianImpedanceController)."""
-
-    def __init__(self):
-        super().__init__()
-        self._p = self.DeclareVectorInputPort("desired_pose", 6)
-        self._pd = self.DeclareVectorInputPort("desired_pose_rate", 6)
-        self.DeclareVectorOutputPort("desired_twist", 6, self._calc)
-
-    def _calc(self, context, output: BasicVector) -> None:
-        output.SetFromVector(pose_rate_to_twist(self._p.Eval(context), self._pd.Eval(context)))
 
 
 def hold_policy(pose, duration: float = 1.0) -> PoseTrajectorySource:

@@ -164,7 +164,7 @@ class Arm:
 
 @dataclass
 class Lock:
-    """When the plug counts as locked (``kgrl_drake.systems.LockMonitor``)."""
+    """When the plug counts as locked (``kgrl_drake.tasks.bnc.lock_monitor.LockMonitor``)."""
 
     depth_tol: float = 0.0005
     lateral_tol: float = 0.001

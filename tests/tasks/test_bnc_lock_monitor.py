@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from kgrl_drake.systems.lock_monitor import LockMonitor, lock_status
+from kgrl_drake.tasks.bnc.lock_monitor import LockMonitor, lock_status
 
 DEG = math.pi / 180
 
