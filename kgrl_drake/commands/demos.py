@@ -7,6 +7,8 @@ Defaults: 5 demonstrations for bnc (the paper's BNC experiment), 9 for narrow-pa
 """
 from __future__ import annotations
 
+from kgrl_drake.commands.paths import writable_file
+
 DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
 
 
@@ -22,11 +24,7 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    from pathlib import Path
-
-    out = Path(args.out)
-    if out.suffix.lower() not in (".npz", ".csv"):
-        raise ValueError(f"--out: unsupported suffix {out.suffix!r}; use .npz or .csv")
+    out = writable_file(args.out, "--out", (".npz", ".csv"))
     n = DEFAULT_N[args.task] if args.n is None else args.n
     if n < 1:
         raise ValueError(f"--n: must be >= 1, got {n}")

@@ -1,16 +1,27 @@
 """``kgrl sim``: simulate a task's diagram with a policy, optionally recording meshcat HTML.
 
     kgrl sim --task bnc --policy {scripted,replay,hold} --seed S [--demos FILE] [--nominal]
-             [--record FILE.html] [--json] [--driver {arm,gantry}] [--duration T]
+             [--record FILE.html] [--json] [--driver {arm,gantry}]
+             [--duration T]
 
 By default each seed draws the jack pose error and friction of the scenario's
 ``uncertainty``; ``--nominal`` uses the true pose. ``replay`` plays the mean of the
 demonstrations in ``--demos FILE`` (default: generated with seed 0) in the nominal frame.
+
+``--record`` is checked before simulating (a writable folder, a ``.html`` name, not a
+folder) and written atomically: the HTML goes to a temporary file beside the target and
+is renamed over it, so a failed write (disk full, size limit) leaves an existing
+recording intact.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
+from pathlib import Path
+
+from kgrl_drake.commands.paths import load_demonstrations, writable_file
+from kgrl_drake.commands.progress import add_quiet_argument
 
 TASKS = ("bnc",)
 JSON_KEYS = ("success", "locked", "max_force", "collision", "sim_time", "wall_time",
@@ -29,28 +40,59 @@ def add_arguments(parser) -> None:
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario)")
+    add_quiet_argument(parser)
+
+
+def record_atomically(target: Path, write) -> Path:
+    """Call ``write(tmp_path)`` for a temporary ``.html`` beside ``target``, then rename it
+    over ``target``. On any failure the temporary file is removed and ``target`` (if it
+    exists) is untouched. The file is created by ``write``, so it gets the umask's mode."""
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp.html")
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    except OSError as err:
+        if err.filename is None:  # a failed write() names no file: name the target
+            raise OSError(err.errno, f"{err.strerror}; {target} is unchanged", str(target)) from err
+        raise
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return target
 
 
 def main(args) -> int:
-    from kgrl_drake.kmp import Demonstrations
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
 
+    record = None
+    if args.record is not None:
+        record = writable_file(args.record, "--record", (".html",))
+        record.parent.mkdir(parents=True, exist_ok=True)
+    if args.demos is not None and args.policy != "replay":
+        raise ValueError("--demos: only used with --policy replay")
     overrides = {"driver": args.driver} if args.driver else {}
     scenario = load_scenario(args.scenario, **overrides)
     demos = None
     if args.policy == "replay":
         if args.demos:
-            demos = Demonstrations.load(args.demos)
+            demos = load_demonstrations(args.demos, "--demos")
             if demos.n_outputs != 6:
                 raise ValueError(f"--demos: expected 6 outputs [x y z a_z a_y a_x], "
                                  f"got {demos.n_outputs}")
         else:
             print("kgrl sim: generating 5 demonstrations (seed 0) for replay ...", file=sys.stderr)
             demos = generate_demonstrations(n=5, seed=0, scenario=scenario)
-    elif args.demos:
-        raise ValueError("--demos: only used with --policy replay")
-    result = run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
-                         demos=demos, duration=args.duration, record_html=args.record)
+
+    def simulate(record_html=None):
+        return run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
+                           demos=demos, duration=args.duration, record_html=record_html)
+
+    if record is None:
+        result = simulate()
+    else:
+        results = []
+        record_atomically(record, lambda tmp: results.append(simulate(tmp)))
+        result = {**results[0], "record_html": str(record)}
     if args.json:
         print(json.dumps({k: result[k] for k in JSON_KEYS}))
     else:
@@ -63,6 +105,6 @@ def main(args) -> int:
               f"max_penetration={result['max_penetration'] * 1e3:.3f} mm")
         print(f"  sim {result['sim_time']:.2f} s in {result['wall_time']:.2f} s wall "
               f"(real-time factor {result['real_time_factor']:.2f})")
-        if args.record:
-            print(f"  recording: {result['record_html']}")
+        if record is not None:
+            print(f"  recording: {record}")
     return 0

@@ -133,20 +133,24 @@ class SliderPoseSource(LeafSystem):
         if "stop" in clicked and rec.recording:
             kept = rec.stop(locked)
             print(f"demonstration {'kept' if kept else 'dropped (not locked)'}; "
-                  f"{len(rec.demos)} kept")
+                  f"{len(rec.demos)} kept", flush=True)
         if "record" in clicked and not rec.recording:
             rec.start()
-            print("recording ...")
+            print("recording ...", flush=True)
         rec.sample(context.get_time(), self._pose_in.Eval(context))
 
 
-def record_interactively(out: str = "out/bnc_demos_interactive.npz", *, scenario=None,
-                         n_samples: int = 400, max_time: float = 3600.0) -> Demonstrations:
+def record_interactively(out, *, scenario=None, port: int | None = None,
+                         n_samples: int = 400, keep_unlocked: bool = False,
+                         max_time: float = 3600.0) -> Demonstrations:
     """Open meshcat (prints its URL), let a person demonstrate, write ``out`` on 'finish'.
 
-    Runs in real time with the jack at its nominal pose (a person demonstrating in the lab).
+    This is ``kgrl record-demos``. Runs in real time with the jack at its nominal pose (a
+    person demonstrating in the lab). ``port``: meshcat's port (default: the first free
+    one from 7000). Meshcat is only touched from this thread: the browser's clicks and
+    slider moves arrive over its websocket and are read here each step.
     """
-    from pydrake.geometry import Meshcat
+    from pydrake.geometry import Meshcat, MeshcatParams
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
@@ -154,10 +158,13 @@ def record_interactively(out: str = "out/bnc_demos_interactive.npz", *, scenario
     from kgrl_drake.tasks.bnc.scenario import load_scenario
 
     scenario = load_scenario() if scenario is None else scenario
-    meshcat = Meshcat()
+    try:
+        meshcat = Meshcat(MeshcatParams(host="localhost", port=port))
+    except RuntimeError as err:
+        raise ValueError(f"port: meshcat could not listen on {port}: {err}") from None
     bnc = build_bnc_diagram(scenario, meshcat=meshcat)
     start = bnc.start_pose()
-    recorder = PoseSliderRecorder(meshcat, start)
+    recorder = PoseSliderRecorder(meshcat, start, keep_unlocked=keep_unlocked)
     builder = DiagramBuilder()
     world = builder.AddSystem(bnc.diagram)
     src = builder.AddSystem(SliderPoseSource(recorder))
@@ -171,7 +178,7 @@ def record_interactively(out: str = "out/bnc_demos_interactive.npz", *, scenario
     sim.set_target_realtime_rate(1.0)
     sim.Initialize()
     print(f"Open {meshcat.web_url()} : move the sliders; 'record' / 'stop' per demonstration, "
-          f"'finish' to write {out}")
+          f"'finish' to write {out}", flush=True)
     while sim.get_context().get_time() < max_time:
         sim.AdvanceTo(sim.get_context().get_time() + 0.1)
         if meshcat.GetButtonClicks("finish") > 0:
@@ -181,9 +188,5 @@ def record_interactively(out: str = "out/bnc_demos_interactive.npz", *, scenario
             world.GetMyContextFromRoot(sim.get_context()))[0] > 0.5))
     demos = recorder.demonstrations(n_samples)
     demos.save(out)
-    print(f"wrote {demos.n_demos} demonstrations to {out}")
+    print(f"wrote {demos.n_demos} demonstrations to {out}", flush=True)
     return demos
-
-
-if __name__ == "__main__":
-    record_interactively()

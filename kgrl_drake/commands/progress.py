@@ -1,0 +1,23 @@
+"""Progress bars for long commands: tqdm on stderr, only for a person watching.
+
+A bar is drawn when stderr is a terminal and ``--quiet`` is not given; piped or logged
+output (CI, ``make test``, ``--json`` consumers) stays free of carriage-return noise.
+"""
+from __future__ import annotations
+
+import sys
+
+
+def add_quiet_argument(parser) -> None:
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+
+
+def progress_bar(total: float, desc: str, *, quiet: bool = False, unit: str = "it",
+                 stream=None):
+    """A tqdm bar of ``total`` units on ``stream`` (stderr); disabled unless a TTY."""
+    from tqdm import tqdm
+
+    stream = sys.stderr if stream is None else stream
+    enabled = not quiet and hasattr(stream, "isatty") and stream.isatty()
+    return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not enabled,
+                leave=False, dynamic_ncols=True)

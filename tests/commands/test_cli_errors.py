@@ -1,0 +1,148 @@
+"""Bad input and failed writes end a `kgrl` command with one line naming the file or field."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli_helpers import NOBODY, assert_one_line_error, can_switch_user, run_kgrl
+from kgrl_drake import cli
+
+
+@pytest.fixture
+def demos_npz(tmp_path) -> Path:
+    from kgrl_drake.kmp import Demonstrations
+
+    s = np.tile(np.linspace(0.0, 1.0, 20), (2, 1))
+    path = tmp_path / "demos.npz"
+    Demonstrations(s, np.zeros((2, 20, 6)) + s[..., None]).save(path)
+    return path
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Fail the test if a command starts simulating: its checks must come first."""
+    from kgrl_drake.tasks.bnc import episode
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("simulated before checking its arguments")
+
+    monkeypatch.setattr(episode, "run_episode", refuse)
+
+
+def _in_process(capsys, *argv) -> tuple[int, str]:
+    status = cli.main(list(argv))
+    return status, capsys.readouterr().err.strip()
+
+
+# ---- demonstrations files -------------------------------------------------------------
+@pytest.mark.parametrize("damage", ["truncated", "empty", "garbage"])
+def test_broken_demos_file_is_named(damage, demos_npz, capsys, no_simulation):
+    data = demos_npz.read_bytes()
+    demos_npz.write_bytes({"truncated": data[: len(data) // 2], "empty": b"",
+                           "garbage": os.urandom(512)}[damage])
+    status, err = _in_process(capsys, "sim", "--policy", "replay", "--demos", str(demos_npz))
+    assert status == 2 and "\n" not in err and "Traceback" not in err
+    assert err.startswith("kgrl sim: error: --demos") and str(demos_npz) in err
+
+
+def test_a_folder_as_demos_is_refused(tmp_path, capsys, no_simulation):
+    status, err = _in_process(capsys, "sim", "--policy", "replay", "--demos", str(tmp_path))
+    assert status == 2
+    assert err == f"kgrl sim: error: --demos: {tmp_path} is a folder, expected a file"
+
+
+# ---- output paths, checked before any work -------------------------------------------
+def test_record_must_be_html(tmp_path, capsys, no_simulation):
+    status, err = _in_process(capsys, "sim", "--record", str(tmp_path / "x.txt"))
+    assert status == 2
+    assert err == f"kgrl sim: error: --record: '{tmp_path / 'x.txt'}' must end in .html"
+
+
+def test_record_into_a_folder_or_under_a_file_is_refused(tmp_path, capsys, no_simulation):
+    folder = tmp_path / "rec.html"
+    folder.mkdir()
+    status, err = _in_process(capsys, "sim", "--record", str(folder))
+    assert status == 2 and "is a folder" in err
+    a_file = tmp_path / "plain"
+    a_file.write_text("x")
+    status, err = _in_process(capsys, "sim", "--record", str(a_file / "rec.html"))
+    assert status == 2 and f"inside {a_file}, which is a file" in err
+
+
+def test_demos_out_is_a_folder(tmp_path, capsys):
+    out = tmp_path / "d.npz"
+    out.mkdir()
+    status, err = _in_process(capsys, "demos", "--task", "narrow-passage", "--n", "1",
+                              "--out", str(out))
+    assert status == 2 and err == f"kgrl demos: error: --out: {out} is a folder, expected a file name"
+
+
+@pytest.fixture
+def read_only_dir():
+    """A folder another user can read but not write (root ignores modes: see run_kgrl)."""
+    if not can_switch_user():
+        pytest.skip("needs root and setpriv to run the command as an unprivileged user")
+    base = Path(tempfile.mkdtemp(prefix="kgrl-ro-"))
+    base.chmod(0o755)
+    ro = base / "ro"
+    ro.mkdir(mode=0o755)
+    yield ro
+
+
+def test_outputs_in_a_read_only_folder_are_refused_before_work(read_only_dir):
+    proc = run_kgrl("sim", "--policy", "hold", "--duration", "5",
+                    "--record", read_only_dir / "bnc.html", user=NOBODY)
+    assert_one_line_error(proc, "sim", "--record", f"cannot write in {read_only_dir}")
+    assert proc.stdout == ""  # nothing simulated
+    proc = run_kgrl("demos", "--task", "narrow-passage", "--n", "1",
+                    "--out", read_only_dir / "sub" / "d.npz", user=NOBODY)
+    assert_one_line_error(proc, "demos", "--out", f"cannot write in {read_only_dir}")
+
+
+# ---- malformed YAML, unexpected errors -----------------------------------------------
+def test_malformed_scenario_yaml_names_file_and_line(tmp_path, capsys):
+    bad = tmp_path / "scenario.yaml"
+    bad.write_text("plant:\n  time_step: [0.002\ndriver: arm\n")
+    status, err = _in_process(capsys, "sim", "--scenario", str(bad))
+    assert status == 2 and "\n" not in err
+    assert err.startswith(f"kgrl sim: error: {bad}:") and "malformed YAML" in err
+
+
+def test_an_unexpected_exception_is_one_line_and_debug_shows_it(monkeypatch, capsys):
+    from kgrl_drake.commands import demos
+
+    def broken(args):
+        raise RuntimeError("solver\nexploded")
+
+    monkeypatch.setattr(demos, "main", broken)
+    status, err = _in_process(capsys, "demos", "--task", "bnc", "--out", "x.npz")
+    assert status == 1
+    assert err == "kgrl demos: error: RuntimeError: solver exploded (--debug shows the traceback)"
+    with pytest.raises(RuntimeError, match="exploded"):
+        cli.main(["--debug", "demos", "--task", "bnc", "--out", "x.npz"])
+
+
+def test_an_oserror_names_the_file(monkeypatch, capsys):
+    from kgrl_drake.commands import demos
+
+    def disk_full(args):
+        raise OSError(28, "No space left on device", "/data/demos.npz")
+
+    monkeypatch.setattr(demos, "main", disk_full)
+    status, err = _in_process(capsys, "demos", "--task", "bnc", "--out", "x.npz")
+    assert (status, err) == (2, "kgrl demos: error: /data/demos.npz: No space left on device")
+
+
+def test_help_lists_every_benchmark_script():
+    from kgrl_drake.commands import bench
+
+    scripts = sorted(p.stem[len("bench_"):].replace("_", "-")
+                     for p in bench.BENCH_DIR.glob("bench_*.py"))
+    assert "bnc-kgrl" in scripts
+    text = " ".join(cli.build_parser().format_help().split())
+    for name in scripts:
+        assert name in text, name
