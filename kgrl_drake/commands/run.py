@@ -9,8 +9,12 @@ Every stage writes under ``--out``; the stages run through the same code paths a
 """
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
+
+from kgrl_drake.commands.paths import writable_dir
+from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
 STAGES = ("fig2", "train", "bnc")
 
@@ -22,6 +26,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", choices=STAGES, action="append",
                         help="run only these stages (repeatable)")
+    add_quiet_argument(parser)
 
 
 def main(args) -> int:
@@ -29,14 +34,19 @@ def main(args) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    out: Path = args.out
+    out: Path = writable_dir(args.out, "--out")
     out.mkdir(parents=True, exist_ok=True)
-    stages = args.only or STAGES
+    stages = [name for name in STAGES if name in (args.only or STAGES)]
     status = 0
+    quiet = ["--quiet"] if args.quiet else []
+    bar = progress_bar(len(stages), "kgrl run", quiet=args.quiet, unit="stage")
 
     def stage(name: str, title: str) -> bool:
         if name in stages:
-            print(f"\n== {title} ==", flush=True)
+            if bar.n < stages.index(name):
+                bar.update(stages.index(name) - bar.n)
+            bar.set_postfix_str(name)
+            bar.write(f"\n== {title} ==", file=sys.stdout)
             return True
         return False
 
@@ -50,11 +60,13 @@ def main(args) -> int:
         run_dir = out / "narrow_passage" / f"kgrl_seed{args.seed}"
         status |= kgrl(["train", "--task", "narrow-passage", "--method", "kgrl",
                         "--episodes", str(args.episodes), "--seed", str(args.seed),
-                        "--out", str(run_dir)])
+                        "--out", str(run_dir), *(["--no-progress"] if args.quiet else [])])
         status |= kgrl(["plot", str(run_dir), "--out", str(out / "narrow_passage" / "plots")])
     if stage("bnc", "BNC insertion: scripted, true jack pose, meshcat recording"):
         status |= kgrl(["sim", "--task", "bnc", "--policy", "scripted", "--nominal",
                         "--seed", str(args.seed), "--record", str(out / "bnc_scripted.html"),
-                        "--json"])
+                        "--json", *quiet])
+    bar.update(len(stages) - bar.n)
+    bar.close()
     print(f"\nkgrl run: done in {time.perf_counter() - started:.1f} s, outputs in {out}/")
     return status

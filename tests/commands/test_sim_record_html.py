@@ -1,8 +1,14 @@
 """`kgrl sim --record` writes a meshcat HTML that opens in headless Chromium and is not blank.
 
-It runs early in the suite (tests/commands): after the TQC training tests, headless Chromium
-was seen to hang at start-up in the same pytest process (cause not found); a hung start is
-retried below."""
+Chromium is given no ``--virtual-time-budget``. With it, headless Chromium hung (every
+process idle in poll/futex, no CPU used) in 4 of 10 plain starts from a fresh Python
+process on the loaded 2-core machine, and 0 of 10 without it: virtual time pauses and
+resumes around the page's endless requestAnimationFrame loop and its software-WebGL
+readbacks, and under CPU contention it can stop advancing for good. It was seen "after
+the TQC tests" because those load the machine; inherited descriptors (subprocess closes
+them), signal dispositions (SigBlk 0, SigIgn only the SIGPIPE Chromium sets itself) and
+/dev/shm (25 GB free) were ruled out. The scene is drawn by the time the page has loaded
+(the recording is inline ``data:`` URLs), so the screenshot needs no virtual time."""
 import os
 import shutil
 import subprocess
@@ -52,21 +58,11 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
     cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           f"--screenshot={shot}", "--window-size=800,600", "--virtual-time-budget=2000",
-           html.as_uri()]
-    # Should Chromium still hang at start-up on a loaded machine, a fresh start is the
-    # remedy, not a longer wait. The screenshot itself takes 2-6 s.
-    for attempt in range(3):
-        try:
-            # No terminal for the browser: own session, stdin closed (a child that touches
-            # the controlling tty of a background job is stopped, which looks like a hang).
-            subprocess.run(cmd, check=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=60, cwd=tmp_path,
-                           start_new_session=True)
-            break
-        except subprocess.TimeoutExpired:
-            if attempt == 2:
-                raise
+           f"--screenshot={shot}", "--window-size=800,600", html.as_uri()]
+    # No terminal for the browser: own session, stdin closed (a child that touches the
+    # controlling tty of a background job is stopped). One start, no retry: 2-3 s.
+    subprocess.run(cmd, check=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, timeout=120, cwd=tmp_path, start_new_session=True)
     assert shot.exists(), "chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3].astype(float)
     assert img.shape[:2] == (600, 800)
