@@ -68,20 +68,50 @@ def X_WC_looking_at(eye, target, up=(0.0, 0.0, 1.0)):
     return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), eye)
 
 
-def render_rgb(scene_graph, root_context, eye, target, *, width: int = 640,
+def _has_normals(path: str) -> bool:
+    with open(path) as f:
+        return any(line.startswith("vn ") for line in f)
+
+
+def _add_renderer(scene_graph, sg_context, source_id) -> None:
+    """Add the VTK renderer (EGL: no display needed) to the SceneGraph's Context.
+
+    VTK refuses OBJ meshes without normals; the plug's sleeve is built of such meshes,
+    each a convex sector, so each is drawn as a ``Convex`` of the same file (VTK makes its
+    normals) in place of the mesh, in this Context only.
+    """
+    from pydrake.geometry import (Convex, GeometryInstance, MakeRenderEngineVtk, Mesh,
+                                  RenderEngineVtkParams, Role)
+
+    inspector = scene_graph.get_query_output_port().Eval(sg_context).inspector()
+    for gid in inspector.GetAllGeometryIds(Role.kPerception):
+        shape = inspector.GetShape(gid)
+        if not (isinstance(shape, Mesh) and shape.extension() == ".obj"):
+            continue
+        path = str(shape.source().path())
+        if _has_normals(path):
+            continue
+        hull = GeometryInstance(inspector.GetPoseInFrame(gid), Convex(path, shape.scale3()),
+                                f"{inspector.GetName(gid)}_render")
+        new = scene_graph.RegisterGeometry(sg_context, source_id, inspector.GetFrameId(gid), hull)
+        scene_graph.AssignRole(sg_context, source_id, new, inspector.GetPerceptionProperties(gid))
+        scene_graph.RemoveRole(sg_context, source_id, gid, Role.kPerception)
+    scene_graph.AddRenderer(sg_context, RENDERER, MakeRenderEngineVtk(
+        RenderEngineVtkParams(backend="EGL")))
+
+
+def render_rgb(bnc, root_context, eye, target, *, width: int = 640,
                height: int = 480) -> np.ndarray:
-    """An RGB image (height, width, 3) uint8 of the world from ``eye`` towards ``target``,
-    rendered by VTK (EGL, headless) from the SceneGraph in ``root_context``."""
-    from pydrake.geometry import (ClippingRange, ColorRenderCamera, MakeRenderEngineVtk,
-                                  RenderCameraCore, RenderEngineVtkParams)
+    """An RGB image (height, width, 3) uint8 of the BNC world ``bnc`` in ``root_context``
+    from ``eye`` towards ``target`` (World), rendered by VTK through the SceneGraph."""
+    from pydrake.geometry import ClippingRange, ColorRenderCamera, RenderCameraCore
+    from pydrake.math import RigidTransform
     from pydrake.systems.sensors import CameraInfo
 
+    scene_graph = bnc.scene_graph
     sg_context = scene_graph.GetMyContextFromRoot(root_context)
     if not scene_graph.HasRenderer(sg_context, RENDERER):
-        scene_graph.AddRenderer(sg_context, RENDERER, MakeRenderEngineVtk(
-            RenderEngineVtkParams(backend="EGL")))
-    from pydrake.math import RigidTransform
-
+        _add_renderer(scene_graph, sg_context, bnc.plant.get_source_id())
     core = RenderCameraCore(RENDERER, CameraInfo(width, height, FOV_Y),
                             ClippingRange(0.01, 20.0), RigidTransform())
     camera = ColorRenderCamera(core, show_window=False)
