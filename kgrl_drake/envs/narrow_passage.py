@@ -28,6 +28,9 @@ realised), r_o = −100 (0.04 − d) for d ≤ 0.04, r_T = 200 on success.
 Episode end: goal reached (terminated, ``is_success``); blocked at the passage for 20
 consecutive steps (terminated, failure); 400 steps (truncated).
 
+Rendering: ``render_mode="rgb_array"`` makes ``render()`` return a frame of the world
+(walls, obstacle, restricted zone, goal) with the path the robot has taken this episode.
+
 ``info`` at every step: ``is_success``, ``collisions`` (wall contact events so far),
 ``constraint_violations`` (steps with x ≥ 0.6 so far), ``r_a``, ``r_o``, ``r_T``,
 ``blocked_steps``, ``obstacle_distance``, ``wall_contact``.
@@ -50,14 +53,19 @@ class NarrowPassageEnv(DrakeEnv):
     ``load_scenario``), e.g. ``init_noise=0.0`` or ``methods__residual__scale=0.05``.
     """
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, **overrides):
         from kgrl_drake.tasks.narrow_passage.builder import build_diagram, normalise_method
         from kgrl_drake.tasks.narrow_passage.scenario import Scenario, load_scenario
         from kgrl_drake.tasks.narrow_passage.systems import INFO_TYPES, OBSERVATION_FIELDS
 
-        if render_mode is not None:
-            raise ValueError(f"render_mode: this env does not render, got {render_mode!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode: expected None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._path: list[np.ndarray] = []  # robot positions this episode, for render()
         method = normalise_method(method)
         if isinstance(scenario, Scenario):
             if overrides:
@@ -78,3 +86,27 @@ class NarrowPassageEnv(DrakeEnv):
             observation_space=gym.spaces.Box(low, high, dtype=np.float32),
             time_step=sc.policy_period, max_episode_steps=sc.episode_steps,
             info_types=INFO_TYPES, reset_state=self.built.set_initial_state, seed=seed)
+
+    def _robot_position(self) -> np.ndarray:
+        return np.array(self.diagram.GetOutputPort("robot_state").Eval(self.context)[:2])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        out = super().reset(seed=seed, options=options)
+        if self.render_mode is not None:
+            self._path = [self._robot_position()]
+        return out
+
+    def step(self, action):
+        out = super().step(action)
+        if self.render_mode is not None:
+            self._path.append(self._robot_position())
+        return out
+
+    def render(self):
+        """The ``rgb_array`` frame: the world and this episode's path (None without a
+        render mode, as gymnasium specifies)."""
+        if self.render_mode is None:
+            return None
+        from kgrl_drake.tasks.narrow_passage.plotting import render_frame
+
+        return render_frame(self.scenario, self._path)

@@ -1,6 +1,8 @@
 """Matplotlib drawings of the narrow-passage world and of a Drake diagram's system graph
-(headless: no graphviz needed)."""
+(headless: no graphviz needed), and the env's ``rgb_array`` frames."""
 from __future__ import annotations
+
+import numpy as np
 
 
 def draw_world(ax, scenario, *, show_margins: bool = False):
@@ -55,3 +57,24 @@ def draw_system_graph(diagram, ax):
                                  edge_labels={e: "\n".join(sorted(v)) for e, v in labels.items()})
     ax.set_axis_off()
     return g
+
+
+def render_frame(scenario, path, *, size_px: int = 400) -> np.ndarray:
+    """An RGB frame (size_px, size_px, 3) uint8 of the world and the robot's ``path`` so
+    far ((K, 2) positions, the last one the robot now), drawn with matplotlib's Agg canvas
+    (no pyplot, no window, no global figure state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    dpi = 100
+    fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    draw_world(ax, scenario)
+    ax.set_axis_off()
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(path):
+        ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1.5, zorder=5)
+        ax.plot(*path[-1], "o", color="tab:blue", ms=5, zorder=6)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
