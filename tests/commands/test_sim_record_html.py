@@ -9,37 +9,12 @@ the TQC tests" because those load the machine; inherited descriptors (subprocess
 them), signal dispositions (SigBlk 0, SigIgn only the SIGPIPE Chromium sets itself) and
 /dev/shm (25 GB free) were ruled out. The scene is drawn by the time the page has loaded
 (the recording is inline ``data:`` URLs), so the screenshot needs no virtual time."""
-import os
-import shutil
 import subprocess
 import sys
 
 import numpy as np
-import pytest
 
-CHROMIUM = "/usr/bin/chromium"
-
-
-def _chromium() -> str:
-    path = shutil.which("chromium") or (CHROMIUM if os.path.exists(CHROMIUM) else None)
-    if path:
-        return path
-    if shutil.which("apt-get") and hasattr(os, "geteuid") and os.geteuid() == 0:
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=False,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900)
-        path = shutil.which("chromium")
-        if path:
-            return path
-        subprocess.run(["apt-get", "update"], check=False, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=600)
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=False,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900)
-        path = shutil.which("chromium")
-        if path:
-            return path
-    pytest.skip("chromium is not installed and could not be installed (need root + apt-get); "
-                "install the Debian 'chromium' package to run this test")
-
+from system_packages import require
 
 def test_recorded_html_renders_in_headless_chromium(tmp_path):
     import matplotlib.image as mpimg
@@ -53,7 +28,7 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
     text = html.read_text()
     assert len(text) > 100_000 and "<html" in text.lower()
 
-    chromium = _chromium()
+    chromium = require("chromium")
     shot = tmp_path / "shot.png"
     cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",

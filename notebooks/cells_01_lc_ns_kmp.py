@@ -1,25 +1,16 @@
-"""Generate ``notebooks/01_lc_ns_kmp.ipynb`` with nbformat (the notebook is not hand-written).
-
-    python -m kgrl_drake.figures.notebook01 [--execute] [--out notebooks/01_lc_ns_kmp.ipynb]
-
-``--execute`` runs it (nbclient) and stores the outputs, so the figures show on GitHub.
-"""
-from __future__ import annotations
-
-import argparse
-from pathlib import Path
+"""Cells of notebooks/01_lc_ns_kmp.ipynb: LC-NS-KMP's APIs and paper Fig. 2 (see generate.py)."""
 
 CELLS = [
-    ("md", """# LC-NS-KMP: the functional API, the class API, the stepper and Fig. 2
+    ('md', '''# LC-NS-KMP: the functional API, the class API, the stepper and Fig. 2
 
 Linearly constrained null-space kernelized movement primitives (Padalkar et al., RA-L 2025,
-Sec. III-B/C), implemented in `kgrl_drake.kmp`. The checked equations are in
-`shared/design/lc-ns-kmp-math.md`; the one correction to the paper is
-A = (K + γΣ)⁻¹ with γ = λ + β in Eq. (15).
+Sec. III-B/C), implemented in `kgrl_drake.kmp`. The one correction to the paper is
+A = (K + γΣ)⁻¹ with γ = λ + β in Eq. (15); `tests/kmp/test_oracle.py` checks it against a
+finite-basis oracle.
 
 Prediction (Eq. 15): E[η(s*)] = k*Aμ + k*AΣGα + (β/γ)(k̂* − k*AK̂)K̲⁻¹ξ, with α ≥ 0 from the
-dual QP (Eq. 16) that enforces gᵀη(sₙ) ≥ c at every reference point."""),
-    ("code", """import time
+dual QP (Eq. 16) that enforces gᵀη(sₙ) ≥ c at every reference point.'''),
+    ('code', '''import time
 import numpy as np
 import matplotlib.pyplot as plt
 from IPython.display import Image, display
@@ -28,50 +19,50 @@ threadpool_limits(1, user_api="blas")   # small matrices: single-threaded BLAS i
 
 from kgrl_drake.kmp import (ReferenceTrajectory, LcNsKmp, RecedingHorizonStepper,
                             lcns_kmp_predict)
-from kgrl_drake.figures.fig2 import synthetic_demonstrations, rectangle_constraints, RECT"""),
-    ("md", """## Demonstrations → GMM → GMR reference
+from kgrl_drake.figures.fig2 import synthetic_demonstrations, rectangle_constraints, RECT'''),
+    ('md', '''## Demonstrations → GMM → GMR reference
 Six synthetic 2D time-driven demonstrations (s = t, η = [x, y]) that agree at the start and
 the end and spread out around t ≈ 3 s. `ReferenceTrajectory.from_demonstrations` fits a
-full-covariance GMM (scikit-learn EM) and evaluates GMR on a grid."""),
-    ("code", """demos = synthetic_demonstrations(seed=0)
+full-covariance GMM (scikit-learn EM) and evaluates GMR on a grid.'''),
+    ('code', '''demos = synthetic_demonstrations(seed=0)
 s_query = np.linspace(0.0, 5.0, 101)
 ref = ReferenceTrajectory.from_demonstrations(demos, n_components=6, s_query=s_query)
 s, mu, sigma = ref.s, ref.mu, ref.sigma
-print(demos.n_demos, "demos x", demos.n_samples, "samples; reference:", s.shape, mu.shape, sigma.shape)"""),
-    ("md", """## Functional API: `lcns_kmp_predict`
+print(demos.n_demos, "demos x", demos.n_samples, "samples; reference:", s.shape, mu.shape, sigma.shape)'''),
+    ('md', '''## Functional API: `lcns_kmp_predict`
 One call, stable signature. `G` (N, F, O) or (F, O) shared by every point, `c` likewise:
 gᵀη(sₙ) ≥ cₙ. Here the rectangle x ∈ [−2.3, 2.6], y ∈ [−1.1, 1.3] as four rows.
-With `G` and `xi` both `None` it is vanilla KMP."""),
-    ("code", """G, c = rectangle_constraints()
+With `G` and `xi` both `None` it is vanilla KMP.'''),
+    ('code', '''G, c = rectangle_constraints()
 kmp = lcns_kmp_predict(s, mu, sigma, s, l=2.0, lam=1.0)                       # KMP
 xi = np.array([[0.0, -60.0]])                                                 # push down at t = 3.2 s
 ns = lcns_kmp_predict(s, mu, sigma, s, l=2.0, lam=1.0, beta=1.0, xi=xi, s_xi=[3.2])   # NS-KMP
 lcns = lcns_kmp_predict(s, mu, sigma, s, l=2.0, lam=1.0, beta=1.0, G=G, c=c, xi=xi, s_xi=[3.2])
 for name, traj in (("KMP", kmp), ("NS-KMP", ns), ("LC-NS-KMP", lcns)):
     print(f"{name:10s} min y = {traj[:, 1].min():+.4f}   (y_min = {RECT[2]})")
-assert (lcns @ G.T - c).min() >= -1e-6   # the constraints hold at the reference points"""),
-    ("code", """fig, ax = plt.subplots(figsize=(7, 3))
+assert (lcns @ G.T - c).min() >= -1e-6   # the constraints hold at the reference points'''),
+    ('code', r'''fig, ax = plt.subplots(figsize=(7, 3))
 ax.plot(s, kmp[:, 1], "k--", label="KMP")
-ax.plot(s, ns[:, 1], ":", label=r"NS-KMP, $\\xi$ at 3.2 s")
-ax.plot(s, lcns[:, 1], label=r"LC-NS-KMP, $\\xi$ at 3.2 s")
+ax.plot(s, ns[:, 1], ":", label=r"NS-KMP, $\xi$ at 3.2 s")
+ax.plot(s, lcns[:, 1], label=r"LC-NS-KMP, $\xi$ at 3.2 s")
 ax.axhline(RECT[2], color="red", ls="--", label="y_min")
 ax.set_xlabel("t [s]"); ax.set_ylabel("y"); ax.legend(fontsize=8)
-display(fig); plt.close(fig)"""),
-    ("md", """## Class API: fit once, predict many times
+display(fig); plt.close(fig)'''),
+    ('md', '''## Class API: fit once, predict many times
 `LcNsKmp` factorises K + γΣ and builds the dual QP once; each `predict` only changes the
 QP's linear term. `solver` is `"osqp"` (Drake, the default), `"clarabel"` or
 `"active-set"` (the exact solver of `kgrl_drake.kmp.active_set`). `alpha_` holds the
-multipliers: the active constraints are where α > 0."""),
-    ("code", """model = LcNsKmp(s, mu, sigma, l=2.0, lam=1.0, beta=1.0, G=G, c=c, solver="active-set")
+multipliers: the active constraints are where α > 0.'''),
+    ('code', '''model = LcNsKmp(s, mu, sigma, l=2.0, lam=1.0, beta=1.0, G=G, c=c, solver="active-set")
 for xi_y in (-20.0, -60.0, -100.0):
     out = model.predict(s, xi=[[0.0, xi_y]], s_xi=[3.2])
     active = np.flatnonzero(model.alpha_ > 0)
-    print(f"xi_y={xi_y:+6.0f}: min y {out[:, 1].min():+.4f}, active rows (n*F+f): {active.tolist()}")"""),
-    ("md", """## The dual QP solver on its own
+    print(f"xi_y={xi_y:+6.0f}: min y {out[:, 1].min():+.4f}, active rows (n*F+f): {active.tolist()}")'''),
+    ('md', '''## The dual QP solver on its own
 `solve_nnqp(Q, q)` solves min ½αᵀQα + qᵀα, α ≥ 0, exactly (Lawson–Hanson active set with
 a KKT check; singular Q from opposite rows g and −g is fine). It agrees with Drake's OSQP
-(`NonNegativeQp`), which stays the reference path."""),
-    ("code", """from kgrl_drake.kmp.active_set import solve_nnqp, kkt_residual
+(`NonNegativeQp`), which stays the reference path.'''),
+    ('code', '''from kgrl_drake.kmp.active_set import solve_nnqp, kkt_residual
 from kgrl_drake.kmp import NonNegativeQp
 # A dual of the LC-NS-KMP shape: Q = G^T M G with a box (rows g and -g: Q is singular).
 rng = np.random.default_rng(1)
@@ -86,13 +77,13 @@ alpha, active = solve_nnqp(Q, q)
 alpha_osqp = NonNegativeQp(len(q), "osqp").solve(Q, q).alpha
 print("active rows:", np.flatnonzero(active).tolist(), " KKT residual:", kkt_residual(Q, q, alpha))
 print("constrained eta in [", (m + M @ Gbar @ alpha).min().round(9), ",", (m + M @ Gbar @ alpha).max().round(9), "]")
-print("|Q (alpha - alpha_osqp)|_inf =", np.abs(Q @ (alpha - alpha_osqp)).max())"""),
-    ("md", """## Receding-horizon stepper (Algorithm 1, steps 8–12)
+print("|Q (alpha - alpha_osqp)|_inf =", np.abs(Q @ (alpha - alpha_osqp)).max())'''),
+    ('md', '''## Receding-horizon stepper (Algorithm 1, steps 8–12)
 A window of h reference points from the current index, that window's constraints, ξ at sₙ,
 and the command is the prediction at sₙ. Everything that does not depend on ξ is built in
 the constructor; a step is a matrix-vector product, a QP (usually none active), and
-another product."""),
-    ("code", """stepper = RecedingHorizonStepper(s, mu, sigma, horizon=20, l=2.0, lam=1.0, beta=1.0,
+another product.'''),
+    ('code', '''stepper = RecedingHorizonStepper(s, mu, sigma, horizon=20, l=2.0, lam=1.0, beta=1.0,
                                  G=G, c=c, solver="active-set")
 rng = np.random.default_rng(0)
 commands, n_active, times, prev = [], [], [], None
@@ -104,53 +95,13 @@ for n in range(stepper.n_steps):
 commands = np.array(commands)
 print(f"steps: {len(commands)}, with an active constraint: {np.mean(np.array(n_active) > 0):.0%}, "
       f"median step {1e3 * np.median(times):.3f} ms")
-assert (commands @ G.T - c).min() >= -1e-6"""),
-    ("md", """## Paper Fig. 2
+assert (commands @ G.T - c).min() >= -1e-6'''),
+    ('md', '''## Paper Fig. 2
 (A1) demonstrations and GMM; (A2) modulations by several ξ applied at t = 3.2 s inside
 the constraint rectangle (dashed red); (A3) a random ξ at every step through the stepper:
 the exploration follows the demonstrations' variance and stays inside the rectangle.
-`make_fig2(out_dir)` writes the three PNGs (`make run` calls it)."""),
-    ("code", """from kgrl_drake.figures.fig2 import make_fig2
+`make_fig2(out_dir)` writes the three PNGs (`make run` calls it).'''),
+    ('code', '''from kgrl_drake.figures.fig2 import make_fig2
 for path in make_fig2("fig2", seed=0):
-    display(Image(filename=str(path)))"""),
+    display(Image(filename=str(path)))'''),
 ]
-
-
-def build_notebook():
-    import nbformat
-
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
-                                 "language": "python"}
-    for kind, src in CELLS:
-        cell = nbformat.v4.new_markdown_cell(src) if kind == "md" else \
-            nbformat.v4.new_code_cell(src)
-        nb.cells.append(cell)
-    return nb
-
-
-def main(argv=None) -> int:
-    import nbformat
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    default = Path(__file__).resolve().parents[2] / "notebooks" / "01_lc_ns_kmp.ipynb"
-    parser.add_argument("--out", type=Path, default=default)
-    parser.add_argument("--execute", action="store_true", help="run it and keep the outputs")
-    args = parser.parse_args(argv)
-    nb = build_notebook()
-    if args.execute:
-        import tempfile
-
-        import nbclient
-
-        with tempfile.TemporaryDirectory() as tmp:
-            nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                                    resources={"metadata": {"path": tmp}}).execute()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    nbformat.write(nb, args.out)
-    print(f"wrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
