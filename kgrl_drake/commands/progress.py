@@ -5,6 +5,8 @@ output (CI, ``make test``, ``--json`` consumers) stays free of carriage-return n
 """
 from __future__ import annotations
 
+import io
+import os
 import sys
 
 
@@ -20,4 +22,14 @@ def progress_bar(total: float, desc: str, *, quiet: bool = False, unit: str = "i
     stream = sys.stderr if stream is None else stream
     enabled = not quiet and hasattr(stream, "isatty") and stream.isatty()
     return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not enabled,
-                leave=False, dynamic_ncols=True)
+                leave=False, **_size(stream))
+
+
+def _size(stream) -> dict:
+    # A terminal that reports no size (a fresh pty, some CI consoles) makes tqdm draw
+    # nothing: no width for the bar and zero rows to put it on.
+    try:
+        columns, rows = os.get_terminal_size(stream.fileno())
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        columns = rows = 0
+    return {"ncols": columns if columns >= 20 else 80, "nrows": rows if rows >= 1 else 24}

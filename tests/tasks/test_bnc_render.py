@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from kgrl_drake.tasks.bnc.render import (FOV_Y, X_WC_looking_at, camera_view, render_rgb,
-                                         set_meshcat_camera)
+                                         render_view, set_meshcat_camera)
 
 
 @pytest.fixture(scope="module")
@@ -89,3 +89,14 @@ def test_vtk_renders_the_arm_and_the_jack(world):
     brass = (r > 120) & (g > 90) & (b < 80) & (r - b > 60)   # the jack's brass body
     assert np.count_nonzero(brass) > 50
     assert not np.array_equal(arm, close)
+
+
+def test_render_view_is_the_named_views_image_and_survives_a_context_reset(world):
+    bnc, context = world
+    frame = render_view(bnc, context, "close", width=160, height=120)
+    np.testing.assert_array_equal(
+        frame, render_rgb(bnc, context, *camera_view(bnc, context, "close"), width=160, height=120))
+    # An env reset restores the default Context's parameters, which drops the renderer.
+    fresh = bnc.diagram.CreateDefaultContext()
+    bnc.set_initial_pose(fresh, bnc.start_pose())
+    np.testing.assert_array_equal(render_view(bnc, fresh, "close", width=160, height=120), frame)

@@ -8,8 +8,8 @@ Two views (``kgrl sim --camera``):
 * ``close``: the plug and the jack, close enough to see the bayonet.
 
 ``camera_view(bnc, root_context, view)`` gives the eye and target points in World;
-``set_meshcat_camera`` applies them to a Meshcat, ``render_rgb`` renders an RGB image of
-the same view with ``RenderEngineVtk`` through the SceneGraph's ``QueryObject``
+``set_meshcat_camera`` applies them to a Meshcat, ``render_rgb`` (``render_view`` for a
+named view: the BNC env's ``rgb_array`` frame) renders an RGB image of the same view with ``RenderEngineVtk`` through the SceneGraph's ``QueryObject``
 (no extra system in the diagram). VTK renders headless through EGL here; the renderer is
 added to the SceneGraph's Context on first use, since a reset that restores the default
 Context's parameters drops it.
@@ -119,3 +119,10 @@ def render_rgb(bnc, root_context, eye, target, *, width: int = 640,
     image = query.RenderColorImage(camera, scene_graph.world_frame_id(),
                                    X_WC_looking_at(eye, target))
     return np.array(image.data[:, :, :3], dtype=np.uint8, copy=True)
+
+
+def render_view(bnc, root_context, view: str = "arm", *, width: int = 640,
+                height: int = 480) -> np.ndarray:
+    """The env's ``rgb_array`` frame: ``render_rgb`` from ``camera_view(bnc, ..., view)``."""
+    return render_rgb(bnc, root_context, *camera_view(bnc, root_context, view), width=width,
+                      height=height)
