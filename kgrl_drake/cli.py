@@ -1,4 +1,4 @@
-"""The ``kgrl`` command.
+"""kgrl: simulate, demonstrate, train, evaluate, plot and benchmark KGRL on Drake.
 
 Each subcommand lives in ``kgrl_drake.commands.<name>`` and exposes
 ``add_arguments(parser)`` and ``main(args) -> int``. Command modules import their heavy
