@@ -14,15 +14,17 @@ BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
 # Runs the blocks one after another in one namespace, as a reader pasting them into one
 # interpreter would, and names the block that failed.
 RUNNER = textwrap.dedent("""
-    import json, sys, traceback
+    import json, sys, time, traceback
     blocks = json.load(open(sys.argv[1]))
     namespace = {"__name__": "__main__"}
     for i, code in enumerate(blocks, 1):
+        start = time.process_time()
         try:
             exec(compile(code, f"README.md python block {i}", "exec"), namespace)
         except BaseException:
             traceback.print_exc()
             sys.exit(f"README python block {i} of {len(blocks)} failed:\\n{code}")
+        print(f"block {i}: {time.process_time() - start:.1f} CPU s", file=sys.stderr)
 """)
 
 
