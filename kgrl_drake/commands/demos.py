@@ -8,7 +8,6 @@ Defaults: 5 demonstrations for bnc (the paper's BNC experiment), 9 for narrow-pa
 from __future__ import annotations
 
 from kgrl_drake.commands.paths import writable_file
-from kgrl_drake.commands.progress import add_quiet_argument
 
 DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
 
@@ -22,7 +21,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output file (.npz or .csv)")
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="bnc only: override the scenario's driver (default: the scenario's)")
-    add_quiet_argument(parser)
 
 
 def main(args) -> int:

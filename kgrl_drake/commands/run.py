@@ -38,7 +38,6 @@ def main(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stages = [name for name in STAGES if name in (args.only or STAGES)]
     status = 0
-    quiet = ["--quiet"] if args.quiet else []
     bar = progress_bar(len(stages), "kgrl run", quiet=args.quiet, unit="stage")
 
     def stage(name: str, title: str) -> bool:
@@ -65,7 +64,7 @@ def main(args) -> int:
     if stage("bnc", "BNC insertion: scripted, true jack pose, meshcat recording"):
         status |= kgrl(["sim", "--task", "bnc", "--policy", "scripted", "--nominal",
                         "--seed", str(args.seed), "--record", str(out / "bnc_scripted.html"),
-                        "--json", *quiet])
+                        "--json"])
     bar.update(len(stages) - bar.n)
     bar.close()
     print(f"\nkgrl run: done in {time.perf_counter() - started:.1f} s, outputs in {out}/")

@@ -21,7 +21,6 @@ import sys
 from pathlib import Path
 
 from kgrl_drake.commands.paths import load_demonstrations, writable_file
-from kgrl_drake.commands.progress import add_quiet_argument
 
 TASKS = ("bnc",)
 JSON_KEYS = ("success", "locked", "max_force", "collision", "sim_time", "wall_time",
@@ -40,7 +39,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario)")
-    add_quiet_argument(parser)
 
 
 def record_atomically(target: Path, write) -> Path:
