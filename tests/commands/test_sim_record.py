@@ -31,3 +31,8 @@ def test_failed_write_keeps_the_existing_recording(tmp_path):
     assert_one_line_error(proc, "sim", str(target), "File too large", "unchanged")
     assert target.read_bytes() == saved
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bnc.html"]  # no temp file left
+
+    inode = target.stat().st_ino
+    proc = run_kgrl(*SIM, "--record", target)   # an existing recording is replaced whole
+    assert proc.returncode == 0, proc.stderr
+    assert target.stat().st_ino != inode and target.stat().st_size > LIMIT
