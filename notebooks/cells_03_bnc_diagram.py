@@ -168,16 +168,18 @@ print(f"{len(diagram.GetSystems())} systems; waypoints at t =", np.round(times, 
     ('md', '''## 6. The system graph
 
 `Diagram.GetGraphvizString` rendered to SVG by graphviz's `dot` (Debian package
-`graphviz`). The plant's state feeds the controller and the sensors; the contact results
-feed the collision monitor and the statistics.'''),
-    ('code', '''import shutil, subprocess
+`graphviz`), with the plant split into an input and an output node (`plant/split`) so
+the feedback loop reads left to right. The plant's state feeds the controller and the
+sensors; the contact results feed the collision monitor and the statistics.'''),
+    ('code', '''import re, shutil, subprocess
 from IPython.display import SVG, display
 
 if shutil.which("dot") is None:
     raise RuntimeError("this cell needs graphviz's `dot` (Debian: apt-get install graphviz)")
-dot = diagram.GetGraphvizString(max_depth=1)
-display(SVG(subprocess.run(["dot", "-Tsvg"], input=dot.encode(), capture_output=True,
-                           check=True).stdout))'''),
+dot = diagram.GetGraphvizString(max_depth=1, options={"plant/split": "I/O"})
+svg = subprocess.run(["dot", "-Tsvg"], input=dot.encode(), capture_output=True, check=True).stdout
+# Fit the page's width (the viewBox keeps the proportions) instead of dot's point size.
+display(SVG(re.sub(rb'<svg width="[^"]*" height="[^"]*"', b'<svg width="100%"', svg)))'''),
     ('md', '''## 7. The scripted insertion
 
 The arm starts with the plug at the first waypoint: inverse kinematics for the plug's
