@@ -1,6 +1,6 @@
 """Looking at the BNC world: camera views for meshcat and camera images from Drake's renderer.
 
-Two views (``kgrl sim --camera``):
+Two views:
 
 * ``arm``: the whole robot and the board in view, seen from the front right. The view is
   fitted to the bodies' current poses (a sphere around every body origin, grown by the
@@ -8,11 +8,12 @@ Two views (``kgrl sim --camera``):
 * ``close``: the plug and the jack, close enough to see the bayonet.
 
 ``camera_view(bnc, root_context, view)`` gives the eye and target points in World;
-``set_meshcat_camera`` applies them to a Meshcat, ``render_rgb`` (``render_view`` for a
-named view: the BNC env's ``rgb_array`` frame) renders an RGB image of the same view with ``RenderEngineVtk`` through the SceneGraph's ``QueryObject``
-(no extra system in the diagram). VTK renders headless through EGL here; the renderer is
-added to the SceneGraph's Context on first use, since a reset that restores the default
-Context's parameters drops it.
+``set_meshcat_camera`` applies them to a Meshcat (a recording starts from it);
+``render_rgb`` renders an RGB image of the same view with ``RenderEngineVtk`` through the
+SceneGraph's ``QueryObject`` (no extra system in the diagram), and ``render_view`` does
+so for a named view: the BNC env's ``rgb_array`` frame. VTK renders headless through EGL
+here; the renderer is added to the SceneGraph's Context on first use, since a reset that
+restores the default Context's parameters drops it.
 """
 from __future__ import annotations
 
