@@ -1,14 +1,17 @@
 """`kgrl sim --record` writes a meshcat HTML that opens in headless Chromium and is not blank.
 
-Chromium is given no ``--virtual-time-budget``. With it, headless Chromium hung (every
-process idle in poll/futex, no CPU used) in 4 of 10 plain starts from a fresh Python
-process on the loaded 2-core machine, and 0 of 10 without it: virtual time pauses and
-resumes around the page's endless requestAnimationFrame loop and its software-WebGL
-readbacks, and under CPU contention it can stop advancing for good. It was seen "after
-the TQC tests" because those load the machine; inherited descriptors (subprocess closes
-them), signal dispositions (SigBlk 0, SigIgn only the SIGPIPE Chromium sets itself) and
-/dev/shm (25 GB free) were ruled out. The scene is drawn by the time the page has loaded
-(the recording is inline ``data:`` URLs), so the screenshot needs no virtual time."""
+Chromium is given no ``--virtual-time-budget``: that flag is what made it hang. Measured
+on the shared 2-core machine, each start from a fresh Python process (no pytest, no TQC):
+in the same 10-minute window at load 6-12, 8 of 10 starts with ``--virtual-time-budget``
+hung (the page rendered, then every Chromium process slept in poll/futex with no CPU use:
+virtual time had stopped advancing, so the budget never ran out), 2 of 9 with the page's
+endless requestAnimationFrame loop capped at 30 frames, and 0 of 12 without the flag
+(0 of 22 over the session). It was seen "after the TQC tests" because those load the
+machine. Ruled out: inherited descriptors (subprocess closes them), signal dispositions
+(SigBlk 0 in every Chromium process; SigIgn only the SIGPIPE Chromium sets itself), the
+process group (own session already), /dev/shm (25 GB free). The recording is inline
+``data:`` URLs, so the scene is drawn when the page has loaded and the screenshot needs
+no virtual time."""
 import subprocess
 import sys
 
