@@ -6,7 +6,7 @@ in the same 10-minute window at load 6-12, 8 of 10 starts with ``--virtual-time-
 hung (the page rendered, then every Chromium process slept in poll/futex with no CPU use:
 virtual time had stopped advancing, so the budget never ran out), 2 of 9 with the page's
 endless requestAnimationFrame loop capped at 30 frames, and 0 of 12 without the flag
-(0 of 22 over the session). It was seen "after the TQC tests" because those load the
+(0 of 32 over the session). It was seen "after the TQC tests" because those load the
 machine. Ruled out: inherited descriptors (subprocess closes them), signal dispositions
 (SigBlk 0 in every Chromium process; SigIgn only the SIGPIPE Chromium sets itself), the
 process group (own session already), /dev/shm (25 GB free). The recording is inline
