@@ -146,3 +146,10 @@ def test_help_lists_every_benchmark_script():
     text = " ".join(cli.build_parser().format_help().split())
     for name in scripts:
         assert name in text, name
+
+
+def test_run_out_must_be_a_folder(tmp_path, capsys):
+    a_file = tmp_path / "out"
+    a_file.write_text("not a folder")
+    status, err = _in_process(capsys, "run", "--only", "fig2", "--out", str(a_file))
+    assert (status, err) == (2, f"kgrl run: error: --out: {a_file} is a file, expected a folder")
