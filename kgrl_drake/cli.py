@@ -22,6 +22,7 @@ COMMANDS = {
     "demos": "generate demonstrations for a task",
     "record-demos": "demonstrate a task by hand in the browser (meshcat sliders) and save them",
     "train": "train TQC on a task with a method (kgrl, residual, safe-residual); resumable",
+    "sweep": "train methods x seeds on Ray, each a resumable `kgrl train` run",
     "eval": "evaluate a trained policy",
     "plot": "plot training runs (Fig. 5/6 style, mean ± std over seeds)",
     "bench": "run a benchmark script from benchmarks/",

@@ -19,10 +19,10 @@ from kgrl_drake.tasks.narrow_passage.plotting import draw_world, draw_system_gra
 
 scenario = load_scenario()
 print(DEFAULT_SCENARIO.name, "| policy period", scenario.policy_period, "s |",
-      scenario.episode_steps, "steps | plant time step", scenario.plant.time_step, "s")
+      scenario.episode_steps, "steps | plant time step", scenario.plant_config.time_step, "s")
 print("passage gap (x_lo, x_hi, y_lo, y_hi):", scenario.passage_gap)
-print("obstacle", scenario.obstacle_center, "r =", scenario.obstacle_radius,
-      "| restricted zone x >=", scenario.restricted_x_min)'''),
+print("obstacle", scenario.obstacle.center, "r =", scenario.obstacle.radius,
+      "| restricted zone x >=", scenario.restricted_zone.x_min)'''),
     ('md', '''## 1. Demonstrations
 
 Nine scripted demonstrations × 400 samples: wide lateral variation in the open space,
@@ -52,7 +52,7 @@ fig, ax = plt.subplots(1, 2, figsize=(10, 3))
 ax[0].plot(t, sd, label="GMR std of x"); ax[0].set_xlabel("t [s]"); ax[0].legend()
 ax[1].plot(t, models.xi_scale * models.null_space_gain[:, 0], color="tab:purple", label="x (across the passage)")
 ax[1].plot(t, models.xi_scale * models.null_space_gain[:, 1], color="tab:green", label="y (along it)")
-ax[1].plot(t, np.full_like(t, scenario.methods["residual"]["scale"]), "k:", label="residual |Δp| bound")
+ax[1].plot(t, np.full_like(t, scenario.methods.residual.scale), "k:", label="residual |Δp| bound")
 ax[1].set_xlabel("t [s]"); ax[1].set_ylabel("max shift at |action| = 1"); ax[1].legend()
 for a in ax:
     a.axvspan(1.75, 2.1, color="0.85", zorder=0)  # roughly where the mean is in the passage

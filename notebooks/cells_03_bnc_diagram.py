@@ -19,34 +19,27 @@ import numpy as np
 import matplotlib.pyplot as plt
 from kgrl_drake.tasks.bnc import DEFAULT_SCENARIO, draw_jack_error, load_scenario
 
-scenario = load_scenario()                        # diagrams/bnc_insertion.yaml, validated
+scenario = load_scenario()                        # diagrams/bnc_insertion.yaml: a BncScenario
 error = draw_jack_error(scenario, seed=4)          # this episode's jack pose error
-print(DEFAULT_SCENARIO.name, "| driver:", scenario["driver"], "| plant:", scenario["plant"])
+print(DEFAULT_SCENARIO.name, "| driver:", scenario.driver, "|", scenario.plant_config)
 print("jack error:", {k: round(v, 5) for k, v in error.as_dict().items()})'''),
     ('md', '''## 1. Plant and scene graph from the model directives
 
-SAP with point contact at 2 ms (the YAML gives the measured reasons). The scenario file's
-`directives` (board, jack, plug) and `arm.directives` (the iiwa14, welded to the world, the
-plug welded to its flange) are Drake `ModelDirectives`, loaded with Drake's typed YAML
-loader. The models resolve offline: `models/package.xml` registers
+SAP with point contact at 2 ms (the YAML gives the measured reasons): the scenario's
+`plant_config` is a Drake `MultibodyPlantConfig`. Its `directives` (board, jack, plug) and
+`arm.directives` (the iiwa14, welded to the world, the plug welded to its flange) are
+Drake `ModelDirective`s. The models resolve offline: `models/package.xml` registers
 `package://kgrl_drake_models/...`.'''),
-    ('code', '''from pydrake.common.yaml import yaml_load_typed
-from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    ('code', '''from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
-from kgrl_drake.tasks.bnc.scenario import MODELS_PACKAGE_XML
+from kgrl_drake import resources
 
 builder = DiagramBuilder()
-pc = scenario["plant"]
-plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-    time_step=pc["time_step"], discrete_contact_approximation=pc["discrete_contact_approximation"],
-    contact_model=pc["contact_model"]), builder)
+plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
 parser = Parser(plant)
-parser.package_map().AddPackageXml(str(MODELS_PACKAGE_XML))
-world, arm_models = (yaml_load_typed(schema=ModelDirectives, filename=str(DEFAULT_SCENARIO),
-                                     child_name=section, allow_yaml_with_no_schema=True)
-                     for section in (None, "arm"))   # the world's models, the arm's
-ProcessModelDirectives(ModelDirectives(directives=world.directives + arm_models.directives),
+parser.package_map().AddPackageXml(str(resources.models_package_xml()))
+ProcessModelDirectives(ModelDirectives(directives=scenario.directives + scenario.arm.directives),
                        plant, parser)
 for name in ("task_board", "bnc_jack", "bnc_plug", "iiwa14"):
     m = plant.GetModelInstanceByName(name)
@@ -56,26 +49,27 @@ print("plug collision pieces (convex sleeve sectors + body):",
       len(plant.GetCollisionGeometriesForBody(plug_tip.body())))'''),
     ('md', '''## 2. The jack at this episode's pose; the target frames
 
-The jack is welded to the board at its nominal pose composed with the drawn error. T is
-the plug's locked pose in the jack (`X_JT`); T_nom is where T would be without the error.
-The robot acts in T_nom — it does not know the error — while the lock monitor judges in
-the true T.'''),
+Here the jack is welded to the board at its nominal pose composed with the drawn error
+(the builder welds it at the nominal pose and `BncDiagram.apply_jack_error` moves it in a
+Context, so one diagram serves every episode). T is the plug's locked pose in the jack
+(`X_JT`); T_nom is where T would be without the error. The robot acts in T_nom — it does
+not know the error — while the lock monitor judges in the true T.'''),
     ('code', '''from pydrake.math import RigidTransform, RotationMatrix
 from kgrl_drake.tasks.bnc import X_JT
 
-jk = scenario["jack"]
+jk = scenario.jack
 board_top = plant.GetFrameByName("board_top")
 jack_base = plant.GetFrameByName("jack_base")
 jack_top = plant.GetFrameByName("jack_top")
-yaw = math.radians(jk["nominal_yaw_deg"])
-X_board_jack_nominal = RigidTransform(RotationMatrix.MakeZRotation(yaw), [*jk["nominal_xy"], 0.0])
+yaw = math.radians(jk.nominal_yaw_deg)
+X_board_jack_nominal = RigidTransform(RotationMatrix.MakeZRotation(yaw), [*jk.nominal_xy, 0.0])
 X_board_jack_true = RigidTransform(RotationMatrix.MakeZRotation(yaw + error.dyaw),
-                                   [jk["nominal_xy"][0] + error.dx, jk["nominal_xy"][1] + error.dy, 0.0])
+                                   [jk.nominal_xy[0] + error.dx, jk.nominal_xy[1] + error.dy, 0.0])
 plant.WeldFrames(board_top, jack_base, X_board_jack_true)
 plant.Finalize()
 
 iiwa = plant.GetModelInstanceByName("iiwa14")
-q_nominal = np.asarray(scenario["arm"]["q_nominal"])
+q_nominal = np.asarray(scenario.arm.q_nominal)
 plant.SetDefaultPositions(iiwa, q_nominal)
 context = plant.CreateDefaultContext()
 X_base_top = jack_base.GetFixedPoseInBodyFrame().inverse() @ jack_top.GetFixedPoseInBodyFrame()
@@ -91,15 +85,13 @@ print("T in T_nom (what the robot does not know):", np.round(X_TnomT.translation
 gains of the scenario (`[rot; trans]`), a null-space pull to `q_nominal` and the iiwa's
 torque limits. The policy gives a pose and its rate; `PoseRateToTwist` turns the rate
 into the twist [ω; v] the controller wants.'''),
-    ('code', '''from kgrl_drake.systems import CartesianImpedanceController
-from kgrl_drake.tasks.bnc.policies import PoseRateToTwist
+    ('code', '''from kgrl_drake.systems import CartesianImpedanceController, PoseRateToTwist
 
-arm = scenario["arm"]
+arm = scenario.arm
 controller = builder.AddNamedSystem("impedance", CartesianImpedanceController(
-    plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nominal,
-    stiffness=np.asarray(arm["stiffness"]), damping=np.asarray(arm["damping"]),
-    nullspace_stiffness=arm["nullspace_stiffness"], q_nominal=q_nominal,
-    torque_limits=np.asarray(arm["torque_limits"])))
+    plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nominal, stiffness=arm.stiffness,
+    damping=arm.damping, nullspace_stiffness=arm.nullspace_stiffness, q_nominal=q_nominal,
+    torque_limits=arm.torque_limits))
 builder.Connect(plant.get_state_output_port(iiwa), controller.GetInputPort("estimated_state"))
 builder.Connect(controller.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
 to_twist = builder.AddNamedSystem("pose_rate_to_twist", PoseRateToTwist())
@@ -108,41 +100,46 @@ builder.Connect(to_twist.GetOutputPort("desired_twist"), controller.GetInputPort
 
 - `WrenchSensor`: the plug weld's reaction → the wrench at the compliance centre in the
   plug frame, tared, through a 30 Hz first-order filter kept in the discrete state.
-- `CollisionMonitor`: an arm link touching the board or the jack, or the tool force above
-  the threshold; latched in the Context.
+- `CollisionMonitor`: the scenario's one collision criterion (`monitor`): an arm link
+  touching the board or the jack, the arm's filtered external joint torques above their
+  per-joint thresholds, or the filtered F/T force above the threshold; latched in the
+  Context.
 - `LockMonitor`: the lugs seated at the slot ends and the plug turned through the lock
   angle, judged in the true T; latched.
 - `PlugPoseSensor` (the pose p in T_nom, what the policy observes) and `PlugContactStats`
   (force and penetration statistics of the plug's contacts).'''),
-    ('code', '''from kgrl_drake.systems import CollisionMonitor, LockMonitor, WrenchSensor
-from kgrl_drake.tasks.bnc.builder import PlugPoseSensor
+    ('code', '''from kgrl_drake.systems import CollisionMonitor, WrenchSensor
 from kgrl_drake.tasks.bnc.contact_stats import PlugContactStats
+from kgrl_drake.tasks.bnc.lock_monitor import LockMonitor
+from kgrl_drake.tasks.bnc.pose_sensor import PlugPoseSensor
 
 plug_body = plug_tip.body()
 weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
             if plant.get_joint(j).child_body().index() == plug_body.index())
+mon = scenario.monitor
 wrench = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
-    plant, weld, sensor_frame=plug_tip, cutoff_hz=arm["wrench_cutoff_hz"],
-    period=arm["sensor_period"], tare_time=0.0))
+    plant, weld, sensor_frame=plug_tip, cutoff_hz=mon.wrench_cutoff_hz, period=mon.period,
+    tare_time=0.0))
 builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0))
 collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
     plant, forbidden_bodies=[iiwa],
     environment_bodies=[plant.GetModelInstanceByName(n) for n in ("task_board", "bnc_jack")],
-    force_threshold=scenario["monitor"]["force_threshold"], tool_bodies=[plug_body],
-    period=arm["sensor_period"]))
+    force_threshold=mon.force_threshold, period=mon.period,
+    joint_torque_thresholds=mon.joint_torque_thresholds, torque_cutoff_hz=mon.torque_cutoff_hz))
 builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
 builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
-lk = scenario["lock"]
+builder.Connect(plant.get_generalized_contact_forces_output_port(iiwa),
+                collision.GetInputPort("external_joint_torques"))
+lk = scenario.lock
 lock = builder.AddNamedSystem("lock_monitor", LockMonitor(
-    plant, plug_tip, jack_top, X_JT, depth_tol=lk["depth_tol"], lateral_tol=lk["lateral_tol"],
-    tilt_tol=math.radians(lk["tilt_tol_deg"]), angle_tol=math.radians(lk["angle_tol_deg"]),
-    period=lk["period"]))
+    plant, plug_tip, jack_top, X_JT, depth_tol=lk.depth_tol, lateral_tol=lk.lateral_tol,
+    tilt_tol=math.radians(lk.tilt_tol_deg), angle_tol=math.radians(lk.angle_tol_deg),
+    period=lk.period))
 builder.Connect(plant.get_body_poses_output_port(), lock.get_input_port(0))
 pose_sensor = builder.AddNamedSystem("plug_pose_sensor", PlugPoseSensor(plant, plug_tip, X_WT_nominal))
 builder.Connect(plant.get_body_poses_output_port(), pose_sensor.get_input_port(0))
 stats = builder.AddNamedSystem("plug_contact_stats", PlugContactStats(
-    [plug_body.index()], force_threshold=scenario["monitor"]["force_threshold"],
-    period=pc["time_step"]))
+    [plug_body.index()], period=scenario.plant_config.time_step))
 builder.Connect(plant.get_contact_results_output_port(), stats.get_input_port(0))'''),
     ('md', '''## 5. A policy and a logger
 
@@ -228,8 +225,9 @@ ax[1].set(xlabel="t [s]", ylabel="angle [deg]", title="plug orientation")
 ax[1].legend()
 plt.tight_layout()
 plt.show()'''),
-    ('md', '''`build_bnc_diagram(scenario, jack_error=error)` builds this same world in one call (plus
-the gantry driver, the jack's friction factor and a meshcat visualiser), and
+    ('md', '''`build_bnc_diagram(scenario)` builds this same world in one call (plus the gantry driver,
+the jack's friction factor and a meshcat visualiser; `apply_jack_error` then sets the
+error in a Context), and
 `kgrl sim --task bnc --policy replay --seed S` replays the demonstrations' mean in the
 nominal frame — under the jack's pose error it mostly fails (`kgrl bench bnc`), which is
 what KGRL fixes.'''),

@@ -71,22 +71,11 @@ def save(nb, path: Path) -> Path:
     """Write ``nb`` atomically (a temporary file beside ``path``, then a rename)."""
     import nbformat
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    from kgrl_drake.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
         nbformat.write(nb, tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def main(argv=None) -> int:

@@ -37,7 +37,7 @@ def main(args) -> int:
     from kgrl_drake.tasks.bnc import load_scenario
     from kgrl_drake.tasks.bnc.recorder import record_interactively
 
-    scenario = load_scenario(**({"driver": args.driver} if args.driver else {}))
+    scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
     try:
         record_interactively(out, scenario=scenario, port=args.port, n_samples=args.samples,
                              keep_unlocked=args.keep_unlocked)

@@ -16,7 +16,6 @@ recording intact.
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -41,22 +40,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario)")
 
 
-def record_atomically(target: Path, write) -> Path:
-    """Call ``write(tmp_path)`` for a temporary ``.html`` beside ``target``, then rename it
-    over ``target``. On any failure the temporary file is removed and ``target`` (if it
-    exists) is untouched. The file is created by ``write``, so it gets the umask's mode."""
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp.html")
+def record_atomically(target: Path, write):
+    """``write(tmp)`` to a temporary ``.html`` beside ``target``, renamed over it on success
+    (``kgrl_drake.fileio.atomic_path``): a failed write leaves ``target`` as it was.
+    Returns what ``write`` returns."""
+    from kgrl_drake.fileio import atomic_path
+
     try:
-        write(tmp)
-        os.replace(tmp, target)
+        with atomic_path(target) as tmp:
+            return write(tmp)
     except OSError as err:
         if err.filename is None:  # a failed write() names no file: name the target
             raise OSError(err.errno, f"{err.strerror}; {target} is unchanged", str(target)) from err
         raise
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return target
 
 
 def main(args) -> int:
@@ -69,7 +65,7 @@ def main(args) -> int:
     if args.demos is not None and args.policy != "replay":
         raise ValueError("--demos: only used with --policy replay")
     overrides = {"driver": args.driver} if args.driver else {}
-    scenario = load_scenario(args.scenario, **overrides)
+    scenario = load_scenario(args.scenario, overrides=overrides)
     demos = None
     if args.policy == "replay":
         if args.demos:
@@ -88,9 +84,7 @@ def main(args) -> int:
     if record is None:
         result = simulate()
     else:
-        results = []
-        record_atomically(record, lambda tmp: results.append(simulate(tmp)))
-        result = {**results[0], "record_html": str(record)}
+        result = {**record_atomically(record, simulate), "record_html": str(record)}
     if args.json:
         print(json.dumps({k: result[k] for k in JSON_KEYS}))
     else:

@@ -37,8 +37,6 @@ Rendering: ``render_mode="rgb_array"`` makes ``render()`` return a frame of the 
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 
@@ -48,17 +46,30 @@ from .drake_env import DrakeEnv
 class NarrowPassageEnv(DrakeEnv):
     """Narrow-passage env for ``method`` in {"kgrl", "residual", "safe-residual"}.
 
-    ``scenario``: a path to a scenario YAML, a loaded ``Scenario``, or None (the default
-    ``diagrams/narrow_passage.yaml``); ``overrides`` replace its fields (see
-    ``load_scenario``), e.g. ``init_noise=0.0`` or ``methods__residual__scale=0.05``.
+    ``scenario``: a path to a scenario YAML, a loaded ``NarrowPassageScenario``, or None
+    (the default ``diagrams/narrow_passage.yaml``). ``overrides`` are applied on top as a
+    nested mapping of its top-level fields, e.g. ``init_noise=0.0`` or
+    ``methods={"residual": {"scale": 0.05}}`` — what ``env_kwargs.methods.residual.scale=0.05``
+    parses to (``kgrl_drake.tasks.scenarios.parse_overrides``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
+    #: The columns of ``episodes.csv`` after ``episode, success, return, length``:
+    #: wall contact events and restricted-zone steps (cumulative counters, so the last
+    #: step's value), and the episode sums of the obstacle (Eq. 19) and action (Eq. 18)
+    #: reward terms (≤ 0; Fig. 5 shows them falling towards 0).
+    episode_columns = {
+        "wall_collisions": ("collisions", "last"),
+        "constraint_violations": ("constraint_violations", "last"),
+        "obstacle_cost": ("r_o", "sum"),
+        "action_cost": ("r_a", "sum"),
+    }
+
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, **overrides):
         from kgrl_drake.tasks.narrow_passage.builder import build_diagram, normalise_method
-        from kgrl_drake.tasks.narrow_passage.scenario import Scenario, load_scenario
+        from kgrl_drake.tasks.narrow_passage.scenario import NarrowPassageScenario, load_scenario
         from kgrl_drake.tasks.narrow_passage.systems import INFO_TYPES, OBSERVATION_FIELDS
 
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -67,12 +78,10 @@ class NarrowPassageEnv(DrakeEnv):
         self.render_mode = render_mode
         self._path: list[np.ndarray] = []  # robot positions this episode, for render()
         method = normalise_method(method)
-        if isinstance(scenario, Scenario):
-            if overrides:
-                raise ValueError("overrides: give a scenario path (or None) to override fields")
-            sc = scenario
+        if isinstance(scenario, NarrowPassageScenario):
+            sc = load_scenario(defaults=scenario, overrides=overrides)
         else:
-            sc = load_scenario(Path(scenario) if scenario is not None else None, **overrides)
+            sc = load_scenario(scenario, overrides=overrides)
         self.method = method
         self.scenario = sc
         self.built = build_diagram(method, sc)

@@ -138,10 +138,10 @@ def test_an_oserror_names_the_file(monkeypatch, capsys):
 
 
 def test_help_lists_every_benchmark_script():
-    from kgrl_drake.commands import bench
+    from kgrl_drake import resources
 
     scripts = sorted(p.stem[len("bench_"):].replace("_", "-")
-                     for p in bench.BENCH_DIR.glob("bench_*.py"))
+                     for p in resources.data_dir("benchmarks").glob("bench_*.py"))
     assert "bnc-kgrl" in scripts
     text = " ".join(cli.build_parser().format_help().split())
     for name in scripts:

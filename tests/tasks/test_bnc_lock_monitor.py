@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from kgrl_drake.systems.lock_monitor import LockMonitor, lock_status
+from kgrl_drake.tasks.bnc.lock_monitor import LockMonitor, lock_status
 
 DEG = math.pi / 180
 
@@ -36,7 +36,7 @@ def gantry_world():
     """A BNC world on the fast gantry driver, inputs exported (no policy)."""
     from kgrl_drake.tasks.bnc import build_bnc_diagram, load_scenario
 
-    return build_bnc_diagram(load_scenario(driver="gantry"))
+    return build_bnc_diagram(load_scenario(overrides={"driver": "gantry"}))
 
 
 def _simulate(bnc, times, poses):
