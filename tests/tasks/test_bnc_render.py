@@ -100,3 +100,17 @@ def test_render_view_is_the_named_views_image_and_survives_a_context_reset(world
     fresh = bnc.diagram.CreateDefaultContext()
     bnc.set_initial_pose(fresh, bnc.start_pose())
     np.testing.assert_array_equal(render_view(bnc, fresh, "close", width=160, height=120), frame)
+
+
+def test_render_view_draws_the_bnc_env_mid_episode():
+    """What the BNC env's rgb_array render returns: its world's view in its own Context."""
+    from kgrl_drake.envs import make_env
+
+    env = make_env("bnc", "kgrl", seed=0).unwrapped
+    env.reset(seed=0)
+    first = render_view(env.bnc, env.context, "close", width=160, height=120)
+    for _ in range(10):
+        env.step(np.zeros(env.action_space.shape))
+    later = render_view(env.bnc, env.context, "close", width=160, height=120)
+    assert first.shape == later.shape == (120, 160, 3)
+    assert not np.array_equal(first, later)  # the plug moved towards the jack
