@@ -1,39 +1,23 @@
 """`kgrl sim --record` writes a meshcat HTML that opens in headless Chromium and is not blank.
 
-It runs early in the suite (tests/commands): after the TQC training tests, headless Chromium
-was seen to hang at start-up in the same pytest process (cause not found); a hung start is
-retried below."""
-import os
-import shutil
+Chromium is given no ``--virtual-time-budget``: that flag is what made it hang. Measured
+on the shared 2-core machine, each start from a fresh Python process (no pytest, no TQC):
+in the same 10-minute window at load 6-12, 8 of 10 starts with ``--virtual-time-budget``
+hung (the page rendered, then every Chromium process slept in poll/futex with no CPU use:
+virtual time had stopped advancing, so the budget never ran out), 2 of 9 with the page's
+endless requestAnimationFrame loop capped at 30 frames, and 0 of 12 without the flag
+(0 of 32 over the session). It was seen "after the TQC tests" because those load the
+machine. Ruled out: inherited descriptors (subprocess closes them), signal dispositions
+(SigBlk 0 in every Chromium process; SigIgn only the SIGPIPE Chromium sets itself), the
+process group (own session already), /dev/shm (25 GB free). The recording is inline
+``data:`` URLs, so the scene is drawn when the page has loaded and the screenshot needs
+no virtual time."""
 import subprocess
 import sys
 
 import numpy as np
-import pytest
 
-CHROMIUM = "/usr/bin/chromium"
-
-
-def _chromium() -> str:
-    path = shutil.which("chromium") or (CHROMIUM if os.path.exists(CHROMIUM) else None)
-    if path:
-        return path
-    if shutil.which("apt-get") and hasattr(os, "geteuid") and os.geteuid() == 0:
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=False,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900)
-        path = shutil.which("chromium")
-        if path:
-            return path
-        subprocess.run(["apt-get", "update"], check=False, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=600)
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=False,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900)
-        path = shutil.which("chromium")
-        if path:
-            return path
-    pytest.skip("chromium is not installed and could not be installed (need root + apt-get); "
-                "install the Debian 'chromium' package to run this test")
-
+from system_packages import require
 
 def test_recorded_html_renders_in_headless_chromium(tmp_path):
     import matplotlib.image as mpimg
@@ -47,26 +31,16 @@ def test_recorded_html_renders_in_headless_chromium(tmp_path):
     text = html.read_text()
     assert len(text) > 100_000 and "<html" in text.lower()
 
-    chromium = _chromium()
+    chromium = require("chromium")
     shot = tmp_path / "shot.png"
     cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           f"--screenshot={shot}", "--window-size=800,600", "--virtual-time-budget=2000",
-           html.as_uri()]
-    # Should Chromium still hang at start-up on a loaded machine, a fresh start is the
-    # remedy, not a longer wait. The screenshot itself takes 2-6 s.
-    for attempt in range(3):
-        try:
-            # No terminal for the browser: own session, stdin closed (a child that touches
-            # the controlling tty of a background job is stopped, which looks like a hang).
-            subprocess.run(cmd, check=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=60, cwd=tmp_path,
-                           start_new_session=True)
-            break
-        except subprocess.TimeoutExpired:
-            if attempt == 2:
-                raise
+           f"--screenshot={shot}", "--window-size=800,600", html.as_uri()]
+    # No terminal for the browser: own session, stdin closed (a child that touches the
+    # controlling tty of a background job is stopped). One start, no retry: 2-3 s.
+    subprocess.run(cmd, check=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, timeout=120, cwd=tmp_path, start_new_session=True)
     assert shot.exists(), "chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3].astype(float)
     assert img.shape[:2] == (600, 800)
