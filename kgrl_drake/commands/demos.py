@@ -7,6 +7,7 @@ Defaults: 5 demonstrations for bnc (the paper's BNC experiment), 9 for narrow-pa
 """
 from __future__ import annotations
 
+from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 from kgrl_drake.commands.paths import writable_file
 
 DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
@@ -21,6 +22,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output file (.npz or .csv)")
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="bnc only: override the scenario's driver (default: the scenario's)")
+    add_quiet_argument(parser)
 
 
 def main(args) -> int:
@@ -34,8 +36,10 @@ def main(args) -> int:
         from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario
 
         scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
-        demos = generate_demonstrations(n=n, seed=args.seed, n_samples=args.samples,
-                                        scenario=scenario)
+        with progress_bar(n, "demonstrations", quiet=args.quiet) as bar:
+            demos = generate_demonstrations(n=n, seed=args.seed, n_samples=args.samples,
+                                            scenario=scenario,
+                                            progress=lambda k: bar.update(k - bar.n))
     else:
         if args.driver:
             raise ValueError("--driver: only used with --task bnc")

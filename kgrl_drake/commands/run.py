@@ -2,7 +2,11 @@
 
 1. Paper Fig. 2 (LC-NS-KMP properties) from synthetic demonstrations.
 2. A short KGRL training on the narrow-passage task, with its Fig. 5/6-style plots.
-3. A scripted BNC insertion with the true jack pose, recorded to a meshcat HTML file.
+3. Paper Fig. 4 for both tasks: KGRL's exploration envelope against the demonstrations'
+   spread.
+4. A scripted BNC insertion with the true jack pose, recorded to a meshcat HTML file.
+5. KGRL on the BNC insertion: the vanilla KMP and a short KGRL training on one systematic
+   jack error (``kgrl bench bnc-kgrl``), with the Fig. 7-style plot.
 
 Every stage writes under ``--out``; the stages run through the same code paths as the
 ``kgrl`` subcommands, so what ``make run`` shows is what a user gets.
@@ -16,7 +20,9 @@ from pathlib import Path
 from kgrl_drake.commands.paths import writable_dir
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
-STAGES = ("fig2", "train", "bnc")
+STAGES = ("fig2", "train", "fig4", "bnc", "bnc-kgrl")
+#: The BNC KGRL stage: an error where the vanilla KMP fails, and a short training.
+BNC_ERROR_SEED, BNC_EPISODES = 1004, 8
 
 
 def add_arguments(parser) -> None:
@@ -61,10 +67,22 @@ def main(args) -> int:
                         "--episodes", str(args.episodes), "--seed", str(args.seed),
                         "--out", str(run_dir), *(["--no-progress"] if args.quiet else [])])
         status |= kgrl(["plot", str(run_dir), "--out", str(out / "narrow_passage" / "plots")])
+    if stage("fig4", "Fig. 4: exploration follows the demonstrations' variance"):
+        from kgrl_drake.figures.exploration import make_fig4
+
+        for path in make_fig4(out / "fig4"):
+            print(f"wrote {path}")
     if stage("bnc", "BNC insertion: scripted, true jack pose, meshcat recording"):
         status |= kgrl(["sim", "--task", "bnc", "--policy", "scripted", "--nominal",
                         "--seed", str(args.seed), "--record", str(out / "bnc_scripted.html"),
-                        "--json"])
+                        "--json", *(["--quiet"] if args.quiet else [])])
+    if stage("bnc-kgrl", f"BNC: vanilla KMP vs KGRL on one jack error, {BNC_EPISODES} episodes"):
+        bench = out / "bnc_kgrl"
+        status |= kgrl(["bench", "bnc-kgrl", "--fixed-error-seed", str(BNC_ERROR_SEED),
+                        "--seed", str(args.seed), "--episodes", str(BNC_EPISODES),
+                        "--out", str(bench)])
+        run_dir = bench / f"error{BNC_ERROR_SEED}_seed{args.seed}" / "train"
+        status |= kgrl(["plot", str(run_dir), "--out", str(bench / "plots")])
     bar.update(len(stages) - bar.n)
     bar.close()
     print(f"\nkgrl run: done in {time.perf_counter() - started:.1f} s, outputs in {out}/")

@@ -1,8 +1,8 @@
 """``kgrl sim``: simulate a task's diagram with a policy, optionally recording meshcat HTML.
 
     kgrl sim --task bnc --policy {scripted,replay,hold} --seed S [--demos FILE] [--nominal]
-             [--record FILE.html] [--json] [--driver {arm,gantry}]
-             [--duration T]
+             [--record FILE.html] [--camera {arm,close}] [--json] [--driver {arm,gantry}]
+             [--duration T] [--quiet]
 
 By default each seed draws the jack pose error and friction of the scenario's
 ``uncertainty``; ``--nominal`` uses the true pose. ``replay`` plays the mean of the
@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from kgrl_drake.commands.paths import load_demonstrations, writable_file
+from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
 TASKS = ("bnc",)
 JSON_KEYS = ("success", "locked", "max_force", "collision", "sim_time", "wall_time",
@@ -38,6 +39,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario)")
+    parser.add_argument("--camera", choices=("arm", "close"), default="arm",
+                        help="the recording's initial view: the whole arm, or close on the jack")
+    add_quiet_argument(parser)
 
 
 def record_atomically(target: Path, write):
@@ -77,9 +81,13 @@ def main(args) -> int:
             print("kgrl sim: generating 5 demonstrations (seed 0) for replay ...", file=sys.stderr)
             demos = generate_demonstrations(n=5, seed=0, scenario=scenario)
 
+    duration = float(scenario.episode.duration if args.duration is None else args.duration)
+
     def simulate(record_html=None):
-        return run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
-                           demos=demos, duration=args.duration, record_html=record_html)
+        with progress_bar(duration, "simulating", quiet=args.quiet, unit="s") as bar:
+            return run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
+                               demos=demos, duration=args.duration, record_html=record_html,
+                               camera=args.camera, progress=lambda t: bar.update(t - bar.n))
 
     if record is None:
         result = simulate()

@@ -29,6 +29,9 @@ METHODS = ("kgrl",)
 class BncKgrlEnv(DrakeEnv):
     """KGRL on the BNC insertion (see the module docstring).
 
+    ``render_mode="rgb_array"``: ``render()`` returns a 640 x 480 camera image of the whole
+    arm from Drake's VTK renderer (EGL, headless), ``kgrl_drake.tasks.bnc.render``.
+
     Args:
         method: ``"kgrl"``.
         scenario: a BNC scenario path, a loaded ``BncScenario``, or None (the default YAML).
@@ -47,6 +50,8 @@ class BncKgrlEnv(DrakeEnv):
             (``kgrl_drake.tasks.scenarios.parse_overrides``).
     """
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
     def __init__(self, method: str = "kgrl", *, scenario=None, seed: int | None = None,
                  render_mode: str | None = None, demonstrations=None, jack_error=None,
                  fixed_error_seed: int | None = None, nominal: bool = False,
@@ -60,8 +65,9 @@ class BncKgrlEnv(DrakeEnv):
         m = str(method).lower().replace("_", "-")
         if m not in METHODS:
             raise ValueError(f"method: the BNC env implements {list(METHODS)}, got {method!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode: this env does not render, got {render_mode!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
         if jack_error is not None and not isinstance(jack_error, JackError):
             raise ValueError(f"jack_error: expected a JackError, got {type(jack_error).__name__}")
         given = [name for name, v in (("jack_error", jack_error), ("fixed_error_seed", fixed_error_seed),
@@ -111,6 +117,13 @@ class BncKgrlEnv(DrakeEnv):
         obs, info = super().reset(seed=seed, options=options)
         info["jack_error"] = self.jack_error.as_dict()
         return obs, info
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from kgrl_drake.tasks.bnc.render import render_view
+
+        return render_view(self.bnc, self.context, "arm")
 
 
 def make_bnc_env(method: str = "kgrl", *, seed: int | None = None, scenario=None,

@@ -327,3 +327,13 @@ def test_registered_id_and_declared_columns():
             "command_violations", "max_xy_excursion_mm", "r_a", "r_f", "r_T"} <= set(INFO_TYPES)
     assert {k for k, _ in EPISODE_COLUMNS.values()} <= set(INFO_TYPES)
     assert issubclass(BncKgrlEnv, gym.Env)
+
+
+def test_rgb_array_renders_the_arm(demos):
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.zeros(6, dtype=np.float32))
+    frame = env.render()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5.0  # an image, not a blank
+    assert make_bnc_env("kgrl", seed=0, demonstrations=demos).render() is None

@@ -50,12 +50,13 @@ def _demo_rng(seed: int) -> np.random.Generator:
 
 def generate_demonstrations(n: int = 5, seed: int = 0, n_samples: int = 400, *,
                             scenario=None, log_period: float = 0.01,
-                            return_results: bool = False):
+                            return_results: bool = False, progress=None):
     """Record ``n`` scripted demonstrations in simulation (jack at its nominal pose).
 
     Returns ``Demonstrations`` with s = t (M, n_samples) and eta = p (M, n_samples, 6) in
     each demonstration's last frame. Raises RuntimeError if a demonstration fails to lock
-    or collides (it would not be a demonstration of the task).
+    or collides (it would not be a demonstration of the task). ``progress`` is called with
+    the number of demonstrations recorded so far.
     """
     from kgrl_drake.tasks.bnc.episode import run_episode
     from kgrl_drake.tasks.bnc.policies import PoseTrajectorySource
@@ -78,6 +79,8 @@ def generate_demonstrations(n: int = 5, seed: int = 0, n_samples: int = 400, *,
         S.append(s)
         ETA.append(np.stack([np.interp(s, t_log, p_log[:, k]) for k in range(6)], axis=1))
         results.append({k: v for k, v in result.items() if not k.startswith("log_")})
+        if progress is not None:
+            progress(m + 1)
     demos = Demonstrations(np.stack(S), np.stack(ETA), POSE_NAMES, "t")
     return (demos, results) if return_results else demos
 

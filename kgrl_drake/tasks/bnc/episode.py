@@ -42,7 +42,8 @@ def make_policy(name: str, X_TnomT, *, seed: int = 0, demos=None, duration: floa
 def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
                 nominal: bool = False, jack_error=None, demos=None, duration: float | None = None,
                 start_pose=None, record_html: str | Path | None = None, meshcat=None,
-                log_period: float | None = None, chunk: float = 0.05) -> dict:
+                log_period: float | None = None, chunk: float = 0.05, camera: str = "arm",
+                progress=None) -> dict:
     """Simulate one episode and return its summary.
 
     policy: "scripted", "replay", "hold", a system with outputs ``desired_pose`` and
@@ -52,6 +53,8 @@ def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
     record_html: write a self-contained meshcat HTML of the episode there.
     log_period: also return the plug's pose in T_nom sampled at this period
         (``log_times``, ``log_poses``).
+    camera: the recording's initial view, ``"arm"`` (the whole arm) or ``"close"`` (the jack).
+    progress: called with the simulated time after every chunk (e.g. a progress bar).
 
     Keys: success, locked, lock_time, max_force (N, net contact force on the plug,
     unfiltered), max_penetration (m), collision (the scenario's criterion, see
@@ -111,9 +114,9 @@ def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
     world_ctx = world.GetMyContextFromRoot(root)
     stats_port = world.GetOutputPort("contact_stats")
     if bnc.visualizer is not None and record_html is not None:
-        # Look at the jack from the front-right, close enough to see the bayonet.
-        p_WT = bnc.X_WT_nominal.translation()
-        meshcat.SetCameraPose(p_WT + np.array([0.09, -0.07, 0.045]), p_WT - np.array([0, 0, 0.01]))
+        from kgrl_drake.tasks.bnc.render import camera_view, set_meshcat_camera
+
+        set_meshcat_camera(meshcat, *camera_view(bnc, root, camera))
         bnc.visualizer.StartRecording(set_transforms_while_recording=False)
 
     wall_total = contact_wall = contact_sim = cpu_total = contact_cpu = 0.0
@@ -123,6 +126,8 @@ def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
         steps_before = stats_port.Eval(world_ctx)[STATS_NAMES.index("contact_steps")]
         w0, c0 = time.perf_counter(), time.process_time()
         simulator.AdvanceTo(t_next)
+        if progress is not None:
+            progress(t_next)
         dw, dc = time.perf_counter() - w0, time.process_time() - c0
         wall_total += dw
         cpu_total += dc
