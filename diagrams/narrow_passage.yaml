@@ -65,6 +65,7 @@ narrow_passage:
     beta: 1.0
     horizon: 25
     n_components: 12
+    solver: osqp               # the QP: Drake MathematicalProgram + OSQP (or active-set, clarabel)
   methods:
     kgrl:
       xi_scale: null           # null: calibrated so max |null-space shift| == residual.scale

@@ -42,7 +42,7 @@ def plot_envelope(envelope: dict[str, np.ndarray], names, units, scales, path, t
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kgrl_drake.fileio import atomic_path
+    from kgrl_drake.rl.plot import save_png
 
     s = envelope["s"]
     n = len(names)
@@ -67,14 +67,7 @@ def plot_envelope(envelope: dict[str, np.ndarray], names, units, scales, path, t
     axes.flat[0].legend(loc="best", fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_png(fig, path, dpi=110)
 
 
 def make_fig4(out_dir: str | Path) -> list[Path]:

@@ -257,12 +257,10 @@ def plot_fig2(data: Fig2Data, out_dir) -> list[Path]:
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
+    from kgrl_drake.rl.plot import save_png
 
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path, dpi=110)
 
 
 def make_fig2(out_dir, seed: int = 0) -> list[Path]:

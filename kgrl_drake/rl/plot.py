@@ -165,13 +165,16 @@ def figure(runs, columns: Sequence[str], title: str, window: int = 1):
     return fig
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path, dpi: int = 120) -> Path:
+    """Save ``fig`` as a PNG atomically (a temporary file renamed over ``path``), then
+    close it."""
     import matplotlib.pyplot as plt
 
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
+            fig.savefig(tmp, dpi=dpi, format="png")
     finally:
         plt.close(fig)
     return path
@@ -198,11 +201,11 @@ def plot_runs(dirs: Iterable[str | Path], out: str | Path, smooth: int = 1) -> l
         fig5, fig6 = out.with_name(f"{out.stem}_fig5.png"), out.with_name(f"{out.stem}_fig6.png")
     else:
         fig5, fig6 = out / "fig5_performance.png", out / "fig6_safety.png"
-    paths = [_save(figure(runs, fig5_cols, "Fig. 5: performance", smooth), fig5)]
+    paths = [save_png(figure(runs, fig5_cols, "Fig. 5: performance", smooth), fig5)]
     if fig6_cols:
-        paths.append(_save(figure(runs, fig6_cols, "Fig. 6: safety per episode", smooth), fig6))
+        paths.append(save_png(figure(runs, fig6_cols, "Fig. 6: safety per episode", smooth), fig6))
     if all(c in reductions or c in BASE_COLUMNS for c in FIG7_COLUMNS):
         fig7 = out.with_name(f"{out.stem}_fig7.png") if png else out / "fig7_learning.png"
-        paths.append(_save(figure(runs, FIG7_COLUMNS, "Fig. 7: learning the BNC insertion",
+        paths.append(save_png(figure(runs, FIG7_COLUMNS, "Fig. 7: learning the BNC insertion",
                                   smooth), fig7))
     return paths

@@ -166,7 +166,8 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
     G = np.tile(mk.g[None, None, :], (n, 1, 1))
     c = np.full((n, 1), mk.c)
     stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=kmp.horizon,
-                                     l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c)
+                                     l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
+                                     solver=kmp.solver)
     gain = np.zeros((n, 2))
     cross = 0.0
     for k in range(n):

@@ -21,8 +21,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 
 from kgrl_drake import resources
 from kgrl_drake.tasks import scenarios
-from kgrl_drake.tasks.scenarios import (ScenarioError, check_number, check_plant_config,
-                                        check_vector)
+from kgrl_drake.kmp.qp import SOLVERS
+from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
+                                        check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("narrow_passage")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
@@ -197,11 +198,15 @@ class KmpSettings:
     beta: float = 1.0
     horizon: int = 25
     n_components: int | None = 12  # GMM components; None: chosen by BIC
+    # The receding-horizon QP's solver: Drake MathematicalProgram + OSQP, or the exact
+    # active set, or Clarabel (kgrl_drake.kmp.qp; all give the same command to 1e-7).
+    solver: str = "osqp"
 
     def __post_init__(self):
         for name in ("l", "lam", "beta"):
             check_number(name, getattr(self, name), gt=0)
         check_number("horizon", self.horizon, ge=1)
+        check_choice("solver", self.solver, SOLVERS)
         if self.n_components is not None:
             check_number("n_components", self.n_components, ge=1)
 
