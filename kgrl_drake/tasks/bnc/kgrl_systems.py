@@ -20,7 +20,7 @@ OBS_CLIP = 10.0
 INFO_TYPES = {"terminated": bool, "is_success": bool, "collisions": int,
               "constraint_violations": int, "command_violations": int,
               "max_xy_excursion_mm": float, "qp_failures": int, "r_a": float, "r_f": float,
-              "r_T": float, "r_o": float, "force": float, "depth_error": float,
+              "r_T": float, "force": float, "depth_error": float,
               "lateral_offset": float, "angle_to_lock": float}
 #: The per-episode columns of ``kgrl train``'s episodes.csv: column -> (info key, reduction).
 EPISODE_COLUMNS = {"collisions": ("collisions", "last"),
@@ -165,7 +165,7 @@ class BncKgrlMonitor(LeafSystem):
                   "command_violations": x[_CMD_VIOL] + now[_CMD_VIOL],
                   "max_xy_excursion_mm": 1e3 * max(x[_MAX_EXC], now[_MAX_EXC]),
                   "qp_failures": x[_QP_FAIL] + now[_QP_FAIL], "r_a": r_a, "r_f": r_f,
-                  "r_T": r_T, "r_o": r_f, "force": float(np.linalg.norm(f[3:])),
+                  "r_T": r_T, "force": float(np.linalg.norm(f[3:])),
                   "depth_error": status[0], "lateral_offset": status[1],
                   "angle_to_lock": status[3]}
         output.SetFromVector(np.array([values[k] for k in INFO_TYPES]))
