@@ -127,10 +127,13 @@ bnc:
     # turn varies by ~8 deg between demonstrations; 1 rad for the tilts.
     output_unit: [0.001, 0.001, 0.001, 0.1, 1.0, 1.0]
     # xi_n = mu_n + diag(xi_scale) a, one fixed scale per output in m / rad. The command's
-    # reach at |a_j| = 1 then follows the demonstrations' spread: x, y ~1.5-2 mm from the
-    # approach to the landing (2-3 sigma of the 0.7 mm pose error), 0.1-0.3 mm once the
-    # sleeve is on the jack; the twist ~5-9 deg during the turn, ~0 while inserting.
-    xi_scale: [0.02, 0.02, 0.004, 0.5, 0.05, 0.05]
+    # reach at |a_j| = 1 then follows the demonstrations' spread: x, y 1.1-1.9 mm from the
+    # approach to the landing (the box caps it at the start), 0.02-0.3 mm once the sleeve is
+    # on the jack; the twist 4-5 deg during the turn, ~0 while inserting (figures/fig4_bnc).
+    # Measured with kgrl bench bnc-kgrl (the same errors and seeds): at twice these scales
+    # exploration broke the insertion where the vanilla KMP works (KGRL success 0.36-0.60
+    # over 45 episodes); at these, 0.92-0.96 over the first 25 episodes of two such runs.
+    xi_scale: [0.01, 0.01, 0.002, 0.25, 0.025, 0.025]
     # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
     # above every demonstrated speed (lateral <= 8 mm/s, z <= 20 mm/s, the turn 50 deg/s),
     # so it shapes only exploration: a full-reach jump across the box in one period would
