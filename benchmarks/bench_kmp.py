@@ -325,7 +325,7 @@ def bench_full(peer_mod, args, res):
 
 def active_fraction(stepper, sig, seed, stride=1):
     rng = np.random.default_rng(10_000 + seed)
-    act, prev = [], None
+    act = []
     for n in range(stepper.n_steps):
         xi = rng.normal(scale=sig, size=6)
         if n % stride:

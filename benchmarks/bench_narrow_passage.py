@@ -147,13 +147,13 @@ def gradient_step_ms(task, method, hyperparams, env_kwargs, steps=16) -> float:
     from sb3_contrib import TQC
 
     from kgrl_drake.rl.envs import make_task_env
-    from kgrl_drake.rl.train import tqc_kwargs
+    from kgrl_drake.rl.config import algo_kwargs
 
     torch.set_num_threads(1)
     env = make_task_env(task, method, seed=0, env_kwargs=env_kwargs)
     from stable_baselines3.common.logger import configure
 
-    model = TQC(hyperparams["policy"], env, seed=0, **tqc_kwargs(hyperparams))
+    model = TQC(hyperparams["policy"], env, seed=0, **algo_kwargs(hyperparams))
     model.set_logger(configure(None, []))
     obs, _ = env.reset(seed=0)
     batch = model.batch_size

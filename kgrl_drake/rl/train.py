@@ -40,8 +40,6 @@ from kgrl_drake.rl.episodes import (column_names, episode_columns, read_episodes
 DEFAULT_CHECKPOINT_EVERY = 5
 #: ``learn()``'s step budget when the run is counted in episodes: the callback stops it.
 EPISODE_RUN_BUDGET = 2**40
-#: Kept for benchmarks/bench_narrow_passage.py: the algorithm's keyword arguments.
-tqc_kwargs = algo_kwargs
 
 
 class RunDirError(ValueError):
