@@ -2,6 +2,7 @@
 
     kgrl bench narrow-passage [--seeds 5] [--episodes 100] [--jobs 2] [--out out/bench/narrow_passage]
                               [--address auto | ray://host:10001] [--cpus-per-trial 1]
+                              [--algo fast_tqc | tqc]
 
 1. Env-only timing (the peer of training): each method's env rolled out with uniformly
    random actions, no learning, to get the wall time per episode and per step.
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from kgrl_drake.envs import methods
+from kgrl_drake.rl.algos import ALGOS
 
 METHODS = methods("narrow-passage")
 
@@ -60,6 +62,9 @@ def parse_args(argv=None):
                    help="hyperparameter override applied to every method alike")
     p.add_argument("--env-episodes", type=int, default=3,
                    help="random-action episodes per method for the env-only timing (default 3)")
+    p.add_argument("--algo", default="fast_tqc", choices=sorted(ALGOS),
+                   help="the algorithm of every run (default fast_tqc: TQC's update, faster; "
+                        "kgrl bench tqc times both)")
     p.add_argument("--checkpoint-every", type=int, default=10)
     p.add_argument("--round-episodes", type=int, default=10, metavar="R",
                    help="train all runs to R episodes, then all to 2R, ... so that a partial "
@@ -84,7 +89,7 @@ def trials(args, episodes: int) -> list:
     """The sweep's trials at an episode budget: every method × seed, seed-major."""
     from kgrl_drake.rl.sweep import Trial
 
-    extra = ["--checkpoint-every", str(args.checkpoint_every)]
+    extra = ["--checkpoint-every", str(args.checkpoint_every), "--algo", args.algo]
     if args.hyperparams is not None:
         extra += ["--hyperparams", str(Path(args.hyperparams).resolve())]
     for override in args.overrides:
@@ -141,10 +146,11 @@ def env_only_timing(task, method, episodes, seed, env_kwargs):
             "demos_fingerprint": demos}
 
 
-def gradient_step_ms(task, method, hyperparams, env_kwargs, steps=16) -> float:
-    """Wall time of one TQC gradient step with the run's settings (for the estimate)."""
+def gradient_step_ms(task, method, hyperparams, env_kwargs, algo, steps=16) -> float:
+    """Wall time of one gradient step of ``algo`` with the run's settings (for the estimate)."""
     import torch
-    from sb3_contrib import TQC
+
+    from kgrl_drake.rl.algos import algo_class
 
     from kgrl_drake.rl.envs import make_task_env
     from kgrl_drake.rl.config import algo_kwargs
@@ -153,7 +159,7 @@ def gradient_step_ms(task, method, hyperparams, env_kwargs, steps=16) -> float:
     env = make_task_env(task, method, seed=0, env_kwargs=env_kwargs)
     from stable_baselines3.common.logger import configure
 
-    model = TQC(hyperparams["policy"], env, seed=0, **algo_kwargs(hyperparams))
+    model = algo_class(algo)(hyperparams["policy"], env, seed=0, **algo_kwargs(hyperparams))
     model.set_logger(configure(None, []))
     obs, _ = env.reset(seed=0)
     batch = model.batch_size
@@ -315,7 +321,7 @@ def main(argv=None) -> int:
 
         n_runs = args.seeds * len(args.methods)
         hp0 = configs[args.methods[0]]["hyperparams"]
-        grad_ms = gradient_step_ms(args.task, args.methods[0], hp0, env_kwargs)
+        grad_ms = gradient_step_ms(args.task, args.methods[0], hp0, env_kwargs, args.algo)
         steps = float(np.mean([timing[m]["steps_mean"] for m in args.methods]))
         updates_per_step = hp0["gradient_steps"] / (hp0["train_freq"] if isinstance(hp0["train_freq"], int)
                                                      else hp0["train_freq"][0])
@@ -376,7 +382,7 @@ def report(args, configs, timing, started, quiet: bool) -> None:
     plots += plot_runs(dirs, out / "plots_smoothed", smooth=5) if dirs else []
     result = {
         "task": args.task, "methods": args.methods, "seeds": args.seeds, "episodes": args.episodes,
-        "jobs": args.jobs, "cpu_count": os.cpu_count(), "hyperparams": configs[args.methods[0]]["hyperparams"],
+        "jobs": args.jobs, "algo": args.algo, "cpu_count": os.cpu_count(), "hyperparams": configs[args.methods[0]]["hyperparams"],
         "env_timing": timing, "stats": stats, "table": lines,
         "targets": [{"target": t, "pass": ok, "detail": d} for t, ok, d in checks],
         "plots": [str(p) for p in plots], "bench_wall_s": time.perf_counter() - started,
