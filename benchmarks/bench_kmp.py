@@ -204,6 +204,81 @@ def dual_gap(P, lam, beta, ours_out, peer_out):
     return f(model.alpha_), f(a_peer), float(resid / max(np.linalg.norm(d), 1e-300))
 
 
+def reference_solution(P, lam, beta, support):
+    """An extended-precision reference for a family problem, independent of both libraries'
+    solve paths: the kernel, A = (K + gamma Sigma)^{-1} (by iterative refinement with the
+    residuals in 80-bit ``np.longdouble``, eps 1.1e-19), m, the columns of P = K A Sigma G
+    on the candidate ``support`` (rows n*F + f), and alpha from the equality system
+    Q_SS alpha_S = -q_S (refined the same way). Certified when the KKT conditions of
+    Eq. (16) hold in extended precision: alpha_S > 0 and every constraint value
+    g^T eta - c >= -1e-12 (a convex QP: then eta is the optimum).
+    Returns (eta (N, D) float64, info dict)."""
+    from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
+
+    ld = np.longdouble
+    s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi", "s_xi"))
+    N, D = mu.shape
+    F = len(c)
+    gamma = ld(lam) + ld(beta)
+    sl = s.astype(ld)
+    k = np.exp(-ld(L_KERNEL) * (sl[:, None] - sl[None, :]) ** 2)
+    Sig = sigma.astype(ld)
+
+    def sig_apply(X):
+        return np.einsum("nde,ner->ndr", Sig, X.reshape(N, D, -1)).reshape(N * D, -1)
+
+    def M_apply(X):                                   # (K + gamma Sigma) X, K = k kron I
+        return (k @ X.reshape(N, -1)).reshape(N * D, -1) + gamma * sig_apply(X)
+
+    M64 = np.kron(k.astype(float), np.eye(D))
+    M64.reshape(N, D, N, D)[np.arange(N), :, np.arange(N), :] += float(gamma) * sigma
+    fac = cho_factor(M64, lower=True)
+
+    def refine(apply, solve64, B, steps=8):
+        X = solve64(B.astype(float)).astype(ld)
+        for _ in range(steps):
+            dX = solve64((B - apply(X)).astype(float))
+            X = X + dX
+            if np.abs(dX).max() <= 1e-18 * max(float(np.abs(X).max()), 1e-300):
+                break
+        return X
+
+    def A_apply(B):
+        return refine(M_apply, lambda b: cho_solve(fac, b), B.reshape(N * D, -1))
+
+    mu_f = mu.astype(ld).reshape(N * D, 1)
+    kxi = np.exp(-ld(L_KERNEL) * (sl - ld(s_xi)) ** 2)          # k(s_n, s_xi); K_ = I
+    Khat_z = (kxi[:, None] * xi.astype(ld)[None, :]).reshape(N * D, 1)
+    m = mu_f - gamma * sig_apply(A_apply(mu_f)) + ld(beta) * sig_apply(A_apply(Khat_z))
+    S = np.asarray(support, dtype=int)
+    n_s, f_s = np.divmod(S, F)
+    SG = np.zeros((N, D, len(S)), dtype=ld)
+    SG[n_s, :, np.arange(len(S))] = np.einsum("nde,ne->nd", Sig[n_s], g[f_s].astype(ld))
+    SG = SG.reshape(N * D, len(S))
+    PS = SG - gamma * sig_apply(A_apply(SG)) if len(S) else SG
+
+    def Gt(X):                                                    # G_bar^T X on all rows
+        return np.einsum("fd,ndr->nfr", g.astype(ld), X.reshape(N, D, -1)).reshape(N * F, -1)
+
+    q = Gt(m)[:, 0] - np.tile(c.astype(ld), N)
+    if len(S):
+        QSS = Gt(PS)[S]
+        lu = lu_factor(QSS.astype(float))
+        alpha = refine(lambda X: QSS @ X, lambda b: lu_solve(lu, b), -q[S][:, None])[:, 0]
+        eta = m[:, 0] + PS @ alpha
+    else:
+        alpha = np.zeros(0, dtype=ld)
+        eta = m[:, 0]
+    r = (eta.reshape(N, D) @ g.T.astype(ld) - c.astype(ld)).reshape(-1)
+    min_alpha = float(alpha.min()) if len(S) else float("inf")
+    info = {"certified": bool(min_alpha > 0 and float(r.min()) >= -1e-12),
+            "support_size": int(len(S)), "min_alpha": min_alpha,
+            "min_constraint_value": float(r.min()),
+            "max_abs_constraint_value_on_support": float(np.abs(r[S]).max()) if len(S)
+            else 0.0}
+    return eta.astype(float).reshape(N, D), info
+
+
 def bench_families(peer_mod, args, res):
     from kgrl_drake.kmp import lcns_kmp_predict
 
@@ -231,6 +306,7 @@ def bench_families(peer_mod, args, res):
                  "unconstrained_break_fraction": frac, "peer": stats_ms(peer_t),
                  "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
                  "errors": {}}
+        outs = {}
         for solver in ("osqp", "active-set"):
             key = f"ours_{solver.replace('-', '_')}"
             try:
@@ -245,6 +321,7 @@ def bench_families(peer_mod, args, res):
             entry[f"agreement_rel_{solver.replace('-', '_')}"] = rel_err(ours_out, peer_out)
             entry[f"max_violation_{solver.replace('-', '_')}"] = float(
                 max(0.0, -(ours_out @ g.T - c).min()))
+            outs[solver] = ours_out
             if solver == "osqp":
                 on_bound = np.abs(ours_out @ g.T - c) <= 1e-6
                 entry["on_bound_fraction"] = float(on_bound.any(axis=1).mean())
@@ -252,6 +329,20 @@ def bench_families(peer_mod, args, res):
                     f_o, f_p, fit_res = dual_gap(P, lam, beta, ours_out, peer_out)
                     entry["dual_objective"] = {"ours": f_o, "peer": f_p,
                                                "peer_alpha_fit_residual": fit_res}
+        # Both sides against the extended-precision reference, on the support of our
+        # answer (a candidate only: the reference is certified by its own KKT check).
+        try:
+            from kgrl_drake.kmp import LcNsKmp
+
+            model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=lam, beta=beta, G=g, c=c)
+            model.predict(s, xi=xi[None], s_xi=[s_xi])
+            ref, info = reference_solution(P, lam, beta, np.flatnonzero(model.alpha_))
+            info["peer_rel"] = rel_err(peer_out, ref)
+            for solver, o in outs.items():
+                info[f"ours_{solver.replace('-', '_')}_rel"] = rel_err(o, ref)
+            entry["reference"] = info
+        except Exception as err:              # recorded and shown as a failed target
+            entry["errors"]["reference"] = f"{type(err).__name__}: {err}"
         out.append(entry)
     res["families"] = out
 
@@ -570,6 +661,18 @@ def check_targets(res) -> dict:
         viol = max((max(e["max_violation_osqp"], e.get("max_violation_active_set", 0.0))
                     for e in ok), default=nan)
         checks["families: max violation of our outputs <= 1e-7"] = (viol, viol <= 1e-7)
+        refs = [e.get("reference") for e in fams]
+        if all(r is not None for r in refs) and len(ok) == len(fams):
+            cert = all(r["certified"] for r in refs)
+            worst_ref = max(max(r.get("ours_osqp_rel", nan), r.get("ours_active_set_rel", nan))
+                            for r in refs)
+            checks["families: extended-precision reference certified (KKT) on every family"] = (
+                float(sum(r["certified"] for r in refs)), cert)
+            checks["families: worst agreement of ours with the reference <= 1e-6 relative"] = (
+                worst_ref, cert and worst_ref <= TARGETS["agreement_rel"])
+            peer_ref = max(r["peer_rel"] for r in refs)
+            checks["families: worst agreement of the peer with the reference <= 1e-6 (peer)"] = (
+                peer_ref, cert and peer_ref <= TARGETS["agreement_rel"])
     return {k: {"value": float(v), "pass": bool(ok)} for k, (v, ok) in checks.items()}
 
 
@@ -623,6 +726,14 @@ def main(argv=None) -> int:
     for e in res.get("families", []):
         for what, msg in e["errors"].items():
             print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
+        if "reference" in e:
+            r = e["reference"]
+            print(f"family {e['family']}: extended-precision reference "
+                  f"{'certified' if r['certified'] else 'NOT certified'} (support "
+                  f"{r['support_size']}, min alpha {r['min_alpha']:.3g}, min constraint value "
+                  f"{r['min_constraint_value']:.1e}); max rel. error: ours OSQP "
+                  f"{r.get('ours_osqp_rel', float('nan')):.1e}, ours active set "
+                  f"{r.get('ours_active_set_rel', float('nan')):.1e}, peer {r['peer_rel']:.1e}")
         if "dual_objective" in e:
             d = e["dual_objective"]
             print(f"family {e['family']}: agreement {e['agreement_rel_osqp']:.1e}; dual "

@@ -41,6 +41,10 @@ class SpdFactor:
         """L^{-1} b, so that x^T M^{-1} y = (L^{-1} x)^T (L^{-1} y)."""
         return sla.solve_triangular(self.L, b, lower=True, check_finite=False)
 
+    def half_solve_t(self, b: np.ndarray) -> np.ndarray:
+        """L^{-T} b, so that M^{-1} b = L^{-T} (L^{-1} b)."""
+        return sla.solve_triangular(self.L, b, lower=True, trans=1, check_finite=False)
+
 
 def blockdiag_apply(blocks: np.ndarray, x: np.ndarray) -> np.ndarray:
     """blockdiag(blocks) @ x for blocks (N, a, b) and x (N b,) or (N b, k)."""

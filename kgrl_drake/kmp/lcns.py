@@ -64,7 +64,9 @@ class _Fit:
     fac: SpdFactor
     A_mu: np.ndarray
     m0: np.ndarray
-    X_cols: dict = field(default_factory=dict)     # columns of L^{-1} Sigma G (L L^T = K + gamma Sigma)
+    # Columns of X = L^{-1} Sigma G (L L^T = K + gamma Sigma): X_store[:, X_index[row]].
+    X_index: dict = field(default_factory=dict)
+    X_store: np.ndarray | None = None
     P_cols: dict = field(default_factory=dict)
     Q: np.ndarray | None = None        # the full symmetrised Q = G^T P, on demand
     H: np.ndarray | None = None
@@ -192,7 +194,7 @@ class LcNsKmp:
             # Sigma_n g_{n,f}: the non-zero block of column n*F+f of Sigma G_bar.
             self._SGblocks = np.einsum("nde,nfe->nfd", sigma, self.G)
         self._fits: dict[float, _Fit] = {}
-        self._qps: dict[int, NonNegativeQp] = {}
+        self._qps: dict[tuple[int, str], NonNegativeQp] = {}
         self.alpha_: np.ndarray | None = None
         self.last_status_: str | None = None
 
@@ -232,15 +234,25 @@ class LcNsKmp:
         return out.reshape(N * D, len(rows))
 
     def _X(self, fit: _Fit, rows) -> np.ndarray:
-        """Columns ``rows`` of X = L^{-1} Sigma G (cached): Q = G^T Sigma G - gamma X^T X."""
+        """Columns ``rows`` of X = L^{-1} Sigma G (cached, one triangular solve for all the
+        missing ones): Q = G^T Sigma G - gamma X^T X."""
         rows = [int(i) for i in rows]
-        missing = np.array([i for i in rows if i not in fit.X_cols], dtype=int)
-        if missing.size:
-            fit.X_cols.update(zip(missing.tolist(),
-                                  fit.fac.half_solve(self._SigmaG_cols(missing)).T))
+        index = fit.X_index
+        missing = list(dict.fromkeys(i for i in rows if i not in index))
+        if missing:
+            new = fit.fac.half_solve(self._SigmaG_cols(np.array(missing, dtype=int)))
+            used = len(index)
+            store = fit.X_store
+            if store is None or store.shape[1] < used + len(missing):
+                grown = np.empty((new.shape[0], max(2 * (used + len(missing)), 64)))
+                if used:
+                    grown[:, :used] = store[:, :used]
+                fit.X_store = store = grown
+            store[:, used:used + len(missing)] = new
+            index.update(zip(missing, range(used, used + len(missing))))
         if not rows:
             return np.zeros((self.n_points * self.output_size, 0))
-        return np.column_stack([fit.X_cols[i] for i in rows])
+        return fit.X_store[:, [index[i] for i in rows]]
 
     def _P(self, fit: _Fit, rows) -> np.ndarray:
         """Columns ``rows`` of P = K A Sigma G = H G (ND, k), H = Sigma - gamma Sigma A Sigma
@@ -333,15 +345,25 @@ class LcNsKmp:
         return s_xi, z, A_Kz
 
     # ---- the dual QP ------------------------------------------------------------------
-    def _qp(self, size: int) -> NonNegativeQp:
-        if size not in self._qps:
-            self._qps[size] = NonNegativeQp(size, self.solver)
-        return self._qps[size]
+    def _qp(self, size: int, solver: str | None = None) -> NonNegativeQp:
+        solver = solver or self.solver
+        if (size, solver) not in self._qps:
+            self._qps[size, solver] = NonNegativeQp(size, solver)
+        return self._qps[size, solver]
 
     def _solve_working_set(self, fit: _Fit, q: np.ndarray, m: np.ndarray) -> QpSolution:
         """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): Q is built
         on the working set only (cached per gamma across predictions), and each round's
-        residuals are those of the output itself (:meth:`_output`)."""
+        residuals are those of the output itself (:meth:`_output`).
+
+        Rows enter where the violation peaks along s (local minima of the residual of each
+        constraint f over the points n): with a smooth kernel one push at a peak also
+        lifts its neighbours, so adding the most violated rows wholesale would fill W with
+        near-duplicate rows that never become active. Each round's small QP is solved by
+        the exact active-set solver, warm-started from the last round's alpha (the
+        :data:`~kgrl_drake.kmp.qp.FALLBACK_CHAIN` of ``"active-set"`` behind it); the
+        answer is exact either way, and a Drake solve per round costs more than the
+        whole warm-started solve."""
         nf = len(q)
 
         def residual(W, a):
@@ -360,10 +382,11 @@ class LcNsKmp:
             return grown["Q"]
 
         return solve_working_set(q, gram, residual,
-                                 lambda Q, qw, a0: self._qp(len(qw)).solve(Q, qw, a0,
-                                                                           a0 > 0),
+                                 lambda Q, qw, a0: self._qp(len(qw), "active-set").solve(
+                                     Q, qw, a0, a0 > 0),
                                  WORKING_SET_BATCH,
-                                 columns=lambda rows: self._Q_cols(fit, rows))
+                                 columns=lambda rows: self._Q_cols(fit, rows),
+                                 sequences=self.n_constraints)
 
     def _raise_unsolved(self, sol: QpSolution) -> None:
         raise_if_infeasible(self.G, self.c, self.s)
@@ -396,7 +419,13 @@ class LcNsKmp:
             eta = m.copy()
             return eta, self._Gt(eta) - self._C, None
         v = self._SigmaG_alpha(alpha)                                  # Sigma G alpha
-        ASGa = fit.fac.solve(v)
+        support = np.flatnonzero(alpha)
+        if all(int(i) in fit.X_index for i in support):
+            # A v = L^{-T} (X alpha) with the cached columns of X = L^{-1} Sigma G: one
+            # triangular solve, and the same X the working-set Q was built from.
+            ASGa = fit.fac.half_solve_t(self._X(fit, support) @ alpha[support])
+        else:
+            ASGa = fit.fac.solve(v)
         if fit.H is not None:
             N, F, D = self.G.shape
             eta = m + fit.H @ np.einsum("nfd,nf->nd", self.G, alpha.reshape(N, F)).reshape(-1)

@@ -130,7 +130,7 @@ def rescale(Q: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
-                      initial=None, columns=None) -> QpSolution:
+                      initial=None, columns=None, sequences: int = 0) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
     ``gram(W) -> Q[W][:, W]`` (symmetric); ``residual(W, alpha_W) -> q + Q[:, W] alpha_W``
@@ -143,6 +143,12 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
     grows, so it stops after at most n rounds.
 
     ``initial``: rows that start in W (a warm start, e.g. the previous solution's support).
+
+    ``sequences`` (F > 0): the rows are n * F + f, and for each f the rows n = 0, 1, ...
+    are neighbours (a constraint along the reference points). Of the violated rows only
+    the local minima of the residual along each sequence enter (all violated rows when no
+    local minimum is left outside W): where one push lifts its neighbours too, the others
+    would enter W without ever becoming active. The answer is exact either way.
 
     A certificate of the restricted problem (a ray on W) is one of the full problem too
     (Q d = Q[:, W] d_W); it is re-checked with the full columns ``columns(rows) ->
@@ -159,6 +165,10 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
         cand = cand[~np.isin(cand, W)]
         if cand.size == 0:
             break
+        if sequences:
+            lm = _local_minima(r, sequences)[cand]
+            if lm.any():
+                cand = cand[lm]
         cand = cand[np.argsort(r[cand], kind="stable")[:batch]]
         if seed.size:
             cand = np.union1d(cand, seed)
@@ -185,6 +195,16 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
         "DualInfeasible") else "unconfirmed dual-infeasibility claim on the working set"
     return QpSolution(alpha, bool(sol.success and min_res >= -ACCEPT_TOL), status, min_res,
                       ray=ray)
+
+
+def _local_minima(r: np.ndarray, sequences: int) -> np.ndarray:
+    """Mask of the rows i = n * sequences + f whose value r[i] is no larger than that of
+    their neighbours n - 1 and n + 1 in the same sequence f."""
+    R = r.reshape(-1, sequences)
+    ok = np.ones(R.shape, dtype=bool)
+    ok[1:] &= R[1:] <= R[:-1]
+    ok[:-1] &= R[:-1] <= R[1:]
+    return ok.reshape(-1)
 
 
 class _DrakeNnqp:

@@ -100,13 +100,15 @@ def test_pose_windows_that_osqp_called_infeasible(h):
         q = win.q0 + win.Q1 @ xis[n]
         assert "DualInfeasible" in _raw_osqp_status(win.Q, q), f"n={n}: not the failure mode"
         out, status = _predict_all(s[w], mu[w], sigma[w], g, c, xis[n][None], s[w][:1], s[w])
-        assert status["osqp"].startswith("osqp k"), (n, status["osqp"])
-        assert "Infeasible" not in status["osqp"] and "after:" not in status["osqp"], n
+        # h = 50 has N F = 200 rows: the default is the working set, whose small QPs go to
+        # the active-set solver; OSQP answers the full QP (model, working_set=False).
+        full = model.predict(s[w], xi=xis[n][None], s_xi=s[w][:1])
+        osqp_status = status["osqp"] if h == 25 else model.last_status_
+        assert osqp_status.startswith("osqp k"), (n, osqp_status)
+        assert "Infeasible" not in osqp_status and "after:" not in osqp_status, n
         _assert_agree(out)
         assert (out["osqp"] @ g.T - c).min() >= -1e-6
-        # h = 50 has N F = 200 rows: the default is the working set, check the full QP too.
-        full = model.predict(s[w][:1], xi=xis[n][None], s_xi=s[w][:1])
-        np.testing.assert_allclose(full[0], out["osqp"][0], atol=AGREE)
+        np.testing.assert_allclose(full, out["osqp"], atol=AGREE)
 
 
 def test_osqp_stepper_solves_every_step_and_matches_active_set():
