@@ -1,0 +1,73 @@
+"""Constraint generation on the dual QP (Eq. 16): which rows enter the working set, and
+which solver answers its small QPs. The answer must equal the full QP's either way."""
+import numpy as np
+
+from kgrl_drake.kmp import LcNsKmp
+from kgrl_drake.kmp.active_set import solve_nnqp
+from kgrl_drake.kmp.qp import NonNegativeQp, solve_working_set
+
+
+def _smooth_qp(N=80, F=2):
+    """Q = k kron I_F for a smooth kernel k over N points (plus a small ridge), q with two
+    violated bumps per constraint f: the structure of a constrained KMP along s."""
+    s = np.linspace(0.0, 1.0, N)
+    k = np.exp(-30.0 * np.subtract.outer(s, s) ** 2)
+    Q = np.kron(k, np.eye(F)) + 1e-3 * np.eye(N * F)
+    bump = lambda c, w: np.exp(-(s - c) ** 2 / w)                       # noqa: E731
+    q = np.column_stack([0.3 - bump(0.25, 0.01) - 0.8 * bump(0.7, 0.02),
+                         0.2 - 0.9 * bump(0.45, 0.015)]).reshape(-1)
+    return Q, q
+
+
+def _run(Q, q, sequences):
+    grams = []
+
+    def gram(W):
+        grams.append(W.copy())
+        return Q[np.ix_(W, W)]
+
+    sol = solve_working_set(q, gram, lambda W, a: q + Q[:, W] @ a,
+                            lambda Qw, qw, a0: NonNegativeQp(len(qw), "active-set").solve(
+                                Qw, qw, a0, a0 > 0),
+                            batch=200, sequences=sequences)
+    return sol, grams
+
+
+def test_rows_enter_at_the_local_minima_of_the_residual_along_each_sequence():
+    Q, q = _smooth_qp()
+    F = 2
+    sol, grams = _run(Q, q, sequences=F)
+    R = q.reshape(-1, F)
+    minima = [n * F + f for f in range(F) for n in range(len(R))
+              if R[n, f] < 0 and (n == 0 or R[n, f] <= R[n - 1, f])
+              and (n == len(R) - 1 or R[n, f] <= R[n + 1, f])]
+    assert sorted(grams[0].tolist()) == sorted(minima) and len(minima) == 3
+    want, _ = solve_nnqp(Q, q, tol=1e-12)
+    assert sol.success
+    np.testing.assert_allclose(sol.alpha, want, atol=1e-9)
+    # Without the sequences the first round takes every violated row (all < batch).
+    sol0, grams0 = _run(Q, q, sequences=0)
+    np.testing.assert_allclose(sol0.alpha, want, atol=1e-9)
+    assert len(grams0[0]) == int((q < 0).sum()) > 10 * len(grams[0])
+    assert len(grams[-1]) < len(grams0[-1])
+
+
+def test_working_set_solves_its_small_qps_exactly_with_the_active_set_solver():
+    """N F = 400 rows, half the points cut: the default path with solver="osqp" answers
+    through the warm-started active-set solver and equals the full dense QP."""
+    N = 200
+    s = np.linspace(0.0, 10.0, N)
+    t = s / 10.0
+    mu = np.column_stack([np.sin(2 * np.pi * t) + 0.3 * t, np.cos(3 * np.pi * t)])
+    sigma = (1e-3 * (1 + 5 * np.exp(-(t - 0.4) ** 2 / 0.02)))[:, None, None] * np.eye(2)
+    G = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-np.quantile(mu[:, 0], 0.5), np.quantile(mu[:, 1], 0.5)])
+    kw = dict(l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+    ws = LcNsKmp(s, mu, sigma, solver="osqp", **kw)
+    full = LcNsKmp(s, mu, sigma, solver="clarabel", working_set=False, **kw)
+    xi, s_xi = np.array([[0.3, -0.3]]), [3.2]
+    got = ws.predict(s, xi=xi, s_xi=s_xi)
+    assert ws.working_set and ws.last_status_.startswith("active-set"), ws.last_status_
+    np.testing.assert_allclose(got, full.predict(s, xi=xi, s_xi=s_xi), atol=1e-8)
+    assert np.count_nonzero(ws.alpha_) >= 10
+    assert (got @ G.T - c).min() >= -1e-7
