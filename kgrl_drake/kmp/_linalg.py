@@ -80,3 +80,26 @@ def psd_part(M: np.ndarray) -> np.ndarray:
     w, V = np.linalg.eigh(0.5 * (M + M.T))
     Vp = V * np.sqrt(np.maximum(w, 0.0))
     return Vp @ Vp.T
+
+
+def pivoted_cholesky(k: np.ndarray, rtol: float, max_rank: int) -> np.ndarray | None:
+    """Low-rank factor V (N, r) with k ~ V V^T for a symmetric positive semi-definite k:
+    greedy diagonal pivoting, stopped once every remaining diagonal entry of k - V V^T is
+    at most ``rtol`` times the largest diagonal of k (then |k - V V^T| <= that bound
+    entrywise). None when that needs more than ``max_rank`` columns."""
+    N = k.shape[0]
+    d = np.array(k.diagonal(), dtype=float)
+    stop = rtol * float(d.max(initial=0.0))
+    V = np.zeros((N, min(max_rank, N)))
+    for j in range(min(max_rank, N) + 1):
+        p = int(d.argmax())
+        if d[p] <= stop:
+            return V[:, :j]
+        if j == V.shape[1]:
+            return None
+        col = k[:, p] - V[:, :j] @ V[p, :j]
+        V[:, j] = col / np.sqrt(d[p])
+        d -= V[:, j] ** 2
+        d[p] = 0.0
+    return None
+

@@ -31,7 +31,8 @@ import scipy.linalg as sla
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
                                     check_reference)
-from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, blockdiag_apply, psd_part
+from kgrl_drake.kmp._linalg import (Gt_apply, SpdFactor, blockdiag, blockdiag_apply,
+                                    pivoted_cholesky, psd_part)
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
@@ -42,6 +43,11 @@ from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solv
 # LcNsKmp._solve_working_set); rows added per round at most.
 WORKING_SET_MIN_ROWS = 100
 WORKING_SET_BATCH = 200
+# The working set starts from the support found on a low-rank model of the same dual QP
+# (LcNsKmp._support_guess): k ~ V V^T by pivoted Cholesky to this relative tolerance, used
+# only while its rank stays below this fraction of N.
+GUESS_RTOL = 1e-14
+GUESS_MAX_RANK_FRACTION = 1.0 / 3.0
 # A query input within this (relative) distance of a reference input is that reference
 # point: it gets the output at the references, the one the constraints are checked on.
 REFERENCE_MATCH_RTOL = 1e-12
@@ -70,6 +76,9 @@ class _Fit:
     P_cols: dict = field(default_factory=dict)
     Q: np.ndarray | None = None        # the full symmetrised Q = G^T P, on demand
     H: np.ndarray | None = None
+    # Y (p, NF) with Y^T Y ~ Q from a low-rank kernel (LcNsKmp._support_guess); False if
+    # not available for this problem, None before the first use.
+    guess_Y: np.ndarray | bool | None = None
 
     def make_robust(self, sigma: np.ndarray) -> None:
         """Switch to the explicit PSD H = Sigma - gamma Sigma A Sigma (drops the caches)."""
@@ -351,6 +360,57 @@ class LcNsKmp:
             self._qps[size, solver] = NonNegativeQp(size, solver)
         return self._qps[size, solver]
 
+    def _guess_map(self, gamma: float) -> np.ndarray | None:
+        """Y (p, NF) with Y^T Y = G^T H~ G, the dual Q of the same problem with the kernel
+        matrix k replaced by a pivoted-Cholesky factor V V^T (relative tolerance
+        GUESS_RTOL): then, with Sigma invertible, H~ = K~ A~ Sigma = V~ (gamma I +
+        V~^T Sigma^{-1} V~)^{-1} V~^T with V~ = V kron I_D (Woodbury), so Y = R^{-1} V~^T G
+        for R R^T = gamma I + V~^T Sigma^{-1} V~. None where that does not apply (velocity
+        kernels, singular Sigma, a kernel of high numerical rank)."""
+        if self.with_velocity or not self.n_constraints:
+            return None
+        N, D, F = self.n_points, self.output_size, self.n_constraints
+        V = pivoted_cholesky(self._K[::D, ::D], GUESS_RTOL,
+                             max(1, int(GUESS_MAX_RANK_FRACTION * N)))
+        if V is None or V.shape[1] == 0:
+            return None
+        try:
+            Sinv = np.linalg.inv(self.sigma)                           # (N, D, D)
+            Vt = np.kron(V, np.eye(D))                                 # (N D, r D)
+            SiV = np.einsum("nde,nep->ndp", Sinv, Vt.reshape(N, D, -1)).reshape(N * D, -1)
+            R = sla.cholesky(gamma * np.eye(Vt.shape[1]) + Vt.T @ SiV, lower=True,
+                             check_finite=True)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        Z = sla.solve_triangular(R, Vt.T, lower=True, check_finite=False)   # R^{-1} V~^T
+        Y = np.einsum("pnd,nfd->pnf", Z.reshape(-1, N, D), self.G).reshape(-1, N * F)
+        return Y if np.all(np.isfinite(Y)) else None
+
+    def _support_guess(self, fit: _Fit, q: np.ndarray):
+        """(rows, alpha) of the dual QP min 1/2 a^T Y^T Y a + q^T a, a >= 0, on the low-rank
+        model of :meth:`_guess_map` (its rounds cost O(p N F), no solve with K + gamma Sigma),
+        or None. Only a start for the exact working set: the answer does not depend on it."""
+        if fit.guess_Y is None:
+            Y = self._guess_map(fit.gamma)
+            fit.guess_Y = False if Y is None else Y
+        Y = fit.guess_Y
+        if Y is False:
+            return None
+
+        def gram(W):
+            Yw = Y[:, W]
+            Qw = Yw.T @ Yw
+            return 0.5 * (Qw + Qw.T)
+
+        sol = solve_working_set(q, gram, lambda W, a: q + Y.T @ (Y[:, W] @ a),
+                                lambda Qw, qw, a0: self._qp(len(qw), "active-set").solve(
+                                    Qw, qw, a0, a0 > 0),
+                                WORKING_SET_BATCH, sequences=self.n_constraints)
+        if not np.any(sol.alpha > 0):
+            return None
+        rows = np.flatnonzero(sol.alpha > 0)
+        return rows, sol.alpha[rows]
+
     def _solve_working_set(self, fit: _Fit, q: np.ndarray, m: np.ndarray) -> QpSolution:
         """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): Q is built
         on the working set only (cached per gamma across predictions), and each round's
@@ -381,10 +441,13 @@ class LcNsKmp:
             grown["W"] = W.copy()
             return grown["Q"]
 
+        guess = self._support_guess(fit, q)
         return solve_working_set(q, gram, residual,
                                  lambda Q, qw, a0: self._qp(len(qw), "active-set").solve(
                                      Q, qw, a0, a0 > 0),
                                  WORKING_SET_BATCH,
+                                 initial=None if guess is None else guess[0],
+                                 initial_alpha=None if guess is None else guess[1],
                                  columns=lambda rows: self._Q_cols(fit, rows),
                                  sequences=self.n_constraints)
 

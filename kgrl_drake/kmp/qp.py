@@ -130,7 +130,8 @@ def rescale(Q: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
-                      initial=None, columns=None, sequences: int = 0) -> QpSolution:
+                      initial=None, columns=None, sequences: int = 0,
+                      initial_alpha=None) -> QpSolution:
     """Constraint generation for min 1/2 a^T Q a + q^T a, a >= 0, without forming Q.
 
     ``gram(W) -> Q[W][:, W]`` (symmetric); ``residual(W, alpha_W) -> q + Q[:, W] alpha_W``
@@ -142,7 +143,8 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
     other residual >= 0" are the full KKT conditions, so the answer is exact. W only
     grows, so it stops after at most n rounds.
 
-    ``initial``: rows that start in W (a warm start, e.g. the previous solution's support).
+    ``initial``: rows that start in W (a warm start, e.g. the previous solution's support),
+    with ``initial_alpha`` (same length, optional) as the first subsolve's start there.
 
     ``sequences`` (F > 0): the rows are n * F + f, and for each f the rows n = 0, 1, ...
     are neighbours (a constraint along the reference points). Of the violated rows only
@@ -160,6 +162,7 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
     r = q.copy()
     sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
     seed = np.zeros(0, dtype=int) if initial is None else np.asarray(initial, dtype=int)
+    seed_alpha = None if initial_alpha is None else np.asarray(initial_alpha, float)
     for _ in range(n + 1):
         cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
         cand = cand[~np.isin(cand, W)]
@@ -170,12 +173,18 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
             if lm.any():
                 cand = cand[lm]
         cand = cand[np.argsort(r[cand], kind="stable")[:batch]]
+        seeded = seed
         if seed.size:
-            cand = np.union1d(cand, seed)
+            cand = np.union1d(cand[~np.isin(cand, seed)], seed[~np.isin(seed, W)])
             seed = seed[:0]
         W = np.concatenate([W, cand])
         alpha0 = np.zeros(len(W))
         alpha0[:len(sol.alpha)] = sol.alpha
+        if seeded.size and seed_alpha is not None:
+            at = {int(i): k for k, i in enumerate(W)}
+            for i, a in zip(seeded.tolist(), seed_alpha.tolist()):
+                if int(i) in at and at[int(i)] >= len(sol.alpha):
+                    alpha0[at[int(i)]] = max(a, 0.0)
         sol = subsolve(gram(W), q[W], alpha0)
         if not sol.success:
             break

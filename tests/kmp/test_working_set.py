@@ -71,3 +71,71 @@ def test_working_set_solves_its_small_qps_exactly_with_the_active_set_solver():
     np.testing.assert_allclose(got, full.predict(s, xi=xi, s_xi=s_xi), atol=1e-8)
     assert np.count_nonzero(ws.alpha_) >= 10
     assert (got @ G.T - c).min() >= -1e-7
+
+
+def _family(N=200, span=10.0, frac=0.5):
+    s = np.linspace(0.0, span, N)
+    t = s / span
+    mu = np.column_stack([np.sin(2 * np.pi * t) + 0.3 * t, np.cos(3 * np.pi * t)])
+    sigma = (1e-3 * (1 + 5 * np.exp(-(t - 0.4) ** 2 / 0.02)))[:, None, None] * np.eye(2)
+    G = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-np.quantile(mu[:, 0], 1 - frac), np.quantile(mu[:, 1], frac)])
+    return s, mu, sigma, G, c
+
+
+def test_pivoted_cholesky_meets_its_tolerance_or_says_none():
+    from kgrl_drake.kmp._linalg import pivoted_cholesky
+
+    s = np.linspace(0.0, 10.0, 300)
+    k = np.exp(-2.0 * np.subtract.outer(s, s) ** 2)
+    V = pivoted_cholesky(k, 1e-14, 100)
+    assert V is not None and 20 < V.shape[1] < 100
+    E = k - V @ V.T
+    assert np.abs(E).max() <= 1e-13 and E.diagonal().min() >= -1e-13
+    assert pivoted_cholesky(k, 1e-14, 10) is None          # needs more than 10 columns
+
+
+def test_low_rank_guess_finds_the_support_and_the_exact_path_needs_one_round(monkeypatch):
+    import kgrl_drake.kmp.lcns as lcns
+
+    s, mu, sigma, G, c = _family()
+    xi, s_xi = np.array([[0.3, -0.3]]), [3.2]
+    kw = dict(l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+    rounds = []
+    real = lcns.solve_working_set
+
+    def counting(q, gram, residual, subsolve, *a, **k):
+        calls = []
+        rounds.append(calls)
+        return real(q, gram, residual, lambda *b: calls.append(1) or subsolve(*b), *a, **k)
+
+    monkeypatch.setattr(lcns, "solve_working_set", counting)
+    model = LcNsKmp(s, mu, sigma, **kw)
+    got = model.predict(s, xi=xi, s_xi=s_xi)
+    support = np.flatnonzero(model.alpha_)
+    assert len(rounds) == 2 and len(rounds[0]) > 3     # the guess, then the exact path
+    assert len(rounds[1]) == 1, rounds                  # one restricted QP: the guess was right
+    full = LcNsKmp(s, mu, sigma, solver="clarabel", working_set=False, **kw)
+    np.testing.assert_allclose(got, full.predict(s, xi=xi, s_xi=s_xi), atol=1e-8)
+    assert len(support) >= 10
+
+
+def test_no_low_rank_guess_without_an_invertible_sigma_or_with_velocities():
+    s, mu, sigma, G, c = _family()
+    sing = sigma.copy()
+    sing[7] = np.diag([1e-3, 0.0])                      # one singular covariance
+    kw = dict(l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+    model = LcNsKmp(s, mu, sing, **kw)
+    assert model._guess_map(2.0) is None
+    ok = LcNsKmp(s, mu, sigma, **kw)
+    assert ok._guess_map(2.0) is not None
+    # [0, 10] needs a rank of about 60: above N / 3 for N = 120, no guess there.
+    short = _family(N=120)
+    assert LcNsKmp(*short[:3], **dict(kw, G=short[3], c=short[4]))._guess_map(2.0) is None
+    vel = LcNsKmp(s, np.column_stack([mu, 0 * mu]), np.tile(1e-3 * np.eye(4), (200, 1, 1)),
+                  with_velocity=True, l=2.0, lam=1.0, beta=1.0,
+                  G=np.hstack([G, 0 * G]), c=c)
+    assert vel._guess_map(2.0) is None
+    # The singular covariance still gets the exact answer (no guess, the plain working set).
+    full = LcNsKmp(s, mu, sing, solver="clarabel", working_set=False, **kw)
+    np.testing.assert_allclose(model.predict(s), full.predict(s), atol=1e-8)
