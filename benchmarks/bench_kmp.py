@@ -23,14 +23,22 @@ Measured in one run, on the same problems, for both libraries:
    authors' convention; with l = 2 the kernel matrix is near singular) and [0, 10];
    lambda, beta from 0.1 to 10 (and the authors' defaults lambda = beta = 6 on [0, 1]);
    bounds placed so that the unconstrained prediction breaks them at 10 %, 30 % or 50 %
-   of the points. Ours: ``lcns_kmp_predict`` (default solver, Drake OSQP, everything
-   built per call) and ``solver="active-set"``; peer: ``predict_LCNS``. Reported per
-   family: times, speed ratio, agreement, the fraction of points where the constrained
-   output sits on a bound, and both sides' worst violation; the worst family decides the
-   targets (>= 30x, agreement <= 1e-6). The output check is never skipped: every
-   ``lcns_kmp_predict`` output is verified on the constraints inside the library. Where
-   the two disagree by more than 1e-6, both answers are scored by the dual objective of
-   Eq. (16) (``dual_gap``), which the exact optimum minimises.
+   of the points. Ours: ``lcns_kmp_predict`` (default ``solver="osqp"``, everything
+   built per call; at N F = 1000 > 100 rows it solves on a working set whose small QPs
+   go to the active-set solver) and ``solver="active-set"``; peer: ``predict_LCNS``.
+   Reported per family: times, speed ratio, agreement, the fraction of points where the
+   constrained output sits on a bound, and both sides' worst violation; the worst family
+   decides the targets (>= 30x, agreement <= 1e-6). The output check is never skipped:
+   every ``lcns_kmp_predict`` output is verified on the constraints inside the library.
+   Where the two disagree by more than 1e-6, both answers are scored by the dual
+   objective of Eq. (16) (``dual_gap``), which the exact optimum minimises.
+6. ``reference``: both libraries against an extended-precision solution of each family
+   (``reference_solution``: 80-bit residuals, certified by the KKT conditions of
+   Eq. (16) in that precision), so that agreement compares like with like where the
+   peer itself is inaccurate. Its Python binding exposes no solver settings (PIQP at its
+   built-in defaults), so it cannot be run more tightly; where the two disagree, the
+   peer's own float64 QP is also solved exactly (``peer_formulation_exact``) to tell its
+   formulation error from its solver's.
 
 Conventions matched to the peer (its source, ``src/lc-ns-kmp.cpp``): it enforces
 g^T eta >= c (whatever its docstring says), uses the same F rows at every point, puts one
@@ -279,6 +287,40 @@ def reference_solution(P, lam, beta, support):
     return eta.astype(float).reshape(N, D), info
 
 
+def peer_formulation_exact(P, lam, beta):
+    """The peer's own dual QP, built as its ``predict_LCNS`` builds it (``src/lc-ns-kmp.cpp``:
+    explicit (K + gamma Sigma)^{-1} and Sigma^{-1}, A_quad = -1/2 A (K Sigma^{-1} K +
+    gamma K) A, B1, B2, B3), in float64, but solved exactly (our active-set solver to
+    1e-12) instead of by PIQP; its output at the reference points (N, D). Separates the
+    peer's formulation error from its solver's tolerance."""
+    from kgrl_drake.kmp.active_set import solve_nnqp
+
+    s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi", "s_xi"))
+    N, D = mu.shape
+    F = len(c)
+    gamma = lam + beta
+    K = np.kron(np.exp(-L_KERNEL * np.subtract.outer(s, s) ** 2), np.eye(D))
+    Sig, Sinv = np.zeros((N * D, N * D)), np.zeros((N * D, N * D))
+    Gb = np.zeros((N * D, N * F))
+    for n in range(N):
+        b = slice(n * D, (n + 1) * D)
+        Sig[b, b], Sinv[b, b] = sigma[n], np.linalg.inv(sigma[n])
+        Gb[b, n * F:(n + 1) * F] = g.T
+    Cb = np.tile(c, N)
+    A = np.linalg.inv(K + gamma * Sig)
+    A_quad = -0.5 * A @ (K @ Sinv @ K + gamma * K) @ A
+    Khat = np.kron(np.exp(-L_KERNEL * (s_xi - s) ** 2)[None, :], np.eye(D))
+    mu_f = mu.reshape(-1)
+    B1 = Gb.T @ Sig @ A_quad @ Sig @ Gb
+    B2 = 2 * mu_f @ A_quad @ Sig @ Gb + Cb
+    B3 = -beta * xi @ Khat @ A @ Sig @ Gb
+    Pq = -B1 - B1.T
+    alpha, _ = solve_nnqp(0.5 * (Pq + Pq.T), -(B2 + B3), tol=1e-12)
+    eta = K @ (A @ (mu_f + Sig @ Gb @ alpha)) + (beta / gamma) * (Khat.T @ xi
+                                                                  - K @ A @ Khat.T @ xi)
+    return eta.reshape(N, D)
+
+
 def bench_families(peer_mod, args, res):
     from kgrl_drake.kmp import lcns_kmp_predict
 
@@ -338,6 +380,9 @@ def bench_families(peer_mod, args, res):
             model.predict(s, xi=xi[None], s_xi=[s_xi])
             ref, info = reference_solution(P, lam, beta, np.flatnonzero(model.alpha_))
             info["peer_rel"] = rel_err(peer_out, ref)
+            if rel_err(outs.get("osqp", ref), peer_out) > TARGETS["agreement_rel"]:
+                exact = peer_formulation_exact(P, lam, beta)
+                info["peer_formulation_solved_exactly_rel"] = rel_err(exact, ref)
             for solver, o in outs.items():
                 info[f"ours_{solver.replace('-', '_')}_rel"] = rel_err(o, ref)
             entry["reference"] = info
@@ -733,7 +778,10 @@ def main(argv=None) -> int:
                   f"{r['support_size']}, min alpha {r['min_alpha']:.3g}, min constraint value "
                   f"{r['min_constraint_value']:.1e}); max rel. error: ours OSQP "
                   f"{r.get('ours_osqp_rel', float('nan')):.1e}, ours active set "
-                  f"{r.get('ours_active_set_rel', float('nan')):.1e}, peer {r['peer_rel']:.1e}")
+                  f"{r.get('ours_active_set_rel', float('nan')):.1e}, peer {r['peer_rel']:.1e}"
+                  + (f", the peer's own float64 QP solved exactly "
+                     f"{r['peer_formulation_solved_exactly_rel']:.1e}"
+                     if "peer_formulation_solved_exactly_rel" in r else ""))
         if "dual_objective" in e:
             d = e["dual_objective"]
             print(f"family {e['family']}: agreement {e['agreement_rel_osqp']:.1e}; dual "

@@ -26,3 +26,15 @@ def test_reference_is_certified_on_the_optimal_support_only():
     # One active row dropped: that constraint breaks (not certified).
     _, wrong = bench.reference_solution(P, lam, beta, support[1:])
     assert not wrong["certified"] and wrong["min_constraint_value"] < -1e-6
+
+
+def test_peer_formulation_solved_exactly_is_the_same_problem():
+    """On a well-conditioned family (inputs on [0, 10], lam = beta = 10) the peer's
+    explicit-inverse QP, solved exactly, is the reference problem to rounding."""
+    P = bench.family_problem(10.0, 0.5, N=60)
+    model = LcNsKmp(P["s"], P["mu"], P["sigma"], l=bench.L_KERNEL, lam=10.0, beta=10.0,
+                    G=P["g"], c=P["c"])
+    model.predict(P["s"], xi=P["xi"][None], s_xi=[P["s_xi"]])
+    ref, info = bench.reference_solution(P, 10.0, 10.0, np.flatnonzero(model.alpha_))
+    assert info["certified"] and np.count_nonzero(model.alpha_) >= 2
+    assert bench.rel_err(bench.peer_formulation_exact(P, 10.0, 10.0), ref) <= 1e-7
