@@ -1,6 +1,7 @@
 """``kgrl bench bnc-kgrl``: KGRL (TQC) learning the BNC insertion vs the vanilla KMP alone.
 
     kgrl bench bnc-kgrl --runs 8 [--episodes 45] [--jobs 2] [--out out/bench/bnc_kgrl]
+                        [--address auto | ray://host:10001] [--cpus-per-trial 1]
     kgrl bench bnc-kgrl --fixed-error-seed K --seed S [--episodes 45]     # one run
     kgrl bench bnc-kgrl --fresh-errors --runs 3 --episodes 100             # beyond the paper
     kgrl bench bnc-kgrl --report [--out DIR]                               # table of saved runs
@@ -21,8 +22,20 @@ Both arms of a run see the same errors, episode by episode:
 half of them with errors where the vanilla KMP fails and half where it succeeds, taken in
 order from the error seeds ``--error-seed-base``, ``--error-seed-base + 1``, ... (each
 candidate classified by one vanilla episode). Runs go to ``<out>/<run>/`` with
-``summary.json`` (sections ``lfd_vanilla_kmp`` and ``kgrl_tqc``), ``lfd.jsonl`` and ``train/``;
-rerunning the command resumes them. The table over runs is checked against the targets.
+``summary.json`` (sections ``lfd_vanilla_kmp`` and ``kgrl_tqc``), ``lfd.jsonl`` and ``train/``.
+
+The R runs go through the project's Ray sweep (:mod:`kgrl_drake.rl.sweep`), on a local Ray
+with ``--jobs`` CPUs or on the cluster at ``--address``: each run's vanilla arm is a Ray
+task, and its ``kgrl_tqc`` arm a sweep trial (one resumable ``kgrl train`` into
+``<run>/train``; the sweep's summary is ``<out>/sweep.json``, its logs ``<out>/logs/``).
+Rerunning the command resumes every run: the vanilla arm from the episodes in
+``lfd.jsonl``, the training from its last checkpoint. One run's failure does not stop the
+others; its ``summary.json`` names the failed arm under ``failed``. The table over runs is
+checked against the targets, with the interquartile mean and its bootstrap interval over
+runs (:mod:`kgrl_drake.rl.aggregate`) beside the mean ± std of the success rates.
+
+A single run (``--fixed-error-seed K`` or ``--fresh-errors`` without ``--runs``) runs in
+this process, without Ray.
 """
 from __future__ import annotations
 
@@ -31,12 +44,13 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-ENV_ID = "kgrl/Bnc-KGRL-v0"
+TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
+#: Episodes between the training's checkpoints (what a resumed run can lose at most).
+CHECKPOINT_EVERY = 5
 
 
 def _fail(message: str) -> None:
@@ -92,23 +106,31 @@ def classify_error(env, error_seed: int) -> bool:
     return bool(_play(env, 0, True)["success"])
 
 
-def run_vanilla(error_seed: int | None, seed: int, episodes: int, path: Path) -> list[dict]:
-    """The vanilla KMP for ``episodes`` episodes; rows appended to ``path`` (resumed)."""
-    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
-    rows = rows[:episodes]
-    if len(rows) == episodes:
-        return rows
-    env = _vanilla_env(error_seed, seed)
-    for ep in range(episodes):
-        if ep < len(rows):  # replay the reset draws of the episodes already done
-            env.reset(seed=seed if ep == 0 else None)
-            continue
-        row = _play(env, seed, ep == 0)
-        row["episode"] = ep
-        rows.append(row)
-        with open(path, "a") as f:
-            f.write(json.dumps(row) + "\n")
-    return rows
+def _read_lfd(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+
+
+def run_vanilla(error_seed: int | None, seed: int, episodes: int, path: Path) -> dict:
+    """The vanilla KMP for ``episodes`` episodes into ``path`` (one JSON row per episode,
+    the file rewritten atomically after each; a rerun resumes after the rows it finds).
+    Returns ``{"rows", "wall_s"}`` (the wall time of this call)."""
+    from kgrl_drake.fileio import atomic_write_text
+
+    started = time.perf_counter()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = _read_lfd(path)[:episodes]
+    if len(rows) < episodes:
+        env = _vanilla_env(error_seed, seed)
+        for ep in range(episodes):
+            if ep < len(rows):  # replay the reset draws of the episodes already done
+                env.reset(seed=seed if ep == 0 else None)
+                continue
+            row = _play(env, seed, ep == 0)
+            row["episode"] = ep
+            rows.append(row)
+            atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+        env.close()
+    return {"rows": rows, "wall_s": time.perf_counter() - started}
 
 
 # ---- one run -----------------------------------------------------------------------------
@@ -152,24 +174,36 @@ def summarize_run(lfd: list[dict], train_dir: Path, error_seed, seed) -> dict:
     return out
 
 
-def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str]) -> dict:
-    from kgrl_drake.rl.train import train
+def train_overrides(error_seed: int | None, sets: list[str]) -> list[str]:
+    """The ``kgrl train --set`` overrides of a run: its fixed error, then the user's."""
+    return ([] if error_seed is None else [f"env_kwargs.fixed_error_seed={error_seed}"]) + list(sets)
+
+
+def write_summary(run_dir: Path, error_seed, seed, lfd: list[dict], lfd_wall_s: float | None,
+                  train_wall_s: float | None, failed: dict[str, str]) -> dict:
+    """``<run>/summary.json`` from the run's folder; ``failed`` maps a failed arm
+    (``lfd_vanilla_kmp``, ``kgrl_tqc``) to its error."""
     from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
 
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    lfd = run_vanilla(error_seed, seed, episodes, out / "lfd.jsonl")
-    lfd_wall = time.perf_counter() - t0
-    overrides = ([] if error_seed is None else [f"env_kwargs.fixed_error_seed={error_seed}"]) + sets
-    t0 = time.perf_counter()
-    train(ENV_ID, None, episodes, seed, out / "train", overrides=overrides, progress=False,
-          checkpoint_every=5)
-    summary = summarize_run(lfd, out / "train", error_seed, seed)
+    summary = summarize_run(lfd, run_dir / "train", error_seed, seed)
     summary.update(world_fingerprint=world_fingerprint(), host=platform.node(),
-                   load_average=os.getloadavg()[0], lfd_wall_s=lfd_wall,
-                   train_wall_s_this_invocation=time.perf_counter() - t0)
-    _write_json(out / "summary.json", summary)
+                   load_average=os.getloadavg()[0], lfd_wall_s=lfd_wall_s,
+                   train_wall_s_this_invocation=train_wall_s, failed=dict(failed))
+    _write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str]) -> dict:
+    """One run in this process: the vanilla arm, then ``kgrl train``'s own function."""
+    from kgrl_drake.rl.train import train
+
+    out.mkdir(parents=True, exist_ok=True)
+    lfd = run_vanilla(error_seed, seed, episodes, out / "lfd.jsonl")
+    t0 = time.perf_counter()
+    train(TASK, METHOD, episodes, seed, out / "train", overrides=train_overrides(error_seed, sets),
+          progress=False, checkpoint_every=CHECKPOINT_EVERY)
+    return write_summary(out, error_seed, seed, lfd["rows"], lfd["wall_s"],
+                         time.perf_counter() - t0, {})
 
 
 # ---- many runs ---------------------------------------------------------------------------
@@ -193,41 +227,69 @@ def pick_fixed_errors(runs: int, base: int) -> list[tuple[int, bool]]:
     return [(k, False) for k in fails] + [(k, True) for k in oks]
 
 
-def _worker_command(error_seed, seed, args) -> list[str]:
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--seed", str(seed),
-           "--episodes", str(args.episodes), "--out", str(args.out)]
-    cmd += ["--fresh-errors"] if error_seed is None else ["--fixed-error-seed", str(error_seed)]
-    for s in args.set:
-        cmd += ["--set", s]
-    return cmd
+def sweep_trials(plan: list[tuple[int | None, int]], episodes: int, sets: list[str]) -> list:
+    """The ``kgrl_tqc`` arm of every run as a sweep trial: ``kgrl train --task bnc --method
+    kgrl`` into ``<run>/train``, with the run's overrides."""
+    from kgrl_drake.rl.sweep import Trial
+
+    trials = []
+    for error_seed, seed in plan:
+        extra = ["--checkpoint-every", str(CHECKPOINT_EVERY)]
+        for override in train_overrides(error_seed, sets):
+            extra += ["--set", override]
+        trials.append(Trial(TASK, METHOD, seed, episodes, tuple(extra),
+                            name=f"{_run_name(error_seed, seed)}/train"))
+    return trials
 
 
-def run_many(plan: list[tuple[int | None, int]], args) -> None:
-    """Each run in its own process, ``--jobs`` at a time; one run's failure is reported and
-    does not stop the others."""
-    pending, running, failed = list(plan), [], []
-    log_dir = Path(args.out) / "logs"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    while pending or running:
-        while pending and len(running) < args.jobs:
-            error_seed, seed = pending.pop(0)
-            name = _run_name(error_seed, seed)
-            log = open(log_dir / f"{name}.log", "a")
-            proc = subprocess.Popen(_worker_command(error_seed, seed, args), stdout=log,
-                                    stderr=subprocess.STDOUT)
-            running.append((name, proc, log))
-            print(f"started {name} (log {log_dir / name}.log)", flush=True)
-        time.sleep(2.0)
-        for item in list(running):
-            name, proc, log = item
-            if proc.poll() is not None:
-                log.close()
-                running.remove(item)
-                print(f"finished {name}: exit {proc.returncode}", flush=True)
-                if proc.returncode != 0:
-                    failed.append(name)
+def run_many(plan: list[tuple[int | None, int]], args) -> list[str]:
+    """Every run of ``plan`` on Ray; returns the names of the runs with a failed arm.
+
+    The vanilla arms are submitted first as Ray tasks (retried if their worker dies), then
+    the training runs as one sweep; both draw on the same CPUs, so the first trials start
+    while the last vanilla arms finish.
+    """
+    import ray
+
+    from kgrl_drake.rl.sweep import ray_session, run_sweep
+
+    out = Path(args.out).resolve()
+    names = [_run_name(e, s) for e, s in plan]
+    trials = sweep_trials(plan, args.episodes, args.set)
+    print(f"{len(plan)} runs as a Ray sweep ({args.address or f'local, {args.jobs} CPUs'}; "
+          f"{args.cpus_per_trial:g} per run): {', '.join(names)}", flush=True)
+    with ray_session(args.address, None if args.address else args.jobs):
+        vanilla = ray.remote(run_vanilla).options(num_cpus=args.cpus_per_trial,
+                                                  max_retries=args.max_retries)
+        lfd_refs = {name: vanilla.remote(e, s, args.episodes, out / name / "lfd.jsonl")
+                    for name, (e, s) in zip(names, plan)}
+        sweep = run_sweep(trials, out, cpus_per_trial=args.cpus_per_trial,
+                          max_retries=args.max_retries,
+                          log=lambda line: print(line, flush=True))
+        lfd = {}
+        for name, ref in lfd_refs.items():
+            try:
+                lfd[name] = ray.get(ref)
+            except Exception as err:  # a Ray error or the env's own; the run names it
+                lfd[name] = {"error": f"{type(err).__name__}: {str(err).strip().splitlines()[-1][:300]}"}
+    failed = []
+    for name, (error_seed, seed), result in zip(names, plan, sweep.results):
+        errors = {}
+        if "error" in lfd[name]:
+            errors["lfd_vanilla_kmp"] = lfd[name]["error"]
+        if not result.ok:
+            errors["kgrl_tqc"] = result.error
+        rows = lfd[name].get("rows") or _read_lfd(out / name / "lfd.jsonl")
+        write_summary(out / name, error_seed, seed, rows, lfd[name].get("wall_s"),
+                      result.wall_s if result.ok else None, errors)
+        if errors:
+            failed.append(name)
+            for arm, error in errors.items():
+                print(f"failed: {name}: {arm}: {error}", flush=True)
     if failed:
-        print(f"failed runs: {', '.join(failed)} (see {log_dir})", flush=True)
+        print(f"failed runs: {', '.join(failed)} (logs in {out / 'logs'}); rerun the command "
+              "to resume them", flush=True)
+    return failed
 
 
 # ---- the report --------------------------------------------------------------------------
@@ -241,7 +303,28 @@ def _rate(succ: str, lo: int, hi: int) -> float:
     return sum(int(c) for c in part) / len(part) if part else math.nan
 
 
+#: The per-run success rates aggregated over runs, with their labels.
+SUCCESS_METRICS = {"vanilla_success": "vanilla KMP, all episodes", "success_1_10": "KGRL, episodes 1-10",
+                   "success_11_20": "KGRL, episodes 11-20", "success_36_45": "KGRL, episodes 36-45",
+                   "success_81_100": "KGRL, episodes 81-100", "success_1_45": "KGRL, episodes 1-45"}
+
+
+def success_over_runs(rows: list[dict]) -> dict:
+    """Mean ± std and the IQM with its bootstrap interval over runs of each success rate in
+    :data:`SUCCESS_METRICS`, over the runs that have those episodes (none: left out)."""
+    from kgrl_drake.rl.aggregate import aggregate
+
+    out = {}
+    for key in SUCCESS_METRICS:
+        values = [r[key] for r in rows if not math.isnan(r[key])]
+        if values:
+            out[key] = aggregate(values)
+    return out
+
+
 def report(out: Path, fresh: bool) -> dict:
+    from kgrl_drake.rl.aggregate import format_iqm
+
     summaries = [json.loads(p.read_text()) for p in sorted(out.glob("*/summary.json"))]
     summaries = [s for s in summaries if (s["fixed_error_seed"] is None) == fresh]
     if not summaries:
@@ -285,6 +368,14 @@ def report(out: Path, fresh: bool) -> dict:
                (r["success_1_45"] for r in rows if r["vanilla_success"] >= 0.5), default=math.nan)}
     agg["force_reduction"] = 1.0 - agg["mean_force_last5"] / agg["mean_force_first5"]
     print("\nover runs:", json.dumps(agg, indent=1))
+    over_runs = success_over_runs(rows)
+    print("\nsuccess over runs (runs with the episodes): mean ± std | IQM [95% bootstrap CI]")
+    for key, a in over_runs.items():
+        print(f"  {SUCCESS_METRICS[key]:<28} n={a['runs']:<3} {a['mean']:.2f} ± {a['std']:.2f} | "
+              f"{format_iqm(a)}")
+    failed = {s["run"]: s["failed"] for s in summaries if s.get("failed")}
+    for run, arms in failed.items():
+        print(f"failed: {run}: " + "; ".join(f"{arm}: {error}" for arm, error in arms.items()))
     if fresh:
         checks = [("success over episodes 81-100, every run >= 0.8", agg["min_success_81_100"] >= 0.8)]
     else:
@@ -302,7 +393,8 @@ def report(out: Path, fresh: bool) -> dict:
     print()
     for text, ok in checks:
         print(f"  [{'x' if ok else ' '}] {text}")
-    result = {"runs": rows, "aggregate": agg, "targets": {t: bool(ok) for t, ok in checks}}
+    result = {"runs": rows, "aggregate": agg, "success_over_runs": over_runs, "failed": failed,
+              "targets": {t: bool(ok) for t, ok in checks}}
     _write_json(out / ("report_fresh.json" if fresh else "report.json"), result)
     return result
 
@@ -319,7 +411,15 @@ def main(argv=None) -> int:
     parser.add_argument("--error-seed-base", type=int, default=1000,
                         help="first candidate error seed for --runs (default 1000)")
     parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1)),
-                        help="runs in parallel (default: the number of cores)")
+                        help="CPUs of the local Ray for --runs: runs in parallel at one CPU each "
+                             "(default: the number of cores)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster for --runs: auto, or ray://host:10001 (default: a local "
+                             "Ray); --out must be a folder every node sees")
+    parser.add_argument("--cpus-per-trial", type=float, default=1.0,
+                        help="Ray CPUs per run with --runs (default 1)")
+    parser.add_argument("--max-retries", type=int, default=3,
+                        help="retries of a run whose Ray worker is killed (default 3)")
     parser.add_argument("--out", default="out/bench/bnc_kgrl")
     parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -335,6 +435,12 @@ def main(argv=None) -> int:
             _fail(f"--{name}: must be >= 1, got {getattr(args, name)}")
     if args.fixed_error_seed is not None and args.fixed_error_seed < 0:
         _fail(f"--fixed-error-seed: must be >= 0, got {args.fixed_error_seed}")
+    if not args.cpus_per_trial > 0:
+        _fail(f"--cpus-per-trial: must be > 0, got {args.cpus_per_trial}")
+    if args.max_retries < 0:
+        _fail(f"--max-retries: must be >= 0, got {args.max_retries}")
+    if args.address is not None and args.runs is None and not args.report:
+        _fail("--address: runs on Ray only with --runs R (a single run runs in this process)")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -361,9 +467,9 @@ def main(argv=None) -> int:
     else:
         picked = pick_fixed_errors(args.runs, args.error_seed_base)
         plan = [(k, s) for (k, _), s in zip(picked, seeds)]
-    run_many(plan, args)
+    failed = run_many(plan, args)
     report(out, args.fresh_errors)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
