@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import sys
 import time
@@ -176,6 +177,7 @@ def gradient_step_ms(task, method, hyperparams, env_kwargs, algo, steps=16) -> f
 def _method_stats(dirs: list[Path], budget: int) -> dict:
     """Per-method statistics over the first ``budget`` episodes of each run, so that a
     report never compares methods on different numbers of episodes beyond the budget."""
+    from kgrl_drake.rl.aggregate import aggregate
     from kgrl_drake.rl.episodes import read_episodes
 
     per_seed = []
@@ -187,6 +189,7 @@ def _method_stats(dirs: list[Path], budget: int) -> dict:
             continue
         progress = json.loads((d / "progress.json").read_text()) if (d / "progress.json").is_file() else {}
         per_seed.append({"dir": str(d), "rows": rows, "wall_time_s": progress.get("wall_time_s"),
+                         "progress_episodes": int(progress.get("episodes_done") or 0),
                          "finished": bool(progress.get("finished"))})
     if not per_seed:
         return {"seeds": 0}
@@ -200,14 +203,20 @@ def _method_stats(dirs: list[Path], budget: int) -> dict:
 
     walls = [s["wall_time_s"] for s in per_seed if s["wall_time_s"] is not None]
     episodes_done = [len(s["rows"]) for s in per_seed]
+    success = {"first": lambda r: col(r, "success")[0], "first10": lambda r: col(r, "success")[:10].mean(),
+               "last10": lambda r: col(r, "success")[-10:].mean(), "overall": lambda r: col(r, "success").mean()}
     return {
+        # IQM with its bootstrap interval over seeds, beside each success rate's mean ± std
+        "success_iqm": {k: aggregate([fn(s["rows"]) for s in per_seed]) for k, fn in success.items()},
+        "run_walls": [{"dir": s["dir"], "episodes_done": s["progress_episodes"], "wall_time_s": s["wall_time_s"]}
+                      for s in per_seed],
         "seeds": len(per_seed),
         "finished_runs": sum(s["finished"] for s in per_seed),
         "episodes_per_seed": episodes_done,
-        "success_first": over_seeds(lambda r: col(r, "success")[0]),
-        "success_first10": over_seeds(lambda r: col(r, "success")[:10].mean()),
-        "success_last10": over_seeds(lambda r: col(r, "success")[-10:].mean()),
-        "success_overall": over_seeds(lambda r: col(r, "success").mean()),
+        "success_first": over_seeds(success["first"]),
+        "success_first10": over_seeds(success["first10"]),
+        "success_last10": over_seeds(success["last10"]),
+        "success_overall": over_seeds(success["overall"]),
         "success_overall_min_seed": float(min(col(s["rows"], "success").mean() for s in per_seed)),
         "success_first_every_seed": bool(all(s["rows"][0]["success"] == 1 for s in per_seed)),
         "success_all_episodes_every_seed": bool(all(col(s["rows"], "success").min() == 1 for s in per_seed)),
@@ -232,6 +241,54 @@ def _fmt(pair, digits=2):
     return f"{pair:.{digits}f}"
 
 
+def _success(stats_m: dict, key: str) -> str:
+    """A success rate's cell: mean ± std over seeds, then the IQM [95% bootstrap CI]."""
+    from kgrl_drake.rl.aggregate import format_iqm
+
+    cell = _fmt(stats_m.get(f"success_{key}"))
+    agg = stats_m.get("success_iqm", {}).get(key)
+    return cell if agg is None else f"{cell}; IQM {format_iqm(agg)}"
+
+
+#: Cluster sizes of the projected study wall time.
+CLUSTER_MACHINES = (1, 2, 4, 8)
+
+
+def cluster_projection(stats: dict, episodes: int, runs: int, runs_per_machine: int) -> dict | None:
+    """The study's projected wall time on k machines, from the runs' measured wall times.
+
+    Each run's ``wall_time_s`` (``progress.json``, over its ``episodes_done``) is scaled
+    linearly to the episode budget when the run is unfinished; a planned run with no
+    measurement yet counts as the mean of its method's measured runs (of all measured runs
+    if its method has none). With ``runs_per_machine`` runs at a time on each machine, k
+    machines need at least ``total / (k runs_per_machine)`` seconds, and never less than
+    the longest run: the projection is the larger of the two (a lower bound: it assumes
+    that the runs pack without gaps and that each machine is as fast as this one).
+    """
+    full, per_method, measured_to_end = [], {}, 0
+    for method, m in stats.items():
+        for w in m.get("run_walls", []):
+            if w["wall_time_s"] is None or w["episodes_done"] < 1:
+                continue
+            estimate = w["wall_time_s"] * max(1.0, episodes / w["episodes_done"])
+            per_method.setdefault(method, []).append(estimate)
+            measured_to_end += w["episodes_done"] >= episodes
+    measured = [e for estimates in per_method.values() for e in estimates]
+    if not measured:
+        return None
+    seeds_per_method = runs // max(1, len(stats))
+    for method in stats:
+        own = per_method.get(method, [])
+        fill = float(np.mean(own or measured))
+        full += own + [fill] * max(0, seeds_per_method - len(own))
+    total, longest = float(sum(full)), float(max(full))
+    per_machine = max(1, runs_per_machine)
+    machines = sorted({*CLUSTER_MACHINES, math.ceil(len(full) / per_machine)})
+    return {"runs": len(full), "runs_measured": len(measured), "runs_measured_to_the_end": measured_to_end,
+            "runs_per_machine": per_machine, "total_run_s": total, "longest_run_s": longest,
+            "projected_s": {str(k): max(longest, total / (k * per_machine)) for k in machines}}
+
+
 def print_table(stats: dict, timing: dict, episodes: int) -> list[str]:
     methods = [m for m in METHODS if m in stats]
     del episodes
@@ -244,10 +301,10 @@ def print_table(stats: dict, timing: dict, episodes: int) -> list[str]:
 
     row("seeds (episodes done per seed)",
         lambda m: f"{stats[m]['seeds']} ({', '.join(map(str, stats[m].get('episodes_per_seed', [])))})")
-    row("success, first episode", lambda m: _fmt(stats[m].get("success_first")))
-    row("success, first 10", lambda m: _fmt(stats[m].get("success_first10")))
-    row("success, last 10", lambda m: _fmt(stats[m].get("success_last10")))
-    row("success, overall", lambda m: _fmt(stats[m].get("success_overall")))
+    row("success, first episode", lambda m: _success(stats[m], "first"))
+    row("success, first 10", lambda m: _success(stats[m], "first10"))
+    row("success, last 10", lambda m: _success(stats[m], "last10"))
+    row("success, overall", lambda m: _success(stats[m], "overall"))
     row("success, overall, worst seed", lambda m: _fmt(stats[m].get("success_overall_min_seed")))
     row("constraint violations, total", lambda m: str(stats[m].get("constraint_violations_total", "n/a")))
     row("wall collisions, total", lambda m: str(stats[m].get("wall_collisions_total", "n/a")))
@@ -375,6 +432,19 @@ def report(args, configs, timing, started, quiet: bool) -> None:
     stats = {m: _method_stats([run_dir(out, m, s) for s in range(args.seeds)], args.episodes)
              for m in args.methods}
     lines = print_table(stats, timing, args.episodes)
+    lines.append("")
+    lines.append("Success rates: mean ± std over seeds; IQM: interquartile mean over seeds "
+                 "[95% percentile bootstrap interval].")
+    projection = cluster_projection(stats, args.episodes, args.seeds * len(args.methods),
+                                    int(args.jobs // args.cpus_per_trial))
+    if projection is not None:
+        lines.append(
+            f"Projected study wall time on k machines like this one, {projection['runs_per_machine']} "
+            f"runs at a time each (--jobs / --cpus-per-trial): {projection['runs']} runs of "
+            f"{args.episodes} episodes, {projection['total_run_s'] / 3600:.2f} run-hours, longest run "
+            f"{projection['longest_run_s'] / 3600:.2f} h ({projection['runs_measured']} runs measured, "
+            f"{projection['runs_measured_to_the_end']} of them to the end; the rest extrapolated): "
+            + ", ".join(f"k={k} {v / 3600:.2f} h" for k, v in projection["projected_s"].items()))
     checks = targets(stats, args.episodes)
     dirs = [run_dir(out, m, s) for m in args.methods for s in range(args.seeds)
             if (run_dir(out, m, s) / "episodes.csv").is_file()]
@@ -383,7 +453,7 @@ def report(args, configs, timing, started, quiet: bool) -> None:
     result = {
         "task": args.task, "methods": args.methods, "seeds": args.seeds, "episodes": args.episodes,
         "jobs": args.jobs, "algo": args.algo, "cpu_count": os.cpu_count(), "hyperparams": configs[args.methods[0]]["hyperparams"],
-        "env_timing": timing, "stats": stats, "table": lines,
+        "env_timing": timing, "stats": stats, "table": lines, "cluster_projection": projection,
         "targets": [{"target": t, "pass": ok, "detail": d} for t, ok, d in checks],
         "plots": [str(p) for p in plots], "bench_wall_s": time.perf_counter() - started,
         "complete": all(stats[m].get("finished_runs") == args.seeds for m in args.methods),

@@ -22,10 +22,16 @@ def test_bench_trains_all_methods_through_the_sweep_and_writes_table_json_and_pl
     assert result["methods"] == ["kgrl", "residual", "safe-residual"]
     for method in result["methods"]:
         assert result["stats"][method]["episodes_per_seed"] == [2]
+        iqm = result["stats"][method]["success_iqm"]["overall"]  # one seed: no interval
+        assert iqm["runs"] == 1 and iqm["iqm"] == result["stats"][method]["success_overall"][0]
         assert result["env_timing"][method]["wall_per_episode_s"] > 0
         # One `kgrl train` run per (method, seed), in the sweep's folder, each episode once.
         run = out / "runs" / f"{method}_seed0"
         assert [r["episode"] for r in read_episodes(run / "episodes.csv")] == [0, 1]
+    projection = result["cluster_projection"]  # 3 runs, 3 at a time on one machine: the longest run
+    assert projection["runs"] == projection["runs_measured_to_the_end"] == 3
+    assert projection["projected_s"]["1"] == projection["longest_run_s"] > 0
+    assert "Projected study wall time" in printed
     sweep = json.loads((out / "runs" / "sweep.json").read_text())
     assert sweep["ok"] and {t["name"] for t in sweep["trials"]} == {f"{m}_seed0" for m in result["methods"]}
     assert {t["target"].split(" ")[0] for t in result["targets"]} == {"KGRL", "Residual"}
