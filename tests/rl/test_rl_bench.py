@@ -55,20 +55,21 @@ def test_bench_tqc_times_stock_and_fast_side_by_side_and_writes_the_acceptance_k
 
 def test_bench_bnc_kgrl_runs_go_through_the_sweep_name_a_failure_and_resume(tmp_path, capsys, monkeypatch):
     """Two fresh-error runs of one episode, one of whose training is refused (its folder
-    holds another run); then a rerun to two episodes resumes both, each episode once."""
+    holds another run) while the other finishes; then a rerun extends the good one to two
+    episodes, each episode once."""
     from kgrl_drake.rl.config import resolve_config, save_config
 
     monkeypatch.delenv("RAY_ADDRESS", raising=False)  # a local Ray of its own, never a running one
     out = tmp_path / "bnc"
     (out / "fresh_seed1" / "train").mkdir(parents=True)
     save_config(resolve_config("bnc", "kgrl", 99), out / "fresh_seed1" / "train" / "config.yaml")
-    argv = ["bench", "bnc-kgrl", "--fresh-errors", "--runs", "2", "--jobs", "2", "--out", str(out)]
-    assert cli.main([*argv, "--episodes", "1"]) == 1
+    argv = ["bench", "bnc-kgrl", "--fresh-errors", "--jobs", "2", "--out", str(out)]
+    assert cli.main([*argv, "--runs", "2", "--episodes", "1"]) == 1
     printed = capsys.readouterr().out
     assert "failed: fresh_seed1: kgrl_tqc: kgrl train exited with 2" in printed
     ok, bad = (json.loads((out / n / "summary.json").read_text()) for n in ("fresh_seed0", "fresh_seed1"))
-    assert ok["failed"] == {} and ok["kgrl_tqc"]["episodes"] == 1 and len(ok["kgrl_tqc"]["success_per_episode"]) == 1
-    assert set(ok["kgrl_tqc"]["success_per_episode"]) <= {"0", "1"}
+    assert ok["failed"] == {} and ok["kgrl_tqc"]["episodes"] == 1
+    assert len(ok["kgrl_tqc"]["success_per_episode"]) == 1 and set(ok["kgrl_tqc"]["success_per_episode"]) <= {"0", "1"}
     assert len(ok["lfd_vanilla_kmp"]["success_per_episode"]) == 1
     assert list(bad["failed"]) == ["kgrl_tqc"] and "seed" in bad["failed"]["kgrl_tqc"]
     assert len(bad["lfd_vanilla_kmp"]["success_per_episode"]) == 1  # its vanilla arm still ran
@@ -76,21 +77,21 @@ def test_bench_bnc_kgrl_runs_go_through_the_sweep_name_a_failure_and_resume(tmp_
     assert sweep["failed"] == ["fresh_seed1/train"]
     assert {t["name"] for t in sweep["trials"]} == {"fresh_seed0/train", "fresh_seed1/train"}
 
-    (out / "fresh_seed1" / "train" / "config.yaml").unlink()
-    assert cli.main([*argv, "--episodes", "2"]) == 0
+    assert cli.main([*argv, "--runs", "1", "--episodes", "2"]) == 0  # fresh_seed0 only
     printed = capsys.readouterr().out
-    for name in ("fresh_seed0", "fresh_seed1"):
-        assert [r["episode"] for r in read_episodes(out / name / "train" / "episodes.csv")] == [0, 1]
-        lfd = [json.loads(line)["episode"] for line in (out / name / "lfd.jsonl").read_text().splitlines()]
-        assert lfd == [0, 1]
-        summary = json.loads((out / name / "summary.json").read_text())
-        assert summary["failed"] == {} and summary["kgrl_tqc"]["episodes"] == 2
-        assert len(summary["kgrl_tqc"]["mean_force_per_episode"]) == 2
-    assert "IQM [95% bootstrap CI]" in printed
+    run = out / "fresh_seed0"
+    assert [r["episode"] for r in read_episodes(run / "train" / "episodes.csv")] == [0, 1]
+    assert [json.loads(line)["episode"] for line in (run / "lfd.jsonl").read_text().splitlines()] == [0, 1]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["failed"] == {} and summary["kgrl_tqc"]["episodes"] == 2
+    assert len(summary["kgrl_tqc"]["mean_force_per_episode"]) == 2
+    # The report covers every run in --out and still names the refused one.
+    assert "IQM [95% bootstrap CI]" in printed and "failed: fresh_seed1: kgrl_tqc" in printed
     report = json.loads((out / "report_fresh.json").read_text())
-    iqm = report["success_over_runs"]["success_1_10"]
-    assert iqm["runs"] == 2 and iqm["iqm_ci"][0] <= iqm["iqm"] <= iqm["iqm_ci"][1]
-    assert report["failed"] == {}
+    assert list(report["failed"]) == ["fresh_seed1"]
+    assert report["success_over_runs"]["success_1_10"]["runs"] == 1  # the refused run has no episodes
+    vanilla = report["success_over_runs"]["vanilla_success"]
+    assert vanilla["runs"] == 2 and vanilla["iqm_ci"][0] <= vanilla["iqm"] <= vanilla["iqm_ci"][1]
 
 
 def test_bench_bnc_kgrl_refuses_fresh_errors_with_a_fixed_error_seed(capsys):
