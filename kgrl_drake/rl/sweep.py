@@ -210,7 +210,7 @@ def run_trial(trial: Trial, out: str, env: dict[str, str], cwd: str | None) -> d
 def _episodes_done(run_dir: Path) -> int:
     try:
         return len(read_episodes(run_dir / "episodes.csv"))
-    except (FileNotFoundError, ValueError):
+    except (OSError, ValueError):  # no run yet, or the run path is not a folder (the trial names why)
         return 0
 
 
