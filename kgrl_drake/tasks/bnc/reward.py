@@ -20,9 +20,11 @@ W_ACTION = 0.01
 W_FORCE = 0.01
 
 
-def step_reward(action, wrench, *, locked: bool, collided: bool) -> tuple[float, float, float]:
-    """(r_a, r_f, r_T) of one step (Eq. 22-23); a collision outranks a lock."""
+def step_reward(action, wrench, *, locked: bool, collided: bool, w_action: float = W_ACTION,
+                w_force: float = W_FORCE) -> tuple[float, float, float]:
+    """(r_a, r_f, r_T) of one step (Eq. 22-23); a collision outranks a lock. The weights
+    are the scenario's ``kgrl.action_cost`` and ``kgrl.force_cost``."""
     a = np.asarray(action, dtype=float)
     f = np.asarray(wrench, dtype=float)
     r_T = R_COLLISION if collided else (R_SUCCESS if locked else 0.0)
-    return -W_ACTION * float(a @ a), -W_FORCE * float(f @ f), r_T
+    return -w_action * float(a @ a), -w_force * float(f @ f), r_T

@@ -236,12 +236,16 @@ class KgrlSettings:
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
+    action_cost: float = 0.01  # Eq. 22's weights: r_a = -action_cost a^T a,
+    force_cost: float = 0.01   # r_f = -force_cost f^T f
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
 
     def __post_init__(self):
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
             check_number(name, getattr(self, name), gt=0)
         check_number("settle_time", self.settle_time, ge=0)
+        for name in ("action_cost", "force_cost"):
+            check_number(name, getattr(self, name), ge=0)
         for name in ("horizon", "n_components"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
