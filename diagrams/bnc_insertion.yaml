@@ -82,6 +82,14 @@ bnc:
     damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
+    # Bound of the impedance's spring wrench, same order (N m, N): the gantry's effort limits,
+    # and 4 N down. A plug that misses the jack and sits on its rim is pressed down by at most
+    # 4 N however deep the reference goes; the bayonet turn then drags it sideways by the rim's
+    # friction over the lateral stiffness. Measured on a missed landing (vanilla KMP, error
+    # seed 1000): 14.7 N unbounded pushed the plug 3.6 mm off the box centre, 9 N (an 8 N
+    # bound) 3.2 mm, 5 N (this bound) 2.6 mm, inside the box plus the tracking tolerance;
+    # the landings that lock (error seed 1002) are unchanged.
+    wrench_limit: [5.0, 5.0, 5.0, 40.0, 40.0, 4.0]
 
   lock:
     depth_tol: 0.0005                      # ceiling within 0.5 mm of the jack's top face

@@ -108,6 +108,10 @@ class CartesianImpedanceController(LeafSystem):
         q_nominal: the posture the null-space term pulls towards (default: the plant's
             default positions of the instance).
         torque_limits: |tau_i| bound per joint (default: the actuators' effort limits).
+        wrench_limit: |(K e)_j| bound per component of the spring wrench in T, same layout
+            as the stiffness [N·m, N] (default: none). A saturated impedance: pressed against
+            an obstacle, the tool pushes with at most this force however far the desired
+            pose lies behind it, which also bounds the friction that drags it sideways.
 
     Ports:
         estimated_state (input, nq + nv): [q; v] of the instance.
@@ -134,6 +138,7 @@ class CartesianImpedanceController(LeafSystem):
         nullspace_damping=1.0,
         q_nominal=None,
         torque_limits=None,
+        wrench_limit=None,
     ):
         super().__init__()
         if not plant.is_finalized():
@@ -145,6 +150,8 @@ class CartesianImpedanceController(LeafSystem):
         self._R_WT = self._X_WT.rotation().matrix()
         self._K = _as_gain6(stiffness, "stiffness")
         self._D = _as_gain6(damping, "damping")
+        self._F_max = None if wrench_limit is None else _as_gain6(wrench_limit, "wrench_limit",
+                                                                  allow_zero=False)
 
         if model_instance is None:
             nq, nv = plant.num_positions(), plant.num_velocities()
@@ -315,7 +322,10 @@ class CartesianImpedanceController(LeafSystem):
             M = M[self._vv]
         J = self._R6_TW.dot(J_W)                              # Jacobian with rows expressed in T
         # Task wrench in T, [torque; force]: F_T = K e + D (V_d - J v).
-        F_T = self._K * e_T - self._D * J.dot(x[self._nq:])
+        F_spring = self._K * e_T
+        if self._F_max is not None:
+            np.clip(F_spring, -self._F_max, self._F_max, out=F_spring)
+        F_T = F_spring - self._D * J.dot(x[self._nq:])
         if self._twist_port.HasValue(context):
             F_T += self._D * self._twist_port.Eval(context)
 

@@ -123,6 +123,37 @@ def test_desired_twist_enters_through_the_damping():
     np.testing.assert_allclose(tau1 - tau0, J.T @ F_W, atol=1e-9)
 
 
+def test_wrench_limit_saturates_the_spring_wrench_per_component():
+    """With wrench_limit, a desired pose 20 mm below the tool pushes with the bound (4 N),
+    not K e (40 N), while an unsaturated component (x: 2 N) passes unchanged."""
+    K = np.array([60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0])
+    limit = np.array([5.0, 5.0, 5.0, 40.0, 40.0, 4.0])
+    arm, ctrl, ctx, X_WT = _controller_at(Q_NOMINAL, stiffness=K, damping=np.zeros(6),
+                                          torque_limits=1e4, wrench_limit=limit)
+    _, free, free_ctx, _ = _controller_at(Q_NOMINAL, stiffness=K, damping=np.zeros(6),
+                                          torque_limits=1e4)
+    pc = arm.plant.CreateDefaultContext()
+    J = arm.plant.CalcJacobianSpatialVelocity(pc, JacobianWrtVariable.kV, arm.tcp, np.zeros(3),
+                                              arm.plant.world_frame(), arm.plant.world_frame())
+    R = X_WT.rotation().matrix()
+
+    def spring_torque(controller, context):
+        port = controller.get_desired_pose_input_port()
+        port.FixValue(context, np.zeros(6))
+        at_rest = controller.get_joint_torques_output_port().Eval(context).copy()
+        port.FixValue(context, np.array([0.001, 0.0, -0.02, 0.0, 0.0, 0.0]))
+        return controller.get_joint_torques_output_port().Eval(context) - at_rest
+
+    F_T = np.array([0.0, 0.0, 0.0, 2.0, 0.0, -4.0])
+    np.testing.assert_allclose(spring_torque(ctrl, ctx),
+                               J.T @ np.concatenate([R @ F_T[:3], R @ F_T[3:]]), atol=1e-6)
+    F_free = np.array([0.0, 0.0, 0.0, 2.0, 0.0, -40.0])
+    np.testing.assert_allclose(spring_torque(free, free_ctx),
+                               J.T @ np.concatenate([R @ F_free[:3], R @ F_free[3:]]), atol=1e-6)
+    with pytest.raises(ValueError, match="wrench_limit"):
+        _controller_at(Q_NOMINAL, wrench_limit=[1, 1, 1, 1, 1, 0])
+
+
 def test_nullspace_torque_is_dynamically_consistent():
     """With K = D = 0 the output is -g + N^T tau_0; N^T tau_0 must not accelerate the tool
     (J M^-1 N^T tau_0 = 0) while still pulling the posture towards q_nominal."""

@@ -325,7 +325,7 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
         plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nom,
         stiffness=np.asarray(a.stiffness), damping=np.asarray(a.damping),
         nullspace_stiffness=a.nullspace_stiffness, q_nominal=q0,
-        torque_limits=np.asarray(a.torque_limits)))
+        torque_limits=np.asarray(a.torque_limits), wrench_limit=np.asarray(a.wrench_limit)))
     builder.Connect(plant.get_state_output_port(iiwa), ctrl.GetInputPort("estimated_state"))
     builder.Connect(ctrl.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
     to_twist = builder.AddNamedSystem("pose_rate_to_twist", PoseRateToTwist())

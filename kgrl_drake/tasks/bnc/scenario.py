@@ -153,9 +153,12 @@ class Arm:
     damping: np.ndarray = _vector(2.0, 2.0, 2.0, 60.0, 60.0, 60.0)
     nullspace_stiffness: float = 10.0
     torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+    # The impedance's spring wrench bound, same order as stiffness (N m, N).
+    wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 4.0)
 
     def __post_init__(self):
         self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
+        self.wrench_limit = _positive("wrench_limit", self.wrench_limit, 6)
         self.stiffness = _positive("stiffness", self.stiffness, 6)
         self.damping = _positive("damping", self.damping, 6, allow_zero=True)
         check_number("nullspace_stiffness", self.nullspace_stiffness, ge=0)
