@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from kgrl_drake.kmp.errors import (NonFiniteError, NonIncreasingInputError,
-                                   NonPsdCovarianceError, ShapeError)
+                                   NonPsdCovarianceError, RepeatedInputError, ShapeError)
 
 # Relative tolerance for symmetry / negative eigenvalues of a covariance.
 PSD_RTOL = 1e-9
@@ -64,21 +64,63 @@ def check_covariances(name: str, sigma: np.ndarray) -> None:
                   f"{eig_min[n]:.3g}); {bad.size} point(s) affected: {bad[:10].tolist()}", n)
 
 
+def check_inputs(name: str, s) -> np.ndarray:
+    """Reference inputs: (N,) strictly increasing (time-like), or (N, I) vectors, pairwise
+    distinct (a state-driven KMP). Returns the float array, its shape kept."""
+    s = as_float_array(name, s, (1, 2))
+    if s.shape[0] < 1:
+        raise ShapeError(name, "needs at least one reference point")
+    if s.ndim == 1:
+        check_increasing(name, s)
+        return s
+    if s.shape[1] < 1:
+        raise ShapeError(name, f"expected shape (N, I) with I >= 1, got {s.shape}")
+    _, first, counts = np.unique(s, axis=0, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        row = s[first[np.argmax(counts > 1)]]
+        same = np.flatnonzero(np.all(s == row, axis=1))
+        raise RepeatedInputError(name, f"reference inputs must be distinct; rows "
+                                       f"{same[:5].tolist()} are all {format_input(row)}")
+    return s
+
+
+def format_input(x) -> str:
+    """One input for an error message: ``0.5`` or ``(0.5, 1)``."""
+    x = np.asarray(x, float)
+    return f"{float(x):g}" if x.ndim == 0 else "(" + ", ".join(f"{v:g}" for v in x) + ")"
+
+
+def check_points(name: str, value, s_ref: np.ndarray, count: str = "Q") -> np.ndarray:
+    """Inputs where something is evaluated (``s_query``, ``s_xi``), in the layout of the
+    reference inputs ``s_ref``: (count,) (a scalar is one point) for scalar inputs,
+    (count, I) for vector inputs."""
+    if s_ref.ndim == 1:
+        return as_float_array(name, value, (0, 1)).reshape(-1)
+    I = s_ref.shape[1]
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ShapeError(name, f"cannot be converted to a float array ({err})") from None
+    if arr.ndim != 2 or arr.shape[1] != I:
+        raise ShapeError(name, f"expected shape ({count}, {I}) for the {I}-D inputs of s, "
+                               f"got {arr.shape}")
+    check_finite(name, arr)
+    return arr
+
+
 def check_reference(s, mu, sigma, *, names=("s", "mu", "sigma")):
-    """Validate a reference trajectory; returns float arrays (s (N,), mu (N,O), sigma (N,O,O))."""
+    """Validate a reference trajectory; returns float arrays (s (N,) or (N, I), mu (N,O),
+    sigma (N,O,O))."""
     ns, nm, nsig = names
-    s = as_float_array(ns, s, 1)
+    s = check_inputs(ns, s)
     mu = as_float_array(nm, mu, 2)
     sigma = as_float_array(nsig, sigma, 3)
     n = s.shape[0]
-    if n < 1:
-        raise ShapeError(ns, "needs at least one reference point")
     check_shape(nm, mu, (n, None))
     o = mu.shape[1]
     if o < 1:
         raise ShapeError(nm, "needs at least one output dimension")
     check_shape(nsig, sigma, (n, o, o))
-    check_increasing(ns, s)
     check_covariances(nsig, sigma)
     return s, mu, sigma
 

@@ -37,6 +37,10 @@ class NonIncreasingInputError(KmpInputError):
     """The reference inputs ``s`` are not strictly increasing."""
 
 
+class RepeatedInputError(KmpInputError):
+    """Two vector reference inputs ``s`` (N, I) are equal."""
+
+
 class XiSizeError(KmpInputError):
     """The null-space action ``xi`` (or ``s_xi``) has the wrong size."""
 

@@ -1,6 +1,7 @@
 """Kernels and the block kernel matrices K, k*, K^ and K_ of KMP.
 
-A scalar kernel is any callable ``k(a (P,), b (Q,)) -> (P, Q)``. The block kernel of an
+A scalar kernel is any callable ``k(a, b) -> (P, Q)`` for inputs ``a`` (P,) and ``b`` (Q,),
+or (P, I) and (Q, I) for vector inputs. The block kernel of an
 O-dimensional output is ``k(s_i, s_j) I_O`` (paper Sec. III-B, below Eq. 15). With
 ``with_velocity=True`` each output is ``[eta; d eta/ds]`` (2 O) and the block between inputs
 a and b is the derivative kernel of Huang et al. (KMP, IJRR 2019)::
@@ -19,34 +20,97 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SquaredExponential:
-    """k(a, b) = exp(-l (a - b)^2), the paper's kernel (Sec. III-C, l = 2)."""
+    """k(a, b) = exp(-l ||a - b||^2), the paper's kernel (Sec. III-C, l = 2).
 
-    l: float = 2.0
+    Inputs are scalars (arrays (P,)) or vectors (arrays (P, I)). ``l`` is one number, or
+    for vector inputs one length parameter per input dimension, shape (I,):
+    k(a, b) = exp(-sum_i l_i (a_i - b_i)^2). The derivatives ``d_a``, ``d_b``, ``d_ab``
+    (used by ``with_velocity`` and by derivative constraints) are those of a scalar input.
+    """
+
+    l: float | tuple = 2.0
 
     def __post_init__(self):
-        if not (np.isfinite(self.l) and self.l > 0):
+        arr = np.asarray(self.l, dtype=float)
+        if arr.ndim > 1 or arr.size == 0:
+            raise ValueError(f"l: kernel length parameter must be a number or an (I,) "
+                             f"array, got shape {arr.shape}")
+        if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
             raise ValueError(f"l: kernel length parameter must be finite and > 0, got {self.l}")
+        object.__setattr__(self, "l", float(arr) if arr.ndim == 0 else
+                           tuple(float(v) for v in arr))
+
+    @property
+    def per_dimension(self) -> bool:
+        """True when ``l`` holds one value per input dimension."""
+        return isinstance(self.l, tuple)
+
+    @property
+    def input_dim(self) -> int | None:
+        """I for a per-dimension ``l``, else None (any input size)."""
+        return len(self.l) if self.per_dimension else None
+
+    def __eq__(self, other):
+        return type(other) is type(self) and self.l == other.l
+
+    def __hash__(self):
+        return hash((type(self), self.l))
 
     def __call__(self, a, b):
-        d = np.subtract.outer(np.asarray(a, float), np.asarray(b, float))
-        return np.exp(-self.l * d * d)
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        if a.ndim == 2 or b.ndim == 2:
+            return np.exp(self._vector_exponent(a, b))
+        if self.per_dimension and len(self.l) != 1:
+            raise ValueError(f"l: {len(self.l)} length parameters need inputs of shape "
+                             f"(P, {len(self.l)}), got scalar inputs")
+        d = np.subtract.outer(a, b)
+        l = self.l if not self.per_dimension else self.l[0]
+        return np.exp(-l * d * d)
+
+    def _vector_exponent(self, a, b):
+        """-sum_i l_i (a_i - b_i)^2 for a (P, I), b (Q, I): (P, Q). For I = 1 and one l
+        this is the same floating-point expression as the scalar path."""
+        if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
+            raise ValueError(f"s: kernel inputs must both be (P, I) with the same I, got "
+                             f"{a.shape} and {b.shape}")
+        l = np.asarray(self.l, float)
+        if l.ndim and len(l) != a.shape[1]:
+            raise ValueError(f"l: {len(l)} length parameters for {a.shape[1]}-D inputs")
+        d = a[:, None, :] - b[None, :, :]
+        return (-l * d * d).sum(axis=-1)
+
+    def _scalar_l(self, name):
+        if self.per_dimension:
+            if len(self.l) != 1:
+                raise ValueError(f"kernel: {name} is defined for a scalar input only")
+            return self.l[0]
+        return self.l
+
+    def _scalar_d(self, a, b, name):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        if a.ndim == 2 or b.ndim == 2:
+            if a.shape[-1:] != (1,) or b.shape[-1:] != (1,):
+                raise ValueError(f"kernel: {name} is defined for a scalar input only, got "
+                                 f"inputs of shape {a.shape} and {b.shape}")
+            a, b = a.reshape(-1), b.reshape(-1)
+        return np.subtract.outer(a, b), self._scalar_l(name)
 
     def d_a(self, a, b):
-        """dk/da."""
-        d = np.subtract.outer(np.asarray(a, float), np.asarray(b, float))
-        return -2.0 * self.l * d * np.exp(-self.l * d * d)
+        """dk/da (scalar input)."""
+        d, l = self._scalar_d(a, b, "d_a")
+        return -2.0 * l * d * np.exp(-l * d * d)
 
     def d_b(self, a, b):
-        """dk/db."""
-        d = np.subtract.outer(np.asarray(a, float), np.asarray(b, float))
-        return 2.0 * self.l * d * np.exp(-self.l * d * d)
+        """dk/db (scalar input)."""
+        d, l = self._scalar_d(a, b, "d_b")
+        return 2.0 * l * d * np.exp(-l * d * d)
 
     def d_ab(self, a, b):
-        """d^2 k / (da db)."""
-        d = np.subtract.outer(np.asarray(a, float), np.asarray(b, float))
-        return (2.0 * self.l - 4.0 * self.l ** 2 * d * d) * np.exp(-self.l * d * d)
+        """d^2 k / (da db) (scalar input)."""
+        d, l = self._scalar_d(a, b, "d_ab")
+        return (2.0 * l - 4.0 * l ** 2 * d * d) * np.exp(-l * d * d)
 
 
 def supports_velocity(kernel) -> bool:
@@ -62,7 +126,7 @@ def _scalar(kernel, fn, a, b) -> np.ndarray:
 
 
 def block_kernel(kernel, a, b, n_out: int, with_velocity: bool = False) -> np.ndarray:
-    """Block kernel matrix between inputs ``a`` (P,) and ``b`` (Q,).
+    """Block kernel matrix between inputs ``a`` (P,) and ``b`` (Q,), or (P, I) and (Q, I).
 
     Rows/columns are point-major: index ``p * D + d`` with D = n_out, or D = 2 n_out with
     velocity (position block first, then velocity). Shape (P D, Q D).

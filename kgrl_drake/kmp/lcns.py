@@ -29,8 +29,8 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as sla
 
-from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_positive,
-                                    check_reference)
+from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_points,
+                                    check_positive, check_reference, format_input)
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, blockdiag_apply, psd_part
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
                                    XiSizeError)
@@ -110,7 +110,8 @@ def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = Non
     if bad:
         F = G.shape[1]
         rows = [(n + offset) * F + f for n in bad for f in range(F)]
-        where = ", ".join(f"n={n + offset}" + (f" (s={s[n]:g})" if s is not None else "")
+        where = ", ".join(f"n={n + offset}" + (f" (s={format_input(s[n])})" if s is not None
+                                                 else "")
                           for n in bad[:5])
         more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
         raise InfeasibleConstraintsError(
@@ -120,19 +121,41 @@ def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = Non
 
 
 
-def check_settings(mu, *, l, lam, beta, kernel, with_velocity, solver):
+def check_length(l, s: np.ndarray):
+    """The kernel's l: a number > 0, or for vector inputs s (N, I) an (I,) array of them
+    (one per input dimension). Returns a float or a tuple of floats."""
+    if np.ndim(l) == 0:
+        return check_positive("l", l)
+    arr = as_float_array("l", l, 1)
+    if s.ndim == 1:
+        raise ShapeError("l", f"per-dimension length parameters need vector inputs s (N, I); "
+                              f"s is 1-D, give one number, got shape {arr.shape}")
+    if arr.shape != (s.shape[1],):
+        raise ShapeError("l", f"expected shape ({s.shape[1]},) (one per input dimension of s), "
+                              f"got {arr.shape}")
+    if np.any(arr <= 0):
+        raise ShapeError("l", f"must be > 0, got {arr.tolist()}")
+    return tuple(float(v) for v in arr)
+
+
+def check_settings(mu, *, l, lam, beta, kernel, with_velocity, solver, s=None):
     """Validate the settings shared by :class:`LcNsKmp` and the receding-horizon stepper.
 
     Returns ``(lam, beta, l, kernel, with_velocity, solver)``; ``kernel`` defaults to
-    ``SquaredExponential(l)``. With velocity outputs ``mu`` must hold [position; velocity].
+    ``SquaredExponential(l)``. With velocity outputs ``mu`` must hold [position; velocity],
+    and the input ``s`` must be a scalar (N,) or (N, 1): d eta/ds of a vector input is
+    not one output.
     """
     lam = check_positive("lam", lam)
     beta = check_positive("beta", beta, allow_zero=True)
-    l = check_positive("l", l)
+    l = check_length(l, np.zeros(0) if s is None else s)
     kernel = SquaredExponential(l) if kernel is None else kernel
     if not callable(kernel):
         raise ShapeError("kernel", f"must be callable, got {type(kernel).__name__}")
     with_velocity = bool(with_velocity)
+    if with_velocity and s is not None and s.ndim == 2 and s.shape[1] != 1:
+        raise ShapeError("with_velocity", f"needs a scalar input s (N,); d eta/ds is not "
+                                          f"defined for the {s.shape[1]}-D inputs of s")
     if with_velocity and not supports_velocity(kernel):
         raise ShapeError("kernel", "with_velocity=True needs d_a, d_b and d_ab methods")
     D = mu.shape[1]
@@ -147,13 +170,16 @@ class LcNsKmp:
     Parameters
     ----------
     s, mu, sigma:
-        Reference inputs (N,) strictly increasing, means (N, D), covariances (N, D, D), with
+        Reference inputs (N,) strictly increasing, or vectors (N, I) pairwise distinct (a
+        state-driven KMP: queries are then (Q, I), ``s_xi`` (M, I)), means (N, D),
+        covariances (N, D, D), with
         D = O, or D = 2 O when ``with_velocity=True``: then ``mu[n] = [position; velocity]``
         and ``sigma[n]`` is the joint 2O x 2O covariance of both (e.g. GMR on
         demonstrations augmented with their time derivatives).
     l, kernel:
-        Squared-exponential kernel exp(-l (s_i - s_j)^2) unless ``kernel`` is given: any
-        callable ``kernel(a (P,), b (Q,)) -> (P, Q)`` (with ``d_a``, ``d_b``, ``d_ab``
+        Squared-exponential kernel exp(-l ||s_i - s_j||^2) unless ``kernel`` is given; for
+        vector inputs ``l`` may be an (I,) array, exp(-sum_i l_i (s_i - s_j)_i^2). Any
+        callable ``kernel(a, b) -> (P, Q)`` on inputs (P,)/(Q,) or (P, I)/(Q, I) (with ``d_a``, ``d_b``, ``d_ab``
         methods for velocities, see :mod:`kgrl_drake.kmp.kernels`).
     lam, beta:
         lambda (> 0) and the null-space weight beta (>= 0); gamma = lam + beta.
@@ -175,7 +201,7 @@ class LcNsKmp:
         s, mu, sigma = check_reference(s, mu, sigma)
         (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
          self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
-                                       with_velocity=with_velocity, solver=solver)
+                                       with_velocity=with_velocity, solver=solver, s=s)
         D = mu.shape[1]
         self.s, self.mu, self.sigma = s, mu, sigma
         self.n_points = len(s)
@@ -312,8 +338,8 @@ class LcNsKmp:
         D = self.output_size
         if s_xi is None:
             raise XiSizeError("s_xi", "required when xi is given (inputs of the null-space "
-                                      "targets, shape (M,))")
-        s_xi = as_float_array("s_xi", s_xi, (0, 1)).reshape(-1)
+                                      "targets, shape (M,) or (M, I))")
+        s_xi = check_points("s_xi", s_xi, self.s, "M")
         xi = as_float_array("xi", xi, (1, 2))
         if xi.ndim == 1:
             if xi.size != len(s_xi) * D:
@@ -322,7 +348,7 @@ class LcNsKmp:
             xi = xi.reshape(len(s_xi), D)
         if xi.shape != (len(s_xi), D):
             raise XiSizeError("xi", f"expected shape ({len(s_xi)}, {D}) to match s_xi "
-                                    f"({len(s_xi)},) and the output size {D}, got {xi.shape}")
+                                    f"{s_xi.shape} and the output size {D}, got {xi.shape}")
         K_low = self._kern(s_xi, s_xi)
         try:
             z = sla.solve(K_low, xi.reshape(-1), assume_a="pos")
@@ -441,6 +467,13 @@ class LcNsKmp:
         """(query indices, reference indices) of the queries at a reference input."""
         if not len(sq):
             return np.zeros(0, int), np.zeros(0, int)
+        if self.s.ndim == 2:
+            # Vector inputs: the nearest reference by the largest coordinate difference.
+            dist = np.abs(sq[:, None, :] - self.s[None, :, :]).max(axis=2)     # (Q, N)
+            near = dist.argmin(axis=1)
+            tol = REFERENCE_MATCH_RTOL * max(1.0, float(np.abs(self.s).max()))
+            hit = dist[np.arange(len(sq)), near] <= tol
+            return np.flatnonzero(hit), near[hit]
         idx = np.clip(np.searchsorted(self.s, sq), 1, self.n_points - 1) if \
             self.n_points > 1 else np.zeros(len(sq), int)
         near = np.where(np.abs(self.s[idx - 1] - sq) < np.abs(self.s[idx] - sq), idx - 1, idx) \
@@ -450,15 +483,16 @@ class LcNsKmp:
         return np.flatnonzero(hit), near[hit]
 
     def predict(self, s_query, xi=None, s_xi=None) -> np.ndarray:
-        """E[eta(s*)] at ``s_query`` (Q,), Eq. (15): returns (Q, D). ``xi`` (M, D) are the
-        null-space targets at ``s_xi`` (M,); ``xi=None`` predicts without null space (KMP /
+        """E[eta(s*)] at ``s_query`` (Q,) (or (Q, I) for vector inputs), Eq. (15): returns
+        (Q, D). ``xi`` (M, D) are the null-space targets at ``s_xi`` (M,) (or (M, I));
+        ``xi=None`` predicts without null space (KMP /
         LC-KMP with lambda). Sets ``alpha_`` (NF,) and raises
         :class:`InfeasibleConstraintsError` when the constraints cannot hold.
 
         With constraints, the output at a query that is a reference input is the output
         the constraints were checked on (to ``ACCEPT_TOL``): they hold there, or
         :class:`QpSolveError` is raised."""
-        sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
+        sq = check_points("s_query", s_query, self.s, "Q")
         self.alpha_ = None
         gamma = self.lam if xi is None else self.lam + self.beta
         if xi is None and s_xi is not None:
@@ -493,7 +527,7 @@ class LcNsKmp:
         """KMP predictive covariance (Huang et al., IJRR 2019):
         ``scale * (k(s*,s*) - k* (K + lam_cov Sigma)^{-1} k*^T)`` with default
         ``lam_cov = lam`` and ``scale = N / lam_cov``. Returns (Q, D, D)."""
-        sq = as_float_array("s_query", s_query, (0, 1)).reshape(-1)
+        sq = check_points("s_query", s_query, self.s, "Q")
         lam_c = self.lam if lam_cov is None else check_positive("lam_cov", lam_cov)
         scale = self.n_points / lam_c if scale is None else check_positive("scale", scale)
         fac = self._fit(lam_c).fac
@@ -513,7 +547,9 @@ def lcns_kmp_predict(s, mu, sigma, s_query, *, l: float = 2.0, lam: float = 1.0,
 
     ``s`` (N,), ``mu`` (N, O), ``sigma`` (N, O, O), ``s_query`` (Q,); ``G`` (N, F, O) and
     ``c`` (N, F) for g_{n,f}^T eta(s_n) >= c_{n,f}; ``xi`` (M, O) null-space targets at
-    ``s_xi`` (M,). Kernel exp(-l (s_i - s_j)^2). With G and xi None this is vanilla KMP,
+    ``s_xi`` (M,). Vector inputs: ``s`` (N, I), ``s_query`` (Q, I), ``s_xi`` (M, I).
+    Kernel exp(-l ||s_i - s_j||^2), ``l`` a number or (for vector inputs) an (I,) array of
+    per-dimension values. With G and xi None this is vanilla KMP,
     k* (K + lam Sigma)^{-1} mu; beta = 0 gives no null space. Solver: OSQP via Drake (on
     the rescaled dual, refined exactly; see :mod:`kgrl_drake.kmp.qp`). Raises
     :class:`InfeasibleConstraintsError` only with a certificate (a point whose own rows

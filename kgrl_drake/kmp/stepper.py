@@ -18,6 +18,15 @@ H = K A Sigma = Sigma - gamma Sigma A Sigma; the dual QP is built from the same 
 (q = G^T m - C, Q = G^T H G). The command is then checked against the constraints of s_n
 (to 1e-7) before it is returned. With a uniform grid and a stationary kernel (the
 time-driven case), K, K^ and K_ are the same for every full window and are built once.
+
+State-driven case (vector inputs s (N, I), e.g. the robot's position): the current input
+x selects the reference point n nearest to it (:meth:`RecedingHorizonStepper.nearest`),
+and the window of n is either the h reference points nearest to s_n (``window="nearest"``,
+the default for vector inputs: n itself first, then by distance) or the next h in the
+order of the reference (``window="order"``). K, K^ and K_ then change from window to window;
+all of them, and the maps above, are still built once per window, so a step costs a
+nearest-point search plus the solve (:meth:`RecedingHorizonStepper.step_at`). The command
+is E[eta(s_n)], at the reference point where the constraints are imposed and checked.
 """
 from __future__ import annotations
 
@@ -27,7 +36,8 @@ from typing import Callable
 
 import numpy as np
 
-from kgrl_drake.kmp._checks import as_float_array, check_constraints, check_reference
+from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_points,
+                                    check_reference)
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
@@ -47,13 +57,16 @@ class StepResult:
     ``command``: E[eta(s_n)] (output_size,). ``solved``: False when the QP failed and
     ``command`` is the window's unmodulated constrained (LC-KMP) prediction, xi ignored,
     which was checked against the constraints. ``n_active``: constraints with alpha > 0.
-    ``alpha``: the window's multipliers (F_w,).
+    ``alpha``: the window's multipliers (F_w,). ``window``: the window's reference indices
+    (the rows of ``alpha`` are window position * F + f); pass the whole result as the next
+    step's ``warm_start`` to map the active set between any two windows.
     """
 
     command: np.ndarray
     solved: bool
     n_active: int
     alpha: np.ndarray
+    window: np.ndarray | None = None
 
 
 @dataclass
@@ -77,8 +90,8 @@ class _Maps:
 
 @dataclass
 class _Window:
-    start: int
-    stop: int
+    sel: slice | np.ndarray     # the window's reference points; sel[0] is the command point
+    idx: np.ndarray             # the same as indices
     maps: _Maps
     fallback: np.ndarray | None = None       # unmodulated constrained command (checked)
     fallback_alpha: np.ndarray | None = None
@@ -88,8 +101,11 @@ class RecedingHorizonStepper:
     """LC-NS-KMP over a sliding window of ``horizon`` reference points (Algorithm 1).
 
     Parameters are those of :class:`~kgrl_drake.kmp.lcns.LcNsKmp` (``beta`` defaults to 1
-    here), plus ``horizon`` h >= 1 and ``precompute`` (True: build every window in
-    ``__init__``; False: build a window on first use and keep it).
+    here), plus ``horizon`` h >= 1, ``precompute`` (True: build every window in
+    ``__init__``; False: build a window on first use and keep it) and ``window``:
+    ``"order"`` (points n .. n+h-1, the default for scalar inputs s (N,)) or
+    ``"nearest"`` (the h reference points nearest to s_n, the default for vector inputs
+    s (N, I); see the module docstring).
 
     ``solver``: ``"active-set"`` (the default here, kept for compatibility), ``"osqp"``
     (Drake ``MathematicalProgram`` + OSQP, the default of ``LcNsKmpSystem``) or
@@ -114,14 +130,19 @@ class RecedingHorizonStepper:
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
                  beta: float = 1.0, G=None, c=None, solver: str = "active-set",
                  with_velocity: bool = False, kernel: Callable | None = None,
-                 precompute: bool = True):
+                 precompute: bool = True, window: str | None = None):
         s, mu, sigma = check_reference(s, mu, sigma)
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
         self.horizon = int(horizon)
+        if window is None:
+            window = "order" if s.ndim == 1 else "nearest"
+        if window not in ("order", "nearest"):
+            raise ShapeError("window", f"must be 'order' or 'nearest', got {window!r}")
+        self.window = window
         (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
          self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
-                                       with_velocity=with_velocity, solver=solver)
+                                       with_velocity=with_velocity, solver=solver, s=s)
         self.gamma = self.lam + self.beta
         D = mu.shape[1]
         self.s, self.mu, self.sigma = s, mu, sigma
@@ -131,10 +152,12 @@ class RecedingHorizonStepper:
         if self.G is not None:
             raise_if_infeasible(self.G, self.c, s)
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
-        steps = np.diff(s)
         stationary = isinstance(self.kernel, SquaredExponential) or getattr(
             self.kernel, "stationary", False)
-        self._uniform = bool(stationary and len(s) > 1 and
+        scalar = s.ndim == 1 or s.shape[1] == 1
+        steps = np.diff(s.reshape(-1)) if scalar else np.zeros(0)
+        self._uniform = bool(stationary and scalar and window == "order" and len(s) > 1 and
+                             np.all(steps > 0) and
                              np.allclose(steps, steps[0], rtol=1e-9, atol=0.0))
         self._shared: dict[int, tuple] = {}
         self._qps: dict[int, NonNegativeQp] = {}
@@ -162,16 +185,47 @@ class RecedingHorizonStepper:
     def xi_size(self) -> int:
         return self._D
 
+    @property
+    def input_dim(self) -> int | None:
+        """I for vector inputs s (N, I), None for scalar inputs s (N,)."""
+        return None if self.s.ndim == 1 else self.s.shape[1]
+
+    def nearest(self, x) -> int:
+        """The index n of the reference input nearest to ``x`` (Euclidean distance; a
+        number for scalar inputs, an (I,) vector for vector inputs)."""
+        if self.s.ndim == 1:
+            x = float(as_float_array("x", x, 0))
+            return int(np.abs(self.s - x).argmin())
+        x = check_points("x", np.reshape(as_float_array("x", x, (1, 2)), (1, -1)), self.s,
+                         "1")[0]
+        d = self.s - x
+        return int(np.einsum("ni,ni->n", d, d).argmin())
+
+    def window_indices(self, n: int) -> np.ndarray:
+        """The reference indices of window n; the first is n, where the command is."""
+        return self._window(int(n)).idx.copy()
+
+    def _select(self, n: int):
+        """(selector, indices) of window n."""
+        if self.window == "order":
+            stop = min(n + self.horizon, self.n_steps)
+            return slice(n, stop), np.arange(n, stop)
+        d = self.s - self.s[n]
+        dist = np.einsum("ni,ni->n", d, d) if d.ndim == 2 else d * d
+        dist[n] = -1.0                                   # n first, then by distance
+        idx = np.argsort(dist, kind="stable")[:self.horizon]
+        return idx, idx
+
     # ---- precomputation ---------------------------------------------------------------
     def _kern(self, a, b):
         return block_kernel(self.kernel, a, b, self._O, self.with_velocity)
 
-    def _kernels(self, start: int, stop: int):
+    def _kernels(self, sel):
         """(K_w, K^_w, K_) for the window; shared across full windows on a uniform grid."""
-        h = stop - start
+        sw = self.s[sel]
+        h = len(sw)
         if self._uniform and h in self._shared:
             return self._shared[h]
-        sw = self.s[start:stop]
         mats = (self._kern(sw, sw), self._kern(sw, sw[:1]), self._kern(sw[:1], sw[:1]))
         if self._uniform:
             self._shared[h] = mats
@@ -182,26 +236,25 @@ class RecedingHorizonStepper:
         win = self._windows[n]
         if win is not None:
             return win
-        start, stop = n, min(n + self.horizon, self.n_steps)
-        maps = self._maps(start, stop, self.gamma, self.beta)
-        win = _Window(start, stop, maps)
+        sel, idx = self._select(n)
+        maps = self._maps(sel, self.gamma, self.beta)
+        win = _Window(sel, idx, maps)
         # The fallback is LC-KMP without null space (A = (K + lam Sigma)^{-1}, xi unused):
         # with beta = 0 those are the maps above.
         if not self.n_constraints:
             win.fallback, win.fallback_alpha = maps.c0, np.zeros(0)
         else:
-            fb = maps if self.beta == 0 else self._maps(start, stop, self.lam, 0.0)
+            fb = maps if self.beta == 0 else self._maps(sel, self.lam, 0.0)
             res = self._solve(fb, np.zeros(self._D), None)
             if res is None:
-                fb = self._maps(start, stop, self.lam, 0.0, robust=True)
+                fb = self._maps(sel, self.lam, 0.0, robust=True)
                 res = self._solve(fb, np.zeros(self._D), None)
             if res is not None:
                 win.fallback, win.fallback_alpha = res
         self._windows[n] = win
         return win
 
-    def _maps(self, start: int, stop: int, g: float, b: float,
-              robust: bool = False) -> _Maps:
+    def _maps(self, sel, g: float, b: float, robust: bool = False) -> _Maps:
         """The window's :class:`_Maps` from one Cholesky factor L L^T = K + g Sigma and one
         triangular solve Y = L^{-1} [Sigma G, K^, mu, Sigma]; products X^T Y of its blocks
         are x^T A y. The command is written at the reference point s_n (Eq. 15
@@ -215,31 +268,32 @@ class RecedingHorizonStepper:
         ``robust``: H is formed explicitly and made PSD (for a window whose rounding broke
         the fast form; the cost is one eigendecomposition of the window)."""
         D, F = self._D, self.n_constraints
-        h = stop - start
-        K, Khat, Klow = self._kernels(start, stop)
-        sig_w = self.sigma[start:stop]
+        K, Khat, Klow = self._kernels(sel)
+        sig_w = self.sigma[sel]
+        h = len(sig_w)
+        n0 = sel.start if isinstance(sel, slice) else int(sel[0])     # the command point
         Sig = blockdiag(sig_w)
-        mu_w = self.mu[start:stop].reshape(-1)
+        mu_w = self.mu[sel].reshape(-1)
         Klow_inv = np.linalg.inv(Klow)
         fac = SpdFactor(K + g * Sig)
         Z0 = Sig if robust else Sig[:, :D]                  # Sigma (or its first block)
         nz = Z0.shape[1]
         parts = [Z0, Khat, mu_w[:, None]]
         if F and not robust:
-            G_w = self.G[start:stop]                         # (h, F, D)
+            G_w = self.G[sel]                                # (h, F, D)
             parts.insert(0, self._sigma_g(sig_w, G_w))       # Sigma G, (hD, hF)
         Y = fac.half_solve(np.hstack(parts))
         k0 = h * F if F and not robust else 0
         XZ, XK, Xm = Y[:, k0:k0 + nz], Y[:, k0 + nz:k0 + nz + D], Y[:, -1]
         # m at the points of XZ's columns; xi moves it through Mxi = b Sigma A K^ K_^{-1}.
-        m = (mu_w if robust else self.mu[start]) - g * (XZ.T @ Xm)
+        m = (mu_w if robust else self.mu[n0]) - g * (XZ.T @ Xm)
         Mxi = b * ((XZ.T @ XK) @ Klow_inv)
         maps = _Maps(c0=m[:D], C1=Mxi[:D], robust=robust)
         if not F:
             return maps
-        G_w = self.G[start:stop]
-        maps.G0, maps.c_0 = self.G[start], self.c[start]
-        C = self.c[start:stop].reshape(-1)
+        G_w = self.G[sel]
+        maps.G0, maps.c_0 = self.G[n0], self.c[n0]
+        C = self.c[sel].reshape(-1)
         if robust:
             H = psd_part(Sig - g * (XZ.T @ XZ))
             HG = np.einsum("imd,mfd->imf", H.reshape(h * D, h, D), G_w).reshape(h * D, h * F)
@@ -253,7 +307,7 @@ class RecedingHorizonStepper:
             maps.C2 = SG[:D] - g * (XZ.T @ XG)
             GSG = blockdiag(np.einsum("nfd,ned->nfe", G_w, SG_blocks(sig_w, G_w)))
             Q = GSG - g * (XG.T @ XG)
-            Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[start:stop]).reshape(-1)
+            Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[sel]).reshape(-1)
             maps.q0 = Gt_mu - C - g * (XG.T @ Xm)
             maps.Q1 = b * ((XG.T @ XK) @ Klow_inv)
         maps.Q = 0.5 * (Q + Q.T)
@@ -303,9 +357,11 @@ class RecedingHorizonStepper:
         """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,).
 
         ``xi`` is the desired output at s_n (an absolute target, as in Eq. 13: xi = mu_n
-        leaves the prediction almost unchanged). ``warm_start``: optionally the
-        ``StepResult.alpha`` of step n-1; it is shifted by one point and seeds the solver.
-        A ``solved`` command meets the constraints of s_n to 1e-7, checked on the command.
+        leaves the prediction almost unchanged). ``warm_start``: optionally the previous
+        :class:`StepResult` (its active rows seed the solver on the reference points both
+        windows share, whatever the windows), or the ``StepResult.alpha`` of step n-1 of
+        ``window="order"`` windows (shifted by one point). A ``solved`` command meets the
+        constraints of s_n to 1e-7, checked on the command.
         """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
@@ -316,25 +372,46 @@ class RecedingHorizonStepper:
         win = self._window(int(n))
         maps = win.maps
         if not self.n_constraints:
-            return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0))
+            return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0), win.idx)
         active = None
-        if warm_start is not None:
+        F = self.n_constraints
+        if isinstance(warm_start, StepResult) and warm_start.window is not None:
+            # The previous window's active rows, on the points this window shares with it.
+            prev = np.asarray(warm_start.alpha, float).reshape(len(warm_start.window), F) > 0
+            pos = np.full(self.n_steps, -1)
+            pos[win.idx] = np.arange(len(win.idx))
+            here = pos[warm_start.window]
+            keep = here >= 0
+            act = np.zeros((len(win.idx), F), dtype=bool)
+            act[here[keep]] = prev[keep]
+            active = act.reshape(-1)
+        elif warm_start is not None:
             # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
             size = len(maps.q0)
-            prev = np.asarray(warm_start, float).reshape(-1)[self.n_constraints:]
+            if isinstance(warm_start, StepResult):
+                warm_start = warm_start.alpha
+            prev = np.asarray(warm_start, float).reshape(-1)[F:]
             active = np.zeros(size, dtype=bool)
             active[:min(len(prev), size)] = prev[:size] > 0
         res = self._solve(maps, xi, active)
         if res is None and not maps.robust:
             # Rounding broke the fast form of this window: rebuild it with an explicit PSD
             # output map, once, and keep it.
-            win.maps = maps = self._maps(win.start, win.stop, self.gamma, self.beta, True)
+            win.maps = maps = self._maps(win.sel, self.gamma, self.beta, True)
             res = self._solve(maps, xi, active)
         if res is not None:
             out, alpha = res
-            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha)
+            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha, win.idx)
         if win.fallback is None:
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
         return StepResult(win.fallback.copy(), False,
-                          int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy())
+                          int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy(),
+                          win.idx)
+
+    def step_at(self, x, xi, warm_start=None) -> StepResult:
+        """The state-driven step: :meth:`step` at the reference point nearest to the
+        current input ``x`` (:meth:`nearest`; (I,) for vector inputs). ``xi`` is placed at
+        that point and the command is E[eta] there; pass the previous result as
+        ``warm_start``."""
+        return self.step(self.nearest(x), xi, warm_start=warm_start)

@@ -35,7 +35,10 @@ def test_non_finite(field, kwargs):
 @pytest.mark.parametrize("field,kwargs,pattern", [
     ("mu", dict(mu=MU[:-1]), r"expected shape \(8, \?\), got \(7, 2\)"),
     ("sigma", dict(sigma=SIG[:, :1, :]), r"expected shape \(8, 2, 2\)"),
-    ("s", dict(s=S[:, None]), r"expected a 1-D array"),
+    ("s", dict(s=S[:, None, None]), r"expected a 1-D or 2-D array"),
+    ("s_query", dict(s=np.column_stack([S, S ** 3])), r"expected shape \(Q, 2\) for the 2-D "
+                                                       r"inputs of s, got \(8,\)"),
+    ("s_query", dict(s=S[:, None]), r"expected shape \(Q, 1\)"),
     ("mu", dict(mu=MU[:, 0]), r"expected a 2-D array"),
 ])
 def test_mis_shaped(field, kwargs, pattern):
