@@ -23,7 +23,8 @@ A = (K + gamma Sigma)^{-1} (derivation and check: ``docs/lc-ns-kmp.md``).
 from kgrl_drake.kmp.demonstrations import Demonstrations
 from kgrl_drake.kmp.errors import (DemonstrationsFileError, InfeasibleConstraintsError,
                                    KmpInputError, NonFiniteError, NonIncreasingInputError,
-                                   NonPsdCovarianceError, QpSolveError, ShapeError, XiSizeError)
+                                   NonPsdCovarianceError, QpSolveError, RepeatedInputError,
+                                   ShapeError, XiSizeError)
 from kgrl_drake.kmp.gmm import GMM, ReferenceTrajectory, fit_gmm, gmr, responsibilities
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
 from kgrl_drake.kmp.lcns import LcNsKmp, lcns_kmp_predict
@@ -36,4 +37,5 @@ __all__ = [
     "RecedingHorizonStepper", "StepResult", "KmpInputError", "ShapeError", "NonFiniteError",
     "NonPsdCovarianceError", "NonIncreasingInputError", "XiSizeError",
     "InfeasibleConstraintsError", "QpSolveError", "DemonstrationsFileError",
+    "RepeatedInputError",
 ]

@@ -37,7 +37,7 @@ class GMM:
 
 def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
             seed: int = 0) -> GMM:
-    """Fit a full-covariance GMM to samples ``s`` (P,) and ``eta`` (P, O) with EM
+    """Fit a full-covariance GMM to samples ``s`` (P,) or (P, I) and ``eta`` (P, O) with EM
     (``sklearn.mixture.GaussianMixture``, seeded). ``n_components=None`` picks the number
     of components with the lowest BIC over ``1..max_components``."""
     from sklearn.mixture import GaussianMixture
@@ -72,10 +72,22 @@ def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
                covariances=best.covariances_.copy(), in_dim=s.shape[1], bic=float(best_bic))
 
 
+def _query(gmm: GMM, s_query) -> np.ndarray:
+    """Query inputs as (Q, in_dim): (Q,) or (Q, 1) for a scalar input, (Q, I) for I > 1."""
+    sq = as_float_array("s_query", s_query, (1, 2))
+    if gmm.in_dim == 1 and sq.ndim == 1:
+        return sq[:, None]
+    if sq.ndim != 2 or sq.shape[1] != gmm.in_dim:
+        raise ShapeError("s_query", f"expected shape (Q, {gmm.in_dim}) for a GMM over "
+                                    f"{gmm.in_dim}-D inputs, got {sq.shape}")
+    return sq
+
+
 def responsibilities(gmm: GMM, s_query) -> np.ndarray:
     """h_c(s) = p_c N(s | mu_c^s, Sigma_c^ss) / sum_c' (...), computed with log-sum-exp so
-    that inputs far from every component keep finite, normalised weights. (Q, C)."""
-    sq = np.asarray(s_query, float).reshape(-1, gmm.in_dim)
+    that inputs far from every component keep finite, normalised weights. (Q, C).
+    ``s_query`` (Q,) for a scalar input, (Q, I) for a vector input."""
+    sq = _query(gmm, s_query)
     i = gmm.in_dim
     log_p = np.empty((sq.shape[0], gmm.n_components))
     for c in range(gmm.n_components):
@@ -90,13 +102,14 @@ def responsibilities(gmm: GMM, s_query) -> np.ndarray:
 
 
 def gmr(gmm: GMM, s_query) -> tuple[np.ndarray, np.ndarray]:
-    """Gaussian Mixture Regression at ``s_query`` (Q,): ``(mu (Q, O), sigma (Q, O, O))``.
+    """Gaussian Mixture Regression at ``s_query`` (Q,), or (Q, I) for a GMM over vector
+    inputs: ``(mu (Q, O), sigma (Q, O, O))``, the joint GMM conditioned on the input.
 
     Per component: mu_c(s) = mu_c^eta + S_c^{eta s} (S_c^{ss})^{-1} (s - mu_c^s),
     S_c = S_c^{eta eta} - S_c^{eta s} (S_c^{ss})^{-1} S_c^{s eta}; mixed with the law of
     total covariance: sigma = sum_c h_c (S_c + mu_c mu_c^T) - mu mu^T.
     """
-    sq = as_float_array("s_query", s_query, (1, 2)).reshape(-1, gmm.in_dim)
+    sq = _query(gmm, s_query)
     i = gmm.in_dim
     h = responsibilities(gmm, sq)
     o = gmm.n_outputs
@@ -117,9 +130,11 @@ def gmr(gmm: GMM, s_query) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class ReferenceTrajectory:
-    """T_r = {s_n, mu^_n, Sigma^_n}: the KMP's reference, validated on construction."""
+    """T_r = {s_n, mu^_n, Sigma^_n}: the KMP's reference, validated on construction.
+    ``s`` is (N,) strictly increasing (time) or (N, I) distinct vectors (a state-driven
+    KMP)."""
 
-    s: np.ndarray       # (N,)
+    s: np.ndarray       # (N,) or (N, I)
     mu: np.ndarray      # (N, O)
     sigma: np.ndarray   # (N, O, O)
 
@@ -138,9 +153,16 @@ class ReferenceTrajectory:
     def n_outputs(self) -> int:
         return self.mu.shape[1]
 
+    @property
+    def input_dim(self) -> int | None:
+        """I for vector inputs (N, I), None for scalar inputs (N,)."""
+        return None if self.s.ndim == 1 else self.s.shape[1]
+
     @classmethod
     def from_gmm(cls, gmm: GMM, s_query) -> "ReferenceTrajectory":
-        s_query = as_float_array("s_query", s_query, 1)
+        """GMR of ``gmm`` at ``s_query``: (N,) for a scalar input (kept 1-D), (N, I) for a
+        vector input."""
+        s_query = as_float_array("s_query", s_query, (1, 2))
         mu, sigma = gmr(gmm, s_query)
         return cls(s_query, mu, sigma)
 
@@ -148,7 +170,8 @@ class ReferenceTrajectory:
     def from_demonstrations(cls, demos, n_components: int | None = None, s_query=None,
                             seed: int = 0, max_components: int = 10) -> "ReferenceTrajectory":
         """Fit a GMM to all samples of ``demos`` (a :class:`Demonstrations`) and evaluate GMR
-        at ``s_query`` (default: the demonstrations' mean input grid)."""
+        at ``s_query`` (default: the demonstrations' mean input grid, (N,) or (N, I); for
+        vector inputs a chosen set of states is usually the better reference)."""
         s_all, eta_all = demos.stacked()
         gmm = fit_gmm(s_all, eta_all, n_components=n_components,
                       max_components=max_components, seed=seed)

@@ -8,13 +8,20 @@ from scipy.optimize import minimize
 
 
 class BumpKernel:
-    """k(a, b) = sum_b phi_b(a) phi_b(b), phi_b(s) = exp(-(s - c_b)^2 / (2 w^2))."""
+    """k(a, b) = sum_b phi_b(a) phi_b(b), phi_b(s) = exp(-||s - c_b||^2 / (2 w^2)).
+
+    Scalar inputs: ``centres`` (B,), inputs (P,). Vector inputs: ``centres`` (B, I),
+    inputs (P, I) (one input (I,) is one point)."""
 
     def __init__(self, centres, width):
         self.c = np.asarray(centres, float)
         self.w = float(width)
 
     def phi(self, s):
+        if self.c.ndim == 2:
+            s = np.asarray(s, float).reshape(-1, self.c.shape[1])
+            d2 = ((s[:, None, :] - self.c[None]) ** 2).sum(axis=2)
+            return np.exp(-d2 / (2 * self.w ** 2))                               # (P, B)
         s = np.atleast_1d(np.asarray(s, float))
         return np.exp(-(s[:, None] - self.c[None]) ** 2 / (2 * self.w ** 2))   # (P, B)
 
@@ -84,4 +91,5 @@ def primal_predict(kernel, s, mu, sigma, s_query, *, lam, beta, G=None, c=None, 
         w, nu = sol[:nb], sol[nb:]
         assert np.all(nu >= -1e-8), f"oracle: active set from SLSQP is not optimal (nu={nu.min()})"
         assert np.all(Acon @ w - C >= -1e-8), "oracle: KKT solution infeasible"
-    return np.vstack([theta(kernel, sq, O, with_velocity).T @ w for sq in np.atleast_1d(s_query)])
+    sq_all = np.atleast_1d(np.asarray(s_query, float))
+    return np.vstack([theta(kernel, sq, O, with_velocity).T @ w for sq in sq_all])

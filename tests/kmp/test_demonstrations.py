@@ -45,7 +45,7 @@ def test_single_demo_2d_input_is_promoted():
 
 
 @pytest.mark.parametrize("kwargs,pattern", [
-    (dict(s=np.zeros((2, 3, 1))), r"^s: expected shape \(M, N\)"),
+    (dict(s=np.zeros((2, 3, 1, 1))), r"^s: expected shape \(M, N\) or \(M, N, I\)"),
     (dict(eta=np.zeros((2, 4, 2))), r"^eta: expected shape \(M, N, O\)"),
     (dict(s=np.array([[0.0, 1.0, 1.0], [0, 1, 2]])), r"^s: input must be strictly increasing; "
                                                      r"demonstration 0 has s\[2\]=1 <= s\[1\]=1"),
