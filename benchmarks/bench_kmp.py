@@ -31,6 +31,17 @@ Measured in one run, on the same problems, for both libraries:
    ``lcns_kmp_predict`` output is verified on the constraints inside the library. Where
    the two disagree by more than 1e-6, both answers are scored by the dual objective of
    Eq. (16) (``dual_gap``), which the exact optimum minimises.
+6. ``vector``: vector inputs, I = 2 (a state-driven KMP: s_n is a point of the plane), N =
+   200, O = 2, F = 2, one xi at a reference state, on two spans of the plane. Ours:
+   ``lcns_kmp_predict`` (Drake OSQP, everything built per call) and
+   ``solver="active-set"``; peer: ``predict_LCNS`` with s as an (N, 2) matrix (its kernel
+   is exp(-l ||a - b||^2), as ours). Targets: agreement <= 1e-6, >= 10x faster.
+7. ``state25``: the state-driven receding-horizon stepper, I = 2, h = 25, O = 6, F = 4:
+   400 reference states along a planar path, episodes of states near the path;
+   ``RecedingHorizonStepper.step_at`` finds the nearest reference point and solves on
+   the window of its 25 nearest neighbours (windows precomputed). xi ~ N(0, sigma^2 I)
+   with sigma calibrated as in 3. Peer: ``predict_LCNS`` on the same window. Targets:
+   median <= 0.25 ms, p99 <= 1 ms, agreement <= 1e-6.
 
 Conventions matched to the peer (its source, ``src/lc-ns-kmp.cpp``): it enforces
 g^T eta >= c (whatever its docstring says), uses the same F rows at every point, puts one
@@ -70,7 +81,9 @@ TARGETS = {
     "stepper25_median_ms": 0.25,
     "stepper25_p99_ms": 1.0,
     "stepper50_median_ms": 1.0,
+    "vector_speedup": 10.0,
 }
+VECTOR_SPANS = (3.0, 10.0)
 
 
 def parse_args(argv=None):
@@ -189,7 +202,7 @@ def dual_gap(P, lam, beta, ours_out, peer_out):
     s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi", "s_xi"))
     model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=lam, beta=beta, G=g, c=c,
                     working_set=False, solver="active-set")
-    eta = model.predict(s, xi=xi[None], s_xi=[s_xi])
+    eta = model.predict(s, xi=xi[None], s_xi=np.reshape(s_xi, (1,) + np.shape(s_xi)))
     fit = model._fit(lam + beta)
     nf = model.alpha_.size
     Pm, Q = model._P(fit, range(nf)), model._full_Q(fit)
@@ -254,6 +267,161 @@ def bench_families(peer_mod, args, res):
                                                "peer_alpha_fit_residual": fit_res}
         out.append(entry)
     res["families"] = out
+
+
+# ---- vector inputs (I = 2) ---------------------------------------------------------------
+def vector_problem(span: float, N: int = 200, seed: int = 0):
+    """N = 200 states on a jittered grid of [0, span]^2, a smooth 2-D output field with a
+    variance bump, rows x <= upper and y >= lower at the 70 % / 30 % quantiles of the mean,
+    and one xi at a reference state near the bump that pushes against both."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(N)))
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), axis=-1).reshape(-1, 2)
+    s = (grid[:N] + 0.5 + 0.3 * rng.uniform(-1, 1, size=(N, 2))) * (span / side)
+    u = s / span
+    mu = np.column_stack([np.sin(2 * np.pi * u[:, 0]) + 0.3 * u[:, 1],
+                          np.cos(3 * np.pi * u[:, 1]) * (0.5 + u[:, 0])])
+    var = 1e-3 * (1.0 + 5.0 * np.exp(-((u - 0.4) ** 2).sum(axis=1) / 0.02))
+    sigma = var[:, None, None] * np.eye(2)[None]
+    g = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-np.quantile(mu[:, 0], 0.7), np.quantile(mu[:, 1], 0.3)])
+    n_xi = int(np.argmin(((u - 0.4) ** 2).sum(axis=1)))
+    return dict(s=s, mu=mu, sigma=sigma, g=g, c=c, xi=np.array([0.3, -0.3]), s_xi=s[n_xi])
+
+
+def bench_vector(peer_mod, args, res):
+    from kgrl_drake.kmp import lcns_kmp_predict
+
+    out = []
+    for span in VECTOR_SPANS:
+        P = vector_problem(span, seed=args.seed)
+        s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi",
+                                                        "s_xi"))
+        N = len(s)
+        print(f"[bench kmp] vector inputs I=2 N={N} on [0,{span:g}]^2", flush=True)
+
+        def peer_call():
+            k = peer_mod.LC_NS_KMP(2, N, LAM, BETA, L_KERNEL)
+            k.add_constraints(g, c)
+            return k.predict_LCNS(s, xi, s_xi, s, mu, sigma)
+
+        def ours(solver):
+            return lambda: lcns_kmp_predict(s, mu, sigma, s, l=L_KERNEL, lam=LAM, beta=BETA,
+                                            G=g, c=c, xi=xi[None], s_xi=s_xi[None],
+                                            solver=solver)
+
+        peer_out, peer_t = timed(peer_call, max(1, min(args.repeats, 3)))
+        entry = {"problem": {"I": 2, "N": N, "O": 2, "F": 2, "span": span},
+                 "peer": stats_ms(peer_t),
+                 "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
+                 "errors": {}}
+        for solver in ("osqp", "active-set"):
+            key = solver.replace("-", "_")
+            try:
+                ours_out, ours_t = timed(ours(solver), args.repeats)
+            except Exception as err:          # recorded and shown as a failed target
+                entry["errors"][f"ours_{key}"] = f"{type(err).__name__}: {err}"
+                entry[f"ours_{key}"] = None
+                continue
+            entry[f"ours_{key}"] = stats_ms(ours_t)
+            entry[f"speedup_{key}"] = entry["peer"]["median_ms"] / entry[f"ours_{key}"]["median_ms"]
+            entry[f"agreement_rel_{key}"] = rel_err(ours_out, peer_out)
+            entry[f"max_violation_{key}"] = float(max(0.0, -(ours_out @ g.T - c).min()))
+            if solver == "osqp":
+                entry["on_bound_fraction"] = float(
+                    (np.abs(ours_out @ g.T - c) <= 1e-6).any(axis=1).mean())
+                if entry["agreement_rel_osqp"] > TARGETS["agreement_rel"]:
+                    f_o, f_p, fit_res = dual_gap(P, LAM, BETA, ours_out, peer_out)
+                    entry["dual_objective"] = {"ours": f_o, "peer": f_p,
+                                               "peer_alpha_fit_residual": fit_res}
+        out.append(entry)
+    res["vector"] = out
+
+
+def state_reference(seed: int):
+    """The 6D pose reference of the episodes, indexed by a 2-D state instead of time: the
+    states s_n = (t_n, 0.5 sin(0.6 t_n)) follow a planar path with the time grid's
+    spacing."""
+    P = pose_reference(seed)
+    t = P["s"]
+    P["s"] = np.column_stack([t, 0.5 * np.sin(0.6 * t)])
+    return P
+
+
+def bench_state_stepper(peer_mod, args, res, h: int = 25):
+    from kgrl_drake.kmp import RecedingHorizonStepper
+
+    P = state_reference(args.seed)
+    s, mu, sigma, g, c = P["s"], P["mu"], P["sigma"], P["g"], P["c"]
+    t0 = time.perf_counter()
+    st_as = RecedingHorizonStepper(s, mu, sigma, horizon=h, l=L_KERNEL, lam=LAM, beta=BETA,
+                                   G=g, c=c, solver="active-set")
+    build_s = time.perf_counter() - t0
+    st_osqp = st_as.with_solver("osqp")
+    print(f"[bench kmp] state-driven stepper I=2 h={h}: calibrating sigma_xi", flush=True)
+    sig, calib_frac = calibrate_sigma(st_as, args.seed)
+    print(f"[bench kmp] state-driven h={h}: sigma_xi={sig:.3g} ({calib_frac:.0%} active); "
+          f"timing {args.episodes} episode(s)", flush=True)
+
+    def episodes(stepper):
+        times, cmds, xis, ns, active, solved, cpu = [], [], [], [], [], [], []
+        for e in range(args.episodes):
+            rng = np.random.default_rng(args.seed + e)
+            prev = None
+            for n in range(len(s)):
+                x = s[n] + rng.normal(scale=0.004, size=2)     # a state near the path
+                xi = rng.normal(scale=sig, size=6)
+                c0 = time.thread_time()
+                t0 = time.perf_counter()
+                r = stepper.step_at(x, xi, warm_start=prev)
+                times.append(time.perf_counter() - t0)
+                cpu.append(time.thread_time() - c0)
+                prev = r
+                cmds.append(r.command)
+                xis.append(xi)
+                ns.append(stepper.nearest(x))
+                active.append(r.n_active)
+                solved.append(r.solved)
+        episodes.cpu = np.array(cpu)             # thread CPU time: wall minus preemption
+        return (np.array(times), np.array(cmds), np.array(xis), np.array(ns),
+                np.array(active), np.array(solved))
+
+    times, cmds, xis, ns, active, solved = episodes(st_as)
+    cpu = episodes.cpu
+    t_osqp, cmds_osqp, _, _, _, solved_osqp = episodes(st_osqp)
+    rng = np.random.default_rng(321)
+    pick = sorted(rng.choice(len(times), size=min(args.peer_steps, len(times)),
+                             replace=False).tolist())
+    peer = peer_mod.LC_NS_KMP(6, h, LAM, BETA, L_KERNEL)
+    peer.add_constraints(g, c)
+    peer_t, peer_cmd = [], []
+    for k in pick:
+        idx = st_as.window_indices(int(ns[k]))
+        sw = s[idx]
+        t0 = time.perf_counter()
+        out = peer.predict_LCNS(sw[:1], xis[k], sw[0], sw, mu[idx], sigma[idx])
+        peer_t.append(time.perf_counter() - t0)
+        peer_cmd.append(out[0])
+    viol = max(float(max(0.0, -(g @ cmds[k] - c).min())) for k in range(len(cmds)))
+    res[f"state{h}"] = {
+        "problem": {"I": 2, "N": h, "O": 6, "F": 4, "reference_points": len(s),
+                    "episodes": args.episodes, "sigma_xi": sig,
+                    "calibration_active_fraction": calib_frac,
+                    "steps_compared_with_peer": len(pick)},
+        "active_fraction": float(np.mean(active > 0)),
+        "all_solved": bool(solved.all()),
+        "ours_stepper_active_set": stats_ms(times),
+        "ours_stepper_active_set_thread_cpu": stats_ms(cpu),
+        "ours_stepper_osqp": stats_ms(t_osqp),
+        "osqp_unsolved_steps": int((~solved_osqp).sum()),
+        "osqp_vs_active_set_rel_where_solved": rel_err(cmds[solved_osqp],
+                                                       cmds_osqp[solved_osqp])
+        if solved_osqp.any() else None,
+        "peer": stats_ms(peer_t),
+        "agreement_rel": rel_err(cmds[pick], np.array(peer_cmd)),
+        "max_violation": viol,
+        "build_s": build_s,
+    }
 
 
 # ---- timing helpers --------------------------------------------------------------------
@@ -515,6 +683,24 @@ def table(res) -> str:
                 "ours_stepper_osqp_active_steps")
         row(f"episode h={h}, Drake OSQP, thread CPU time", f"episode{h}",
             "ours_stepper_osqp_thread_cpu")
+    for e in res.get("vector", []):
+        for solver in ("osqp", "active_set"):
+            o = e.get(f"ours_{solver}")
+            name = f"vector I=2 N={e['problem']['N']} [0,{e['problem']['span']:g}]^2"
+            if o is None:
+                rows.append((name, solver, "error", "", "", "", "", ""))
+                continue
+            rows.append((name, f"lcns_kmp_predict {solver}", f"{o['median_ms']:.4g}",
+                         f"{o['p99_ms']:.4g}", f"{e['peer']['median_ms']:.4g}",
+                         f"{e['peer']['p99_ms']:.4g}", f"{e[f'speedup_{solver}']:.1f}x",
+                         f"{e[f'agreement_rel_{solver}']:.1e}"))
+    if "state25" in res:
+        e = res["state25"]
+        row(f"state-driven I=2 h=25 O=6 F=4, {e['active_fraction']:.0%} active", "state25",
+            "ours_stepper_active_set", "peer", "agreement_rel")
+        row("state-driven I=2 h=25, thread CPU time", "state25",
+            "ours_stepper_active_set_thread_cpu")
+        row("state-driven I=2 h=25, Drake OSQP", "state25", "ours_stepper_osqp")
     for e in res.get("families", []):
         for solver in ("osqp", "active_set"):
             o = e.get(f"ours_{solver}")
@@ -556,6 +742,30 @@ def check_targets(res) -> dict:
             e50["median_ms"], e50["median_ms"] <= TARGETS["stepper50_median_ms"]),
         "constraints active >= 30% of steps (h=25, h=50)": (act, act >= ACTIVE_TARGET),
     }
+    vec = res.get("vector", [])
+    if vec:
+        ok = [e for e in vec if e.get("ours_osqp") is not None]
+        full = len(ok) == len(vec)
+        worst = min(e["speedup_osqp"] for e in ok) if full else nan
+        agree_v = max(e["agreement_rel_osqp"] for e in ok) if full else nan
+        viol = max(max(e["max_violation_osqp"], e.get("max_violation_active_set", 0.0))
+                   for e in ok) if full else nan
+        checks["vector I=2 N=200: agreement <= 1e-6 relative"] = (
+            agree_v, agree_v <= TARGETS["agreement_rel"])
+        checks["vector I=2 N=200: lcns_kmp_predict >= 10x faster"] = (
+            worst, worst >= TARGETS["vector_speedup"])
+        checks["vector I=2: max violation of our outputs <= 1e-7"] = (viol, viol <= 1e-7)
+    if "state25" in res:
+        e = res["state25"]
+        med, p99 = e["ours_stepper_active_set"]["median_ms"], e["ours_stepper_active_set"]["p99_ms"]
+        checks["state-driven stepper I=2 h=25 median <= 0.25 ms"] = (
+            med, med <= TARGETS["stepper25_median_ms"])
+        checks["state-driven stepper I=2 h=25 p99 <= 1 ms"] = (
+            p99, p99 <= TARGETS["stepper25_p99_ms"])
+        checks["state-driven stepper agreement <= 1e-6 relative"] = (
+            e["agreement_rel"], e["agreement_rel"] <= TARGETS["agreement_rel"])
+        checks["state-driven stepper: max violation <= 1e-7, all solved"] = (
+            e["max_violation"], e["max_violation"] <= 1e-7 and e["all_solved"])
     fams = res.get("families", [])
     if fams:
         ok = [e for e in fams if e.get("ours_osqp") is not None]
@@ -598,6 +808,8 @@ def main(argv=None) -> int:
         if args.families == "all":
             bench_families(peer_mod, args, res)
         bench_windows(peer_mod, args, res)
+        bench_vector(peer_mod, args, res)
+        bench_state_stepper(peer_mod, args, res)
     res["targets"] = check_targets(res)
     res["meta"] = {
         "command": "kgrl bench kmp " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -620,6 +832,15 @@ def main(argv=None) -> int:
             print(f"ERROR {key}/{what}: {msg}")
         for f in res[key].get("oneshot_failures", [])[:3]:
             print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
+    for e in res.get("vector", []):
+        for what, msg in e["errors"].items():
+            print(f"ERROR vector [0,{e['problem']['span']:g}]^2/{what}: {msg[:200]}")
+        if "dual_objective" in e:
+            d = e["dual_objective"]
+            print(f"vector [0,{e['problem']['span']:g}]^2: agreement "
+                  f"{e['agreement_rel_osqp']:.1e}; dual objective (Eq. 16, lower is better) "
+                  f"ours {d['ours']:.10g}, peer {d['peer']:.10g} (its alpha fitted to "
+                  f"{d['peer_alpha_fit_residual']:.1e})")
     for e in res.get("families", []):
         for what, msg in e["errors"].items():
             print(f"ERROR family {e['family']}/{what}: {msg[:200]}")

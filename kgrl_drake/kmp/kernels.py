@@ -78,8 +78,13 @@ class SquaredExponential:
         l = np.asarray(self.l, float)
         if l.ndim and len(l) != a.shape[1]:
             raise ValueError(f"l: {len(l)} length parameters for {a.shape[1]}-D inputs")
-        d = a[:, None, :] - b[None, :, :]
-        return (-l * d * d).sum(axis=-1)
+        l = np.broadcast_to(l, (a.shape[1],))
+        out = None
+        for i in range(a.shape[1]):          # one (P, Q) term per dimension, no (P, Q, I)
+            d = np.subtract.outer(a[:, i], b[:, i])
+            term = -l[i] * d * d
+            out = term if out is None else np.add(out, term, out=out)
+        return out
 
     def _scalar_l(self, name):
         if self.per_dimension:
