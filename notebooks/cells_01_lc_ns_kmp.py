@@ -96,6 +96,48 @@ commands = np.array(commands)
 print(f"steps: {len(commands)}, with an active constraint: {np.mean(np.array(n_active) > 0):.0%}, "
       f"median step {1e3 * np.median(times):.3f} ms")
 assert (commands @ G.T - c).min() >= -1e-6'''),
+    ('md', '''## Vector inputs: a state-driven KMP
+KMP's input can be any vector. Here s = the position (x, y) and the output is the
+demonstrated velocity, so the KMP is a velocity field over the plane (Demonstrations
+with inputs (M, N, 2); GMR conditions the joint GMM on the 2-D input). The kernel is
+exp(−l‖a − b‖²) (`l` may also be one value per input dimension). The constraint
+|v_y| ≤ 80 % of the reference's peak holds at every reference state, also with a large
+ξ; the stepper's state-driven step picks the reference state nearest to the current
+position and solves on the window of its h nearest neighbours.'''),
+    ('code', '''from kgrl_drake.kmp import Demonstrations
+vel = demos.with_derivatives().eta[:, :, 2:]                       # d[x, y]/dt of each demo
+field = Demonstrations(demos.eta, vel, names=("vx", "vy"), input_name=("x", "y"))
+states = demos.eta.mean(axis=0)[::4]                               # reference states (50, 2)
+ref2 = ReferenceTrajectory.from_demonstrations(field, n_components=6, s_query=states)
+vmax = 0.8 * np.abs(ref2.mu[:, 1]).max()
+G2, c2 = np.array([[0.0, -1.0], [0.0, 1.0]]), np.array([-vmax, -vmax])   # |vy| <= vmax
+n_xi = 12
+xi2 = ref2.mu[n_xi:n_xi + 1] + [[0.0, -3.0]]                       # push vy down at one state
+kmp2 = lcns_kmp_predict(ref2.s, ref2.mu, ref2.sigma, ref2.s, l=2.0, lam=1.0)
+lcns2 = lcns_kmp_predict(ref2.s, ref2.mu, ref2.sigma, ref2.s, l=2.0, lam=1.0, beta=1.0,
+                         G=G2, c=c2, xi=xi2, s_xi=ref2.s[n_xi:n_xi + 1])
+print("reference:", ref2.s.shape, ref2.mu.shape, f"|vy| <= {vmax:.3f}")
+print(f"KMP max |vy| = {np.abs(kmp2[:, 1]).max():.4f}, LC-NS-KMP max |vy| = {np.abs(lcns2[:, 1]).max():.4f}")
+assert (lcns2 @ G2.T - c2).min() >= -1e-6       # the constraints hold at every reference state
+stepper2 = RecedingHorizonStepper.from_reference(ref2, horizon=10, beta=1.0, G=G2, c=c2)
+rng = np.random.default_rng(0)
+prev, worst = None, np.inf
+for x in states + 0.05 * rng.normal(size=states.shape):            # positions near the path
+    n = stepper2.nearest(x)
+    prev = stepper2.step_at(x, ref2.mu[n] + rng.normal(scale=3.0, size=2), warm_start=prev)
+    worst = min(worst, (G2 @ prev.command - c2).min())
+print(f"state-driven stepper: worst constraint residual over {len(states)} steps {worst:.1e}")
+assert worst >= -1e-6'''),
+    ('code', r'''fig, ax = plt.subplots(figsize=(6, 4))
+for m in range(demos.n_demos):
+    ax.plot(demos.eta[m, :, 0], demos.eta[m, :, 1], color="0.8", lw=0.8)
+ax.quiver(ref2.s[:, 0], ref2.s[:, 1], kmp2[:, 0], kmp2[:, 1], color="k", alpha=0.5,
+          angles="xy", scale=45, width=0.004, label="KMP")
+ax.quiver(ref2.s[:, 0], ref2.s[:, 1], lcns2[:, 0], lcns2[:, 1], color="C1", angles="xy",
+          scale=45, width=0.004, label=r"LC-NS-KMP, $|v_y| \leq v_{max}$, $\xi$ at one state")
+ax.plot(*ref2.s[n_xi], "rx")
+ax.set_xlabel("x"); ax.set_ylabel("y"); ax.legend(fontsize=8, loc="lower left")
+display(fig); plt.close(fig)'''),
     ('md', '''## Paper Fig. 2
 (A1) demonstrations and GMM; (A2) modulations by several ξ applied at t = 3.2 s inside
 the constraint rectangle (dashed red); (A3) a random ξ at every step through the stepper:
