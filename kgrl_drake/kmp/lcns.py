@@ -20,6 +20,20 @@ Which problem is solved:
 - ``xi`` given: the full LC-NS-KMP with gamma = lambda + beta. With beta = 0 it reduces to
   LC-KMP; with xi = 0 it is LC-KMP with regularisation gamma (the primal's beta term
   pulls w to 0); without constraints it is NS-KMP.
+
+Derivative constraints ``G_v, c_v``: g_v^T eta_dot(s_n) >= c_v on the derivative
+eta_dot = d eta/ds of the position output (scalar inputs), through the analytic derivative
+kernel (Da = dk/da, Db = dk/db, Dab = d2k/da db between the references). With u_v = G_v
+alpha_v the weights gain z = A (Sigma G alpha_p - Db u_v / gamma) and the prediction gains
+(1/gamma) dk/db(s*, s) u_v; at the references::
+
+    eta     = m      + Sigma G alpha_p - gamma Sigma z
+    eta_dot = m_dot  + Da z + Dab u_v / gamma
+
+which is linear in alpha = [alpha_p; alpha_v] with the symmetric PSD map
+H_ext = [[K A Sigma, Sigma A Db], [Da A Sigma, (Dab - Da A Db) / gamma]]; the dual QP
+(Eq. 16) keeps its form with Q = F^T H_ext F, F = blockdiag(G, G_v) (derivation:
+``docs/lc-ns-kmp.md``).
 """
 from __future__ import annotations
 
@@ -76,6 +90,31 @@ class _Fit:
         self.P_cols, self.Q = {}, None
 
 
+@dataclass
+class _DerivativeFit(_Fit):
+    """A :class:`_Fit` of a model with derivative constraints: also the unconstrained
+    derivative at the references ``m0_dot = Da A mu`` and, once rounding broke the fast
+    path, the explicit PSD map ``H_ext`` (2 N D square) of [eta; eta_dot] at the references
+    (module docstring); ``H`` is then its position block."""
+
+    Da: np.ndarray | None = None
+    Db: np.ndarray | None = None
+    Dab: np.ndarray | None = None
+    m0_dot: np.ndarray | None = None
+    H_ext: np.ndarray | None = None
+
+    def make_robust(self, sigma: np.ndarray) -> None:
+        S = blockdiag(sigma)
+        Z = self.fac.half_solve(S)                             # L^{-1} Sigma
+        Y = self.fac.half_solve(self.Db)                       # L^{-1} Db
+        H = np.block([[S - self.gamma * (Z.T @ Z), Z.T @ Y],
+                      [Y.T @ Z, (self.Dab - Y.T @ Y) / self.gamma]])
+        self.H_ext = psd_part(H)
+        nd = len(S)
+        self.H = self.H_ext[:nd, :nd]
+        self.P_cols, self.Q = {}, None
+
+
 def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
     """Reference points n whose own rows G[n] eta >= c[n] have no solution eta (an LP per
     distinct (G_n, c_n); most problems share one row set)."""
@@ -105,7 +144,7 @@ def point_infeasibility(G: np.ndarray, c: np.ndarray) -> list[int]:
 
 
 def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = None,
-                        offset: int = 0) -> None:
+                        offset: int = 0, field: str = "G", what: str = "eta") -> None:
     bad = point_infeasibility(G, c)
     if bad:
         F = G.shape[1]
@@ -115,8 +154,8 @@ def raise_if_infeasible(G: np.ndarray, c: np.ndarray, s: np.ndarray | None = Non
                           for n in bad[:5])
         more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
         raise InfeasibleConstraintsError(
-            "G", f"constraints are infeasible at reference point(s) {where}{more}: no output "
-                 f"satisfies g_(n,f)^T eta >= c_(n,f) for f = 0..{F - 1} there",
+            field, f"constraints are infeasible at reference point(s) {where}{more}: no "
+                   f"output satisfies g_(n,f)^T {what} >= c_(n,f) for f = 0..{F - 1} there",
             points=[n + offset for n in bad], rows=rows)
 
 
@@ -193,11 +232,19 @@ class LcNsKmp:
         rows (those violated so far), exact at convergence, and only the needed columns of Q
         are built. ``None`` (default): on when N F > 100. ``False``: the full dense QP, the
         reference path.
+    G_v, c_v:
+        Derivative (velocity) constraints g_v^T eta_dot(s_n) >= c_v on d eta/ds of the
+        position output: G_v (N, F_v, D) or (F_v, D), c_v (N, F_v) or (F_v,). Scalar inputs
+        s and ``with_velocity=False`` only (with ``with_velocity=True`` the velocity is an
+        output column: constrain it with ``G``). May be mixed with ``G, c`` in one QP;
+        ``alpha_`` is then [alpha_p (N F); alpha_v (N F_v)], and the full dense QP is
+        solved. :meth:`predict_with_derivative` returns eta_dot, checked at the references.
     """
 
     def __init__(self, s, mu, sigma, *, l: float = 2.0, lam: float = 1.0, beta: float = 0.0,
                  G=None, c=None, solver: str = "osqp", with_velocity: bool = False,
-                 kernel: Callable | None = None, working_set: bool | None = None):
+                 kernel: Callable | None = None, working_set: bool | None = None,
+                 G_v=None, c_v=None):
         s, mu, sigma = check_reference(s, mu, sigma)
         (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
          self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
@@ -208,19 +255,59 @@ class LcNsKmp:
         self.output_size = D
         self.n_outputs = D // 2 if self.with_velocity else D  # O of the block kernel
         self.G, self.c = check_constraints(G, c, self.n_points, D)
+        self.G_v, self.c_v = self._check_derivative_constraints(G_v, c_v)
+        self.n_velocity_constraints = 0 if self.G_v is None else self.G_v.shape[1]
+        if self.G_v is not None and self.G is None:
+            self.G, self.c = np.zeros((self.n_points, 0, D)), np.zeros((self.n_points, 0))
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
         nf = self.n_points * self.n_constraints
         self.working_set = (nf > WORKING_SET_MIN_ROWS) if working_set is None else bool(working_set)
+        if self.G_v is not None:
+            self.working_set = False         # the rows couple all points: the dense QP
         self._K = self._kern(s, s)
         self._mu_flat = mu.reshape(-1)
-        if self.n_constraints:
-            self._C = self.c.reshape(-1)
+        if self.G is not None:
+            self._C = self.c.reshape(-1) if self.G_v is None else \
+                np.concatenate([self.c.reshape(-1), self.c_v.reshape(-1)])
             # Sigma_n g_{n,f}: the non-zero block of column n*F+f of Sigma G_bar.
             self._SGblocks = np.einsum("nde,nfe->nfd", sigma, self.G)
         self._fits: dict[float, _Fit] = {}
         self._qps: dict[int, NonNegativeQp] = {}
         self.alpha_: np.ndarray | None = None
         self.last_status_: str | None = None
+
+    def _check_derivative_constraints(self, G_v, c_v):
+        if G_v is None and c_v is None:
+            return None, None
+        if G_v is None or c_v is None:
+            raise ShapeError("G_v" if G_v is None else "c_v", "G_v and c_v must be given "
+                                                              "together")
+        if self.s.ndim == 2 and self.s.shape[1] != 1:
+            raise ShapeError("G_v", f"derivative constraints need a scalar input s (N,); "
+                                    f"d eta/ds is not defined for the {self.s.shape[1]}-D "
+                                    f"inputs of s")
+        if self.with_velocity:
+            raise ShapeError("G_v", "with_velocity=True already outputs d eta/ds as columns "
+                                    "of mu: constrain them with G")
+        if not supports_velocity(self.kernel):
+            raise ShapeError("kernel", "derivative constraints G_v need d_a, d_b and d_ab "
+                                       "methods")
+        try:
+            Gv, cv = check_constraints(G_v, c_v, self.n_points, self.output_size)
+        except ShapeError as err:                 # the same checks, named for G_v / c_v
+            raise ShapeError(err.field + "_v", str(err).split(": ", 1)[1]) from None
+        raise_if_infeasible(Gv, cv, self.s, field="G_v", what="eta_dot")
+        return Gv, cv
+
+    @property
+    def _has_rows(self) -> bool:
+        """Whether the dual QP has rows (position or derivative constraints)."""
+        return bool(self.n_constraints or self.n_velocity_constraints)
+
+    @property
+    def _n_rows(self) -> tuple[int, int]:
+        """Dual rows (position N F, derivative N F_v)."""
+        return self.n_points * self.n_constraints, self.n_points * self.n_velocity_constraints
 
     @classmethod
     def from_reference(cls, ref, **kwargs) -> "LcNsKmp":
@@ -241,8 +328,12 @@ class LcNsKmp:
 
     # G_bar = blockdiag(G_n) with G_n = [g_n1 .. g_nF] (D x F); rows of alpha are n*F + f.
     def _Gt(self, x: np.ndarray) -> np.ndarray:
-        """G_bar^T x for x (ND,) or (ND, k)."""
-        return Gt_apply(self.G, x)
+        """G_bar^T x for x (ND,) or (ND, k); with derivative rows x stacks [eta; eta_dot]
+        (2 ND) and the result [G^T eta; G_v^T eta_dot]."""
+        if self.G_v is None:
+            return Gt_apply(self.G, x)
+        nd = self.n_points * self.output_size
+        return np.concatenate([Gt_apply(self.G, x[:nd]), Gt_apply(self.G_v, x[nd:])])
 
     def _SigmaG_alpha(self, alpha: np.ndarray) -> np.ndarray:
         """Sigma G_bar alpha (ND,)."""
@@ -317,21 +408,62 @@ class LcNsKmp:
             fac = SpdFactor(M)
             A_mu = fac.solve(self._mu_flat)
             m0 = self._mu_flat - gamma * blockdiag_apply(self.sigma, A_mu)
-            self._fits[gamma] = _Fit(gamma, fac, A_mu, m0)
+            if self.G_v is None:
+                self._fits[gamma] = _Fit(gamma, fac, A_mu, m0)
+            else:
+                Da, Db, Dab = self._derivative_kernels()
+                self._fits[gamma] = _DerivativeFit(gamma, fac, A_mu, m0, Da=Da, Db=Db,
+                                                   Dab=Dab, m0_dot=Da @ A_mu)
         return self._fits[gamma]
+
+    def _derivative_kernels(self):
+        """Da, Db, Dab (ND square): dk/da, dk/db, d2k/da db between the references."""
+        eye = np.eye(self.output_size)
+        return tuple(np.kron(np.asarray(fn(self.s, self.s), float), eye)
+                     for fn in (self.kernel.d_a, self.kernel.d_b, self.kernel.d_ab))
+
+    def _d_apply(self, fn, a, b, x: np.ndarray) -> np.ndarray:
+        """(fn(a, b) kron I_D) @ x for a scalar-kernel derivative ``fn``."""
+        kab = np.asarray(fn(a, b), float)
+        return (kab @ x.reshape(kab.shape[1], -1)).reshape(-1)
+
+    def _Gbar(self, G: np.ndarray) -> np.ndarray:
+        """Dense G_bar = blockdiag(G_n^T) (ND, NF)."""
+        return blockdiag(np.swapaxes(G, 1, 2))
 
     def dual_qp(self, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The full dual QP (Q (NF, NF), q0 (NF,)) of Eq. (16) for xi = 0 (gamma defaults
         to lam + beta)."""
-        if not self.n_constraints:
+        if not self._has_rows:
             return np.zeros((0, 0)), np.zeros(0)
         fit = self._fit(self.lam + self.beta if gamma is None else float(gamma))
-        return self._full_Q(fit).copy(), self._Gt(fit.m0) - self._C
+        m0 = fit.m0 if self.G_v is None else np.concatenate([fit.m0, fit.m0_dot])
+        return self._full_Q(fit).copy(), self._Gt(m0) - self._C
 
     def _full_Q(self, fit: _Fit) -> np.ndarray:
+        if fit.Q is None and self.G_v is not None:
+            fit.Q = self._full_Q_derivative(fit)
         if fit.Q is None:
             fit.Q = self._gram(fit, np.arange(self.n_points * self.n_constraints))
         return fit.Q
+
+    def _full_Q_derivative(self, fit: _DerivativeFit) -> np.ndarray:
+        """Q = F^T H_ext F over [position rows; derivative rows] (module docstring): fast
+        form with X = L^{-1} Sigma G, Y = L^{-1} Db G_v, or the explicit PSD H_ext."""
+        Gp, Gv = self._Gbar(self.G), self._Gbar(self.G_v)
+        if fit.H_ext is not None:
+            Fb = np.block([[Gp, np.zeros((len(Gp), Gv.shape[1]))],
+                           [np.zeros((len(Gv), Gp.shape[1])), Gv]])
+            Q = Fb.T @ fit.H_ext @ Fb
+        else:
+            nf = self._n_rows[0]
+            Qpp = self._gram(fit, np.arange(nf)) if nf else np.zeros((0, 0))
+            X = self._X(fit, np.arange(nf))
+            Y = fit.fac.half_solve(fit.Db @ Gv)
+            Qpv = X.T @ Y
+            Qvv = (Gv.T @ fit.Dab @ Gv - Y.T @ Y) / fit.gamma
+            Q = np.block([[Qpp, Qpv], [Qpv.T, Qvv]])
+        return 0.5 * (Q + Q.T)
 
     def _xi_terms(self, xi, s_xi, fit: _Fit):
         """z = K_^{-1} xi and A K^ z for the null-space targets."""
@@ -393,6 +525,13 @@ class LcNsKmp:
 
     def _raise_unsolved(self, sol: QpSolution) -> None:
         raise_if_infeasible(self.G, self.c, self.s)
+        if sol.ray is not None and self.G_v is not None:
+            rows = np.flatnonzero(sol.ray > 0)
+            raise InfeasibleConstraintsError(
+                "G_v", f"position and derivative constraints are jointly infeasible through "
+                       f"the kernel; rows {rows[:10].tolist()} of [G rows (n*F+f); G_v rows "
+                       f"(N*F + n*F_v+f)] cannot hold together (certificate: d >= 0 on them "
+                       f"with Q d = 0 and q^T d < 0)", points=(), rows=rows)
         if sol.ray is not None:
             # Every point is feasible alone, but not jointly (a rank-deficient kernel). The
             # ray d >= 0 (Q d ~ 0, q^T d < 0) passed qp.certify_ray: its rows cannot hold
@@ -417,7 +556,11 @@ class LcNsKmp:
     def _output(self, fit: _Fit, m: np.ndarray, alpha: np.ndarray):
         """The output at the references, eta = m + H G alpha (Eq. 15 at s* = s_n, written
         with K A = I - gamma Sigma A so that it is the map the dual QP was built from), its
-        constraint values G^T eta - C, and A Sigma G alpha (None for alpha = 0)."""
+        constraint values G^T eta - C, and A Sigma G alpha (None for alpha = 0). With
+        derivative rows: [eta; eta_dot], their constraint values and the weight increment
+        z (module docstring)."""
+        if self.G_v is not None:
+            return self._output_derivative(fit, m, alpha)
         if not np.any(alpha):
             eta = m.copy()
             return eta, self._Gt(eta) - self._C, None
@@ -429,6 +572,24 @@ class LcNsKmp:
         else:
             eta = m + v - fit.gamma * blockdiag_apply(self.sigma, ASGa)
         return eta, self._Gt(eta) - self._C, ASGa
+
+    def _output_derivative(self, fit: _DerivativeFit, m: np.ndarray, alpha: np.ndarray):
+        if not np.any(alpha):
+            y = m.copy()
+            return y, self._Gt(y) - self._C, None
+        N, D = self.n_points, self.output_size
+        nf = self._n_rows[0]
+        ap, av = alpha[:nf], alpha[nf:]
+        u_v = np.einsum("nfd,nf->nd", self.G_v, av.reshape(N, -1)).reshape(-1)   # G_v alpha_v
+        gp = np.einsum("nfd,nf->nd", self.G, ap.reshape(N, -1)).reshape(-1)      # G alpha_p
+        v = blockdiag_apply(self.sigma, gp)                                        # Sigma G alpha_p
+        z = fit.fac.solve(v - (fit.Db @ u_v) / fit.gamma)
+        if fit.H_ext is not None:
+            y = m + fit.H_ext @ np.concatenate([gp, u_v])
+        else:
+            y = m + np.concatenate([v - fit.gamma * blockdiag_apply(self.sigma, z),
+                                    fit.Da @ z + (fit.Dab @ u_v) / fit.gamma])
+        return y, self._Gt(y) - self._C, z
 
     def _solve_alpha(self, fit: _Fit, m: np.ndarray):
         """alpha of Eq. (16) and the output at the references, checked on that output:
@@ -492,6 +653,24 @@ class LcNsKmp:
         With constraints, the output at a query that is a reference input is the output
         the constraints were checked on (to ``ACCEPT_TOL``): they hold there, or
         :class:`QpSolveError` is raised."""
+        return self._predict(s_query, xi, s_xi, derivative=False)[0]
+
+    def predict_with_derivative(self, s_query, xi=None, s_xi=None):
+        """``(eta (Q, D), eta_dot (Q, D))``: :meth:`predict` and d eta/ds of the same
+        prediction through the analytic derivative kernel (scalar inputs). At a query that
+        is a reference input, eta_dot is the derivative the constraints ``G_v, c_v`` were
+        checked on (to ``ACCEPT_TOL``)."""
+        if self.s.ndim == 2 and self.s.shape[1] != 1:
+            raise ShapeError("s_query", f"d eta/ds needs a scalar input; s has "
+                                        f"{self.s.shape[1]}-D inputs")
+        if self.with_velocity:
+            raise ShapeError("with_velocity", "the outputs already hold d eta/ds (the last "
+                                              "O columns of predict)")
+        if not supports_velocity(self.kernel):
+            raise ShapeError("kernel", "predict_with_derivative needs d_a, d_b and d_ab")
+        return self._predict(s_query, xi, s_xi, derivative=True)
+
+    def _predict(self, s_query, xi, s_xi, derivative: bool):
         sq = check_points("s_query", s_query, self.s, "Q")
         self.alpha_ = None
         gamma = self.lam if xi is None else self.lam + self.beta
@@ -505,22 +684,47 @@ class LcNsKmp:
             # m = m0 + beta Sigma A K^ z (the xi-modulated prediction at the references).
             m = m + self.beta * blockdiag_apply(self.sigma, A_Kz)
             w -= (self.beta / gamma) * A_Kz
-        eta_ref = None
-        if self.n_constraints:
+        eta_ref, u_v = None, None
+        if self.G_v is not None:
+            # The unconstrained derivative at the references, d/ds of k* w + null space.
+            m_dot = fit.Da @ w
+            if xi is not None and self.beta > 0:
+                m_dot = m_dot + (self.beta / gamma) * self._d_apply(self.kernel.d_a, self.s,
+                                                                    s_xi, z)
+            m = np.concatenate([m, m_dot])
+        if self._has_rows:
             alpha, eta_ref, ASGa = self._solve_alpha(fit, m)
             if ASGa is not None:
                 w += ASGa                                           # A Sigma G alpha
+            if self.G_v is not None:
+                nf = self._n_rows[0]
+                u_v = np.einsum("nfd,nf->nd", self.G_v,
+                                alpha[nf:].reshape(self.n_points, -1)).reshape(-1)
             self.alpha_ = alpha
         else:
             self.alpha_ = np.zeros(0)
+        Q, D = len(sq), self.output_size
         out = self._kern_apply(sq, self.s, w)
         if xi is not None and self.beta > 0:
             out += (self.beta / gamma) * self._kern_apply(sq, s_xi, z)
-        out = out.reshape(len(sq), self.output_size)
+        if u_v is not None and np.any(u_v):
+            out += self._d_apply(self.kernel.d_b, sq, self.s, u_v) / gamma
+        out = out.reshape(Q, D)
+        dout = None
+        if derivative:
+            dout = self._d_apply(self.kernel.d_a, sq, self.s, w)
+            if xi is not None and self.beta > 0:
+                dout += (self.beta / gamma) * self._d_apply(self.kernel.d_a, sq, s_xi, z)
+            if u_v is not None and np.any(u_v):
+                dout += self._d_apply(self.kernel.d_ab, sq, self.s, u_v) / gamma
+            dout = dout.reshape(Q, D)
         if eta_ref is not None:
             at, ref = self._reference_matches(sq)
-            out[at] = eta_ref.reshape(self.n_points, self.output_size)[ref]
-        return out
+            nd = self.n_points * D
+            out[at] = eta_ref[:nd].reshape(self.n_points, D)[ref]
+            if derivative and self.G_v is not None:
+                dout[at] = eta_ref[nd:].reshape(self.n_points, D)[ref]
+        return out, dout
 
     def predict_cov(self, s_query, lam_cov: float | None = None,
                     scale: float | None = None) -> np.ndarray:

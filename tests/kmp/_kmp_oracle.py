@@ -51,9 +51,20 @@ def theta(kernel: BumpKernel, s: float, n_out: int, with_velocity: bool) -> np.n
     return np.hstack(cols)
 
 
+def _gbar(G):
+    N, F, D = G.shape
+    out = np.zeros((N * D, N * F))
+    for n in range(N):
+        out[n * D:(n + 1) * D, n * F:(n + 1) * F] = G[n].T
+    return out
+
+
 def primal_predict(kernel, s, mu, sigma, s_query, *, lam, beta, G=None, c=None, xi=None,
-                   s_xi=None, with_velocity=False):
-    """Solve the oracle's primal and return Theta(s*)^T w at s_query."""
+                   s_xi=None, with_velocity=False, G_v=None, c_v=None, derivative=False):
+    """Solve the oracle's primal and return Theta(s*)^T w at s_query.
+
+    ``G_v, c_v``: derivative rows g_v^T phi'(s_n)^T w >= c_v (the derivative features of
+    a position-only model). ``derivative``: also return phi'(s*)^T w."""
     D = mu.shape[1]
     O = D // 2 if with_velocity else D
     Phi = np.hstack([theta(kernel, sn, O, with_velocity) for sn in s])      # (BO, ND)
@@ -69,14 +80,18 @@ def primal_predict(kernel, s, mu, sigma, s_query, *, lam, beta, G=None, c=None, 
         b = beta
     H = Phi @ Sinv @ Phi.T + (lam + b) * np.eye(Phi.shape[0])
     f = -(Phi @ Sinv @ m + b * w_hat)
-    if G is None:
+    if G is None and G_v is None:
         w = np.linalg.solve(H, -f)
     else:
-        Gbar = np.zeros((len(s) * D, len(s) * G.shape[1]))
-        for n in range(len(s)):
-            Gbar[n * D:(n + 1) * D, n * G.shape[1]:(n + 1) * G.shape[1]] = G[n].T
-        Acon = Gbar.T @ Phi.T                 # Acon w >= C
-        C = c.reshape(-1)
+        rows, rhs = [], []
+        if G is not None:
+            rows.append(_gbar(G).T @ Phi.T)   # Acon w >= C
+            rhs.append(c.reshape(-1))
+        if G_v is not None:
+            dPhi = np.hstack([np.kron(kernel.dphi(sn).T, np.eye(O)) for sn in s])  # (BO, ND)
+            rows.append(_gbar(G_v).T @ dPhi.T)
+            rhs.append(c_v.reshape(-1))
+        Acon, C = np.vstack(rows), np.concatenate(rhs)
         res = minimize(lambda w: 0.5 * w @ H @ w + f @ w, np.zeros(H.shape[0]),
                        jac=lambda w: H @ w + f, method="SLSQP",
                        constraints=[{"type": "ineq", "fun": lambda w: Acon @ w - C,
@@ -92,4 +107,8 @@ def primal_predict(kernel, s, mu, sigma, s_query, *, lam, beta, G=None, c=None, 
         assert np.all(nu >= -1e-8), f"oracle: active set from SLSQP is not optimal (nu={nu.min()})"
         assert np.all(Acon @ w - C >= -1e-8), "oracle: KKT solution infeasible"
     sq_all = np.atleast_1d(np.asarray(s_query, float))
-    return np.vstack([theta(kernel, sq, O, with_velocity).T @ w for sq in sq_all])
+    out = np.vstack([theta(kernel, sq, O, with_velocity).T @ w for sq in sq_all])
+    if not derivative:
+        return out
+    dout = np.vstack([np.kron(kernel.dphi(sq).T, np.eye(O)).T @ w for sq in sq_all])
+    return out, dout
