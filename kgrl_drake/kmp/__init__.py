@@ -5,14 +5,19 @@ Paper (Padalkar et al., KGRL, RA-L 2025, Sec. III) -> code:
 =====================  ===============================================================
 paper                  here
 =====================  ===============================================================
-s_n, mu^_n, Sigma^_n   ``s`` (N,), ``mu`` (N, O), ``sigma`` (N, O, O)
-s*                     ``s_query`` (Q,)
-k(s_i, s_j), l         ``kernel`` (default ``SquaredExponential(l)``), ``l``
+s_n, mu^_n, Sigma^_n   ``s`` (N,) or (N, I) (vector inputs), ``mu`` (N, O), ``sigma`` (N, O, O)
+s*                     ``s_query`` (Q,) or (Q, I)
+k(s_i, s_j), l         ``kernel`` (default ``SquaredExponential(l)``: exp(-l ||a - b||^2)),
+                       ``l`` (a number, or (I,) per input dimension)
 lambda, beta, gamma    ``lam``, ``beta``, ``lam + beta``
 g_{n,f}, c_{n,f}       ``G[n, f]`` (O,), ``c[n, f]``: g^T eta(s_n) >= c
-xi, s^                 ``xi`` (M, O), ``s_xi`` (M,)
-alpha                  ``LcNsKmp.alpha_`` / ``StepResult.alpha`` (N F,), point-major
-h                      ``RecedingHorizonStepper(horizon=h)``
+g_v, c_v               ``G_v[n, f]`` (O,), ``c_v[n, f]``: g_v^T eta_dot(s_n) >= c_v
+                       (``LcNsKmp``; eta_dot from ``predict_with_derivative``)
+xi, s^                 ``xi`` (M, O), ``s_xi`` (M,) or (M, I)
+alpha                  ``LcNsKmp.alpha_`` / ``StepResult.alpha`` (N F,), point-major;
+                       with derivative rows [alpha_p (N F); alpha_v (N F_v)]
+h                      ``RecedingHorizonStepper(horizon=h)``; state-driven:
+                       ``window="nearest"``/``"order"``, ``step_at(x, xi)``
 Eq. (15)/(17)          ``LcNsKmp.predict`` / ``RecedingHorizonStepper.step``
 Eq. (16)               :mod:`kgrl_drake.kmp.qp` (the dual QP, minimisation form)
 =====================  ===============================================================
