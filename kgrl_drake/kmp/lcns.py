@@ -203,6 +203,31 @@ def check_settings(mu, *, l, lam, beta, kernel, with_velocity, solver, s=None):
                                f"(an even number), got {D}")
     return lam, beta, l, kernel, with_velocity, check_solver(solver)
 
+def check_derivative_constraints(G_v, c_v, s: np.ndarray, *, with_velocity: bool, kernel,
+                                 n_out: int):
+    """Validate derivative rows g_v^T eta_dot(s_n) >= c_v (shared by :class:`LcNsKmp` and
+    the stepper): (G_v (N, F_v, D), c_v (N, F_v)) or (None, None). Each point's rows must
+    be feasible on their own."""
+    if G_v is None and c_v is None:
+        return None, None
+    if G_v is None or c_v is None:
+        raise ShapeError("G_v" if G_v is None else "c_v", "G_v and c_v must be given together")
+    if s.ndim == 2 and s.shape[1] != 1:
+        raise ShapeError("G_v", f"derivative constraints need a scalar input s (N,); d eta/ds "
+                                f"is not defined for the {s.shape[1]}-D inputs of s")
+    if with_velocity:
+        raise ShapeError("G_v", "with_velocity=True already outputs d eta/ds as columns of "
+                                "mu: constrain them with G")
+    if not supports_velocity(kernel):
+        raise ShapeError("kernel", "derivative constraints G_v need d_a, d_b and d_ab methods")
+    try:
+        Gv, cv = check_constraints(G_v, c_v, len(s), n_out)
+    except ShapeError as err:                     # the same checks, named for G_v / c_v
+        raise ShapeError(err.field + "_v", str(err).split(": ", 1)[1]) from None
+    raise_if_infeasible(Gv, cv, s, field="G_v", what="eta_dot")
+    return Gv, cv
+
+
 class LcNsKmp:
     """LC-NS-KMP fitted once to a reference trajectory, predicted many times (Eq. 15/16).
 
@@ -277,27 +302,8 @@ class LcNsKmp:
         self.last_status_: str | None = None
 
     def _check_derivative_constraints(self, G_v, c_v):
-        if G_v is None and c_v is None:
-            return None, None
-        if G_v is None or c_v is None:
-            raise ShapeError("G_v" if G_v is None else "c_v", "G_v and c_v must be given "
-                                                              "together")
-        if self.s.ndim == 2 and self.s.shape[1] != 1:
-            raise ShapeError("G_v", f"derivative constraints need a scalar input s (N,); "
-                                    f"d eta/ds is not defined for the {self.s.shape[1]}-D "
-                                    f"inputs of s")
-        if self.with_velocity:
-            raise ShapeError("G_v", "with_velocity=True already outputs d eta/ds as columns "
-                                    "of mu: constrain them with G")
-        if not supports_velocity(self.kernel):
-            raise ShapeError("kernel", "derivative constraints G_v need d_a, d_b and d_ab "
-                                       "methods")
-        try:
-            Gv, cv = check_constraints(G_v, c_v, self.n_points, self.output_size)
-        except ShapeError as err:                 # the same checks, named for G_v / c_v
-            raise ShapeError(err.field + "_v", str(err).split(": ", 1)[1]) from None
-        raise_if_infeasible(Gv, cv, self.s, field="G_v", what="eta_dot")
-        return Gv, cv
+        return check_derivative_constraints(G_v, c_v, self.s, with_velocity=self.with_velocity,
+                                            kernel=self.kernel, n_out=self.output_size)
 
     @property
     def _has_rows(self) -> bool:

@@ -27,6 +27,13 @@ order of the reference (``window="order"``). K, K^ and K_ then change from windo
 all of them, and the maps above, are still built once per window, so a step costs a
 nearest-point search plus the solve (:meth:`RecedingHorizonStepper.step_at`). The command
 is E[eta(s_n)], at the reference point where the constraints are imposed and checked.
+
+Derivative rows ``G_v, c_v`` (g_v^T eta_dot(s_i) >= c_v at the window's points, scalar
+inputs): the window's map of [eta; eta_dot] at its points is written out explicitly,
+y = y0 + Y1 xi + H_ext F alpha with H_ext = [[K A Sigma, Sigma A Db], [Da A Sigma,
+(Dab - Da A Db) / g]] and F = blockdiag(G, G_v) (``docs/lc-ns-kmp.md``), so Q = F^T H_ext F,
+q = F^T y - C, and the command and its derivative at s_n are rows of y. Both are checked
+(``StepResult.command_dot``).
 """
 from __future__ import annotations
 
@@ -41,7 +48,8 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_poi
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
-from kgrl_drake.kmp.lcns import check_settings, raise_if_infeasible
+from kgrl_drake.kmp.lcns import (check_derivative_constraints, check_settings,
+                                 raise_if_infeasible)
 from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, solve_working_set
 
 
@@ -57,7 +65,9 @@ class StepResult:
     ``command``: E[eta(s_n)] (output_size,). ``solved``: False when the QP failed and
     ``command`` is the window's unmodulated constrained (LC-KMP) prediction, xi ignored,
     which was checked against the constraints. ``n_active``: constraints with alpha > 0.
-    ``alpha``: the window's multipliers (F_w,). ``window``: the window's reference indices
+    ``alpha``: the window's multipliers (F_w,). ``command_dot``: with derivative rows, the
+    derivative d eta/ds of the prediction at s_n, checked against them (else None).
+    ``window``: the window's reference indices
     (the rows of ``alpha`` are window position * F + f); pass the whole result as the next
     step's ``warm_start`` to map the active set between any two windows.
     """
@@ -67,6 +77,7 @@ class StepResult:
     n_active: int
     alpha: np.ndarray
     window: np.ndarray | None = None
+    command_dot: np.ndarray | None = None
 
 
 @dataclass
@@ -86,6 +97,12 @@ class _Maps:
     G0: np.ndarray | None = None
     c_0: np.ndarray | None = None
     robust: bool = False
+    # With derivative rows: command_dot = d0 + D1 xi + D2 alpha, checked on G_v0 / c_v0.
+    d0: np.ndarray | None = None
+    D1: np.ndarray | None = None
+    D2: np.ndarray | None = None
+    Gv0: np.ndarray | None = None
+    cv_0: np.ndarray | None = None
 
 
 @dataclass
@@ -95,6 +112,7 @@ class _Window:
     maps: _Maps
     fallback: np.ndarray | None = None       # unmodulated constrained command (checked)
     fallback_alpha: np.ndarray | None = None
+    fallback_dot: np.ndarray | None = None
 
 
 class RecedingHorizonStepper:
@@ -130,7 +148,7 @@ class RecedingHorizonStepper:
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
                  beta: float = 1.0, G=None, c=None, solver: str = "active-set",
                  with_velocity: bool = False, kernel: Callable | None = None,
-                 precompute: bool = True, window: str | None = None):
+                 precompute: bool = True, window: str | None = None, G_v=None, c_v=None):
         s, mu, sigma = check_reference(s, mu, sigma)
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
@@ -151,7 +169,13 @@ class RecedingHorizonStepper:
         self.G, self.c = check_constraints(G, c, len(s), D)
         if self.G is not None:
             raise_if_infeasible(self.G, self.c, s)
+        self.G_v, self.c_v = check_derivative_constraints(
+            G_v, c_v, s, with_velocity=self.with_velocity, kernel=self.kernel, n_out=D)
+        if self.G_v is not None and self.G is None:
+            self.G, self.c = np.zeros((len(s), 0, D)), np.zeros((len(s), 0))
+        self.n_velocity_constraints = 0 if self.G_v is None else self.G_v.shape[1]
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
+        self._rows_per_point = self.n_constraints + self.n_velocity_constraints
         stationary = isinstance(self.kernel, SquaredExponential) or getattr(
             self.kernel, "stationary", False)
         scalar = s.ndim == 1 or s.shape[1] == 1
@@ -241,7 +265,7 @@ class RecedingHorizonStepper:
         win = _Window(sel, idx, maps)
         # The fallback is LC-KMP without null space (A = (K + lam Sigma)^{-1}, xi unused):
         # with beta = 0 those are the maps above.
-        if not self.n_constraints:
+        if not self._rows_per_point:
             win.fallback, win.fallback_alpha = maps.c0, np.zeros(0)
         else:
             fb = maps if self.beta == 0 else self._maps(sel, self.lam, 0.0)
@@ -250,7 +274,7 @@ class RecedingHorizonStepper:
                 fb = self._maps(sel, self.lam, 0.0, robust=True)
                 res = self._solve(fb, np.zeros(self._D), None)
             if res is not None:
-                win.fallback, win.fallback_alpha = res
+                win.fallback, win.fallback_alpha, win.fallback_dot = res
         self._windows[n] = win
         return win
 
@@ -267,6 +291,8 @@ class RecedingHorizonStepper:
         Q = G^T H G), so the command's constraint values are those the QP drives to >= 0.
         ``robust``: H is formed explicitly and made PSD (for a window whose rounding broke
         the fast form; the cost is one eigendecomposition of the window)."""
+        if self.G_v is not None:
+            return self._maps_derivative(sel, g, b, robust)
         D, F = self._D, self.n_constraints
         K, Khat, Klow = self._kernels(sel)
         sig_w = self.sigma[sel]
@@ -313,6 +339,60 @@ class RecedingHorizonStepper:
         maps.Q = 0.5 * (Q + Q.T)
         return maps
 
+    def _maps_derivative(self, sel, g: float, b: float, robust: bool) -> _Maps:
+        """The window's maps with derivative rows (module docstring): the explicit map
+        of [eta; eta_dot] at the window's points from one Cholesky factor of K + g Sigma
+        (``robust``: made PSD)."""
+        D = self._D
+        sw = self.s[sel]
+        h = len(sw)
+        n0 = sel.start if isinstance(sel, slice) else int(sel[0])
+        eye = np.eye(D)
+        K, Khat, Klow = self._kernels(sel)
+        Da, Db, Dab = (np.kron(np.asarray(fn(sw, sw), float), eye)
+                       for fn in (self.kernel.d_a, self.kernel.d_b, self.kernel.d_ab))
+        Da_hat = np.kron(np.asarray(self.kernel.d_a(sw, sw[:1]), float), eye)   # (hD, D)
+        Sig = blockdiag(self.sigma[sel])
+        mu_w = self.mu[sel].reshape(-1)
+        Klow_inv = np.linalg.inv(Klow)
+        fac = SpdFactor(K + g * Sig)
+        Y = fac.half_solve(np.hstack([Sig, Db, Khat, mu_w[:, None]]))
+        hd = h * D
+        Zs, Zd, XK, Xm = Y[:, :hd], Y[:, hd:2 * hd], Y[:, 2 * hd:2 * hd + D], Y[:, -1]
+        H = np.block([[Sig - g * (Zs.T @ Zs), Zs.T @ Zd],
+                      [Zd.T @ Zs, (Dab - Zd.T @ Zd) / g]])
+        if robust:
+            H = psd_part(H)
+        # y = [eta; eta_dot] at the window's points: y0 + Y1 xi + H F alpha.
+        y0 = np.concatenate([mu_w - g * (Zs.T @ Xm), Zd.T @ Xm])
+        Y1 = np.vstack([b * (Zs.T @ XK), (b / g) * (Da_hat - Zd.T @ XK)]) @ Klow_inv
+        Fb = np.block([[blockdiag(np.swapaxes(self.G[sel], 1, 2)),
+                        np.zeros((hd, h * self.n_velocity_constraints))],
+                       [np.zeros((hd, h * self.n_constraints)),
+                        blockdiag(np.swapaxes(self.G_v[sel], 1, 2))]])
+        HF = H @ Fb
+        # Rows of alpha point-major over [position rows, derivative rows] of each point.
+        order = self._row_order(h)
+        HF, Fb = HF[:, order], Fb[:, order]
+        C = np.concatenate([self.c[sel].reshape(-1), self.c_v[sel].reshape(-1)])[order]
+        maps = _Maps(c0=y0[:D], C1=Y1[:D], robust=robust)
+        maps.C2, maps.d0, maps.D1, maps.D2 = HF[:D], y0[hd:hd + D], Y1[hd:hd + D], HF[hd:hd + D]
+        maps.G0, maps.c_0 = self.G[n0], self.c[n0]
+        maps.Gv0, maps.cv_0 = self.G_v[n0], self.c_v[n0]
+        Q = Fb.T @ HF
+        maps.Q = 0.5 * (Q + Q.T)
+        maps.q0 = Fb.T @ y0 - C
+        maps.Q1 = Fb.T @ Y1
+        return maps
+
+    def _row_order(self, h: int) -> np.ndarray:
+        """Permutation from [all position rows; all derivative rows] to point-major rows
+        (point i: its F position rows, then its F_v derivative rows)."""
+        F, Fv = self.n_constraints, self.n_velocity_constraints
+        pos = np.arange(h * F).reshape(h, F)
+        der = h * F + np.arange(h * Fv).reshape(h, Fv)
+        return np.hstack([pos, der]).reshape(-1)
+
     @staticmethod
     def _sigma_g(sig_w, G_w) -> np.ndarray:
         return blockdiag(np.swapaxes(SG_blocks(sig_w, G_w), 1, 2))
@@ -325,7 +405,8 @@ class RecedingHorizonStepper:
     def _solve(self, maps: _Maps, xi: np.ndarray, active):
         """The command and alpha of Eq. (16) for ``xi``, checked on the command itself:
         (command, alpha), or None when the QP fails or the command misses a constraint
-        of s_n by more than ``ACCEPT_TOL``."""
+        of s_n by more than ``ACCEPT_TOL`` (with derivative rows: (command, alpha,
+        command_dot), the derivative checked the same way)."""
         cmd = maps.c0 + maps.C1 @ xi
         q = maps.q0 + maps.Q1 @ xi
         # Constraint generation on the window's rows: usually 0-3 of them bind, so the
@@ -340,8 +421,14 @@ class RecedingHorizonStepper:
         if not sol.success:
             return None
         out = cmd + maps.C2 @ sol.alpha
-        if np.all(np.isfinite(out)) and (maps.G0 @ out - maps.c_0).min() >= -ACCEPT_TOL:
-            return out, sol.alpha
+        if not (np.all(np.isfinite(out)) and
+                (maps.G0 @ out - maps.c_0).min(initial=np.inf) >= -ACCEPT_TOL):
+            return None
+        if maps.D2 is None:
+            return out, sol.alpha, None
+        dot = maps.d0 + maps.D1 @ xi + maps.D2 @ sol.alpha
+        if np.all(np.isfinite(dot)) and (maps.Gv0 @ dot - maps.cv_0).min() >= -ACCEPT_TOL:
+            return out, sol.alpha, dot
         return None
 
     def with_solver(self, solver: str) -> "RecedingHorizonStepper":
@@ -371,10 +458,10 @@ class RecedingHorizonStepper:
                                     f"s_n), got shape {np.shape(xi)}")
         win = self._window(int(n))
         maps = win.maps
-        if not self.n_constraints:
+        if not self._rows_per_point:
             return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0), win.idx)
         active = None
-        F = self.n_constraints
+        F = self._rows_per_point
         if isinstance(warm_start, StepResult) and warm_start.window is not None:
             # The previous window's active rows, on the points this window shares with it.
             prev = np.asarray(warm_start.alpha, float).reshape(len(warm_start.window), F) > 0
@@ -400,14 +487,14 @@ class RecedingHorizonStepper:
             win.maps = maps = self._maps(win.sel, self.gamma, self.beta, True)
             res = self._solve(maps, xi, active)
         if res is not None:
-            out, alpha = res
-            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha, win.idx)
+            out, alpha, dot = res
+            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha, win.idx, dot)
         if win.fallback is None:
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
         return StepResult(win.fallback.copy(), False,
                           int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy(),
-                          win.idx)
+                          win.idx, None if win.fallback_dot is None else win.fallback_dot.copy())
 
     def step_at(self, x, xi, warm_start=None) -> StepResult:
         """The state-driven step: :meth:`step` at the reference point nearest to the
