@@ -636,7 +636,9 @@ class LcNsKmp:
             return np.zeros(0, int), np.zeros(0, int)
         if self.s.ndim == 2:
             # Vector inputs: the nearest reference by the largest coordinate difference.
-            dist = np.abs(sq[:, None, :] - self.s[None, :, :]).max(axis=2)     # (Q, N)
+            dist = np.abs(np.subtract.outer(sq[:, 0], self.s[:, 0]))           # (Q, N)
+            for i in range(1, self.s.shape[1]):
+                np.maximum(dist, np.abs(np.subtract.outer(sq[:, i], self.s[:, i])), out=dist)
             near = dist.argmin(axis=1)
             tol = REFERENCE_MATCH_RTOL * max(1.0, float(np.abs(self.s).max()))
             hit = dist[np.arange(len(sq)), near] <= tol

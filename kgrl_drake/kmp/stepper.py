@@ -220,9 +220,11 @@ class RecedingHorizonStepper:
         if self.s.ndim == 1:
             x = float(as_float_array("x", x, 0))
             return int(np.abs(self.s - x).argmin())
-        x = check_points("x", np.reshape(as_float_array("x", x, (1, 2)), (1, -1)), self.s,
-                         "1")[0]
-        d = self.s - x
+        xa = np.asarray(x, dtype=float) if isinstance(x, np.ndarray) else None
+        if xa is None or xa.shape != self.s.shape[1:] or not np.isfinite(xa).all():
+            xa = check_points("x", np.reshape(as_float_array("x", x, (1, 2)), (1, -1)),
+                              self.s, "1")[0]
+        d = self.s - xa
         return int(np.einsum("ni,ni->n", d, d).argmin())
 
     def window_indices(self, n: int) -> np.ndarray:
