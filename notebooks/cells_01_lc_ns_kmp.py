@@ -117,7 +117,8 @@ kmp2 = lcns_kmp_predict(ref2.s, ref2.mu, ref2.sigma, ref2.s, l=2.0, lam=1.0)
 lcns2 = lcns_kmp_predict(ref2.s, ref2.mu, ref2.sigma, ref2.s, l=2.0, lam=1.0, beta=1.0,
                          G=G2, c=c2, xi=xi2, s_xi=ref2.s[n_xi:n_xi + 1])
 print("reference:", ref2.s.shape, ref2.mu.shape, f"|vy| <= {vmax:.3f}")
-print(f"KMP max |vy| = {np.abs(kmp2[:, 1]).max():.4f}, LC-NS-KMP max |vy| = {np.abs(lcns2[:, 1]).max():.4f}")
+print(f"KMP max |vy| = {np.abs(kmp2[:, 1]).max():.4f}, "
+      f"LC-NS-KMP max |vy| = {np.abs(lcns2[:, 1]).max():.4f}")
 assert (lcns2 @ G2.T - c2).min() >= -1e-6       # the constraints hold at every reference state
 stepper2 = RecedingHorizonStepper.from_reference(ref2, horizon=10, beta=1.0, G=G2, c=c2)
 rng = np.random.default_rng(0)

@@ -243,7 +243,8 @@ class LcNsKmp:
     l, kernel:
         Squared-exponential kernel exp(-l ||s_i - s_j||^2) unless ``kernel`` is given; for
         vector inputs ``l`` may be an (I,) array, exp(-sum_i l_i (s_i - s_j)_i^2). Any
-        callable ``kernel(a, b) -> (P, Q)`` on inputs (P,)/(Q,) or (P, I)/(Q, I) (with ``d_a``, ``d_b``, ``d_ab``
+        callable ``kernel(a, b) -> (P, Q)`` on inputs (P,)/(Q,) or (P, I)/(Q, I) (with
+        ``d_a``, ``d_b``, ``d_ab``
         methods for velocities, see :mod:`kgrl_drake.kmp.kernels`).
     lam, beta:
         lambda (> 0) and the null-space weight beta (>= 0); gamma = lam + beta.

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kgrl_drake.kmp import InfeasibleConstraintsError, LcNsKmp, ShapeError
+from kgrl_drake.kmp import (InfeasibleConstraintsError, LcNsKmp, RecedingHorizonStepper,
+                            ShapeError)
 from _kmp_oracle import BumpKernel, primal_predict
 
 
@@ -175,6 +176,9 @@ def test_derivative_constraint_errors_name_the_field():
         LcNsKmp(s, mu, sigma, G_v=Gv, c_v=np.ones((8, 3)))
     with pytest.raises(ShapeError, match=r"^G_v: derivative constraints need a scalar input"):
         LcNsKmp(np.column_stack([s, s ** 2]), mu, sigma, G_v=Gv, c_v=cv)
+    with pytest.raises(ShapeError, match=r"^G_v: derivative constraints need a scalar input"):
+        RecedingHorizonStepper(np.column_stack([s, s ** 2]), mu, sigma, horizon=3, G_v=Gv,
+                               c_v=cv)
     with pytest.raises(ShapeError, match=r"^G_v: with_velocity=True already outputs"):
         LcNsKmp(s, np.hstack([mu, mu]), np.tile(0.01 * np.eye(4), (8, 1, 1)),
                 with_velocity=True, G_v=np.ones((1, 4)), c_v=[0.0])
@@ -184,3 +188,41 @@ def test_derivative_constraint_errors_name_the_field():
     with pytest.raises(ShapeError, match=r"^s_query: d eta/ds needs a scalar input"):
         LcNsKmp(np.column_stack([s, s ** 2]), mu, sigma).predict_with_derivative(
             np.zeros((1, 2)))
+
+
+# ---- the receding-horizon stepper with derivative rows --------------------------------------
+STEPPER_P = RecedingHorizonStepper(S_P, MU_P, SIG_P, horizon=12, lam=1.0, beta=2.0, G=G_P,
+                                   c=C_P, G_v=GV_P, c_v=CV_P)
+
+
+@pytest.mark.parametrize("solver", ["active-set", "osqp"])
+def test_stepper_with_derivative_rows_equals_the_one_shot_window_fit(solver):
+    st_ = STEPPER_P.with_solver(solver)
+    rng = np.random.default_rng(3)
+    prev, active = None, 0
+    for n in range(0, N_P, 3):
+        xi = MU_P[n] + 5.0 * rng.normal(size=2)
+        res = st_.step(n, xi, warm_start=prev)
+        prev = res
+        assert res.solved and res.command_dot is not None
+        w = slice(n, min(n + 12, N_P))
+        one = LcNsKmp(S_P[w], MU_P[w], SIG_P[w], lam=1.0, beta=2.0, G=G_P, c=C_P, G_v=GV_P,
+                      c_v=CV_P, solver="active-set")
+        eta, eta_dot = one.predict_with_derivative(S_P[w][:1], xi=xi[None], s_xi=S_P[w][:1])
+        np.testing.assert_allclose(res.command, eta[0], atol=1e-7)
+        np.testing.assert_allclose(res.command_dot, eta_dot[0], atol=1e-7)
+        active += res.n_active > 0
+    assert active >= 3, "the test needs active rows"
+
+
+@settings(max_examples=10, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), scale=st.floats(0.1, 20.0))
+def test_stepper_commands_never_break_the_speed_limit(seed, scale):
+    rng = np.random.default_rng(seed)
+    prev = None
+    for n in range(N_P):
+        res = STEPPER_P.step(n, MU_P[n] + scale * rng.normal(size=2), warm_start=prev)
+        prev = res
+        assert res.solved
+        assert (GV_P @ res.command_dot - CV_P).min() >= -1e-6
+        assert (G_P @ res.command - C_P).min() >= -1e-6
