@@ -218,8 +218,11 @@ class RecedingHorizonStepper:
         """The index n of the reference input nearest to ``x`` (Euclidean distance; a
         number for scalar inputs, an (I,) vector for vector inputs)."""
         if self.s.ndim == 1:
-            x = float(as_float_array("x", x, 0))
-            return int(np.abs(self.s - x).argmin())
+            arr = as_float_array("x", x, (0, 1))
+            if arr.size != 1:
+                raise ShapeError("x", f"expected one number for the scalar inputs of s, got "
+                                      f"shape {arr.shape}")
+            return int(np.abs(self.s - float(arr.reshape(-1)[0])).argmin())
         xa = np.asarray(x, dtype=float) if isinstance(x, np.ndarray) else None
         if xa is None or xa.shape != self.s.shape[1:] or not np.isfinite(xa).all():
             xa = check_points("x", np.reshape(as_float_array("x", x, (1, 2)), (1, -1)),

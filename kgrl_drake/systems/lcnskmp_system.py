@@ -20,7 +20,8 @@ the index advances by one per period and saturates at the last reference point. 
 KMP whose input is not time, pass ``phase_of_state`` (a function of the measured state
 returning s) and ``measured_state_size``: the system then declares an input port
 ``measured_state`` and, at each update, uses the reference index whose s_n is nearest to
-``phase_of_state(measured_state)``.
+``phase_of_state(measured_state)`` (a number, or an (I,) vector for a stepper over vector
+inputs s (N, I): a state-driven KMP, see ``RecedingHorizonStepper.nearest``).
 
 Null-space target. ξ is a desired output at s_n (Eq. 15's ξ = Φ̂ᵀμ̂_w). With
 ``xi_offset`` (N, xi_size), the input is read relative to it: ξ_n = xi_offset[n] + input.
@@ -157,8 +158,10 @@ class LcNsKmpSystem(LeafSystem):
     def _index(self, context, stored: int) -> int:
         if self._measured_port is None:
             return min(stored, self._stepper.n_steps - 1)
-        phase = float(self._phase_of_state(self._measured_port.Eval(context)))
-        return int(np.argmin(np.abs(self._s_ref - phase)))
+        phase = self._phase_of_state(self._measured_port.Eval(context))
+        if hasattr(self._stepper, "nearest"):      # scalar or vector inputs (N, I)
+            return self._stepper.nearest(np.asarray(phase, float))
+        return int(np.argmin(np.abs(self._s_ref - float(phase))))
 
     def _update(self, context, discrete_state):
         stored = int(round(context.get_discrete_state(self._step_index).GetAtIndex(0)))

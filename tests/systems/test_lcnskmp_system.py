@@ -141,6 +141,31 @@ def test_measured_state_drives_the_index(stepper):
         np.testing.assert_allclose(c, stepper.step(17, np.zeros(2)).command)
 
 
+def test_vector_measured_state_drives_a_state_driven_stepper():
+    """s (N, 2): the index is the reference state nearest to the measured position."""
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.0, 1.0, size=(30, 2))
+    mu = np.column_stack([1.0 - s[:, 0], -s[:, 1]])
+    sigma = np.tile(0.01 * np.eye(2), (30, 1, 1))
+    st = RecedingHorizonStepper(s, mu, sigma, horizon=6, G=[[-1.0, 0.0]], c=[-0.5])
+    x = s[11] + np.array([0.004, -0.003])
+    sys_ = LcNsKmpSystem(st, PERIOD, phase_of_state=lambda q: q[:2], measured_state_size=2,
+                         xi_offset=mu)
+    b = DiagramBuilder()
+    k = b.AddSystem(sys_)
+    xi = b.AddSystem(ConstantVectorSource(np.array([0.3, 0.0])))
+    pos = b.AddSystem(ConstantVectorSource(x))
+    b.Connect(xi.get_output_port(), k.get_xi_input_port())
+    b.Connect(pos.get_output_port(), k.get_measured_state_input_port())
+    b.ExportOutput(k.get_command_output_port(), "command")
+    b.ExportOutput(k.get_status_output_port(), "status")
+    cmds, _, _ = _run(None, None, 3, simulator=Simulator(b.Build()))
+    n = st.nearest(x)
+    assert n == 11
+    for c in cmds:
+        np.testing.assert_allclose(c, st.step_at(x, mu[n] + [0.3, 0.0]).command)
+
+
 def test_bad_arguments(stepper):
     with pytest.raises(ValueError, match="period"):
         LcNsKmpSystem(stepper, 0.0)
