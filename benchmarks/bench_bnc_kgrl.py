@@ -110,6 +110,13 @@ def _read_lfd(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
 
 
+def vanilla_budget(error_seed: int | None, episodes: int, fixed_error_episodes: int) -> int:
+    """Episodes of the vanilla arm: with one fixed error the world and the vanilla KMP are
+    deterministic, so its episodes repeat (measured: 45 identical rows per error) and a few
+    show the rate; with a fresh error every episode, one per training episode."""
+    return episodes if error_seed is None else min(episodes, fixed_error_episodes)
+
+
 def run_vanilla(error_seed: int | None, seed: int, episodes: int, path: Path) -> dict:
     """The vanilla KMP for ``episodes`` episodes into ``path`` (one JSON row per episode,
     the file rewritten atomically after each; a rerun resumes after the rows it finds).
@@ -193,12 +200,14 @@ def write_summary(run_dir: Path, error_seed, seed, lfd: list[dict], lfd_wall_s: 
     return summary
 
 
-def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str]) -> dict:
+def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str],
+            vanilla_episodes: int) -> dict:
     """One run in this process: the vanilla arm, then ``kgrl train``'s own function."""
     from kgrl_drake.rl.train import train
 
     out.mkdir(parents=True, exist_ok=True)
-    lfd = run_vanilla(error_seed, seed, episodes, out / "lfd.jsonl")
+    lfd = run_vanilla(error_seed, seed, vanilla_budget(error_seed, episodes, vanilla_episodes),
+                      out / "lfd.jsonl")
     t0 = time.perf_counter()
     train(TASK, METHOD, episodes, seed, out / "train", overrides=train_overrides(error_seed, sets),
           progress=False, checkpoint_every=CHECKPOINT_EVERY)
@@ -261,7 +270,8 @@ def run_many(plan: list[tuple[int | None, int]], args) -> list[str]:
     with ray_session(args.address, None if args.address else args.jobs):
         vanilla = ray.remote(run_vanilla).options(num_cpus=args.cpus_per_trial,
                                                   max_retries=args.max_retries)
-        lfd_refs = {name: vanilla.remote(e, s, args.episodes, out / name / "lfd.jsonl")
+        lfd_refs = {name: vanilla.remote(e, s, vanilla_budget(e, args.episodes, args.vanilla_episodes),
+                                         out / name / "lfd.jsonl")
                     for name, (e, s) in zip(names, plan)}
         sweep = run_sweep(trials, out, cpus_per_trial=args.cpus_per_trial,
                           max_retries=args.max_retries,
@@ -402,6 +412,9 @@ def report(out: Path, fresh: bool) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="kgrl bench bnc-kgrl", description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=45)
+    parser.add_argument("--vanilla-episodes", type=int, default=5, metavar="V",
+                        help="episodes of the vanilla KMP per fixed error (deterministic, so its "
+                             "episodes repeat; default 5); with --fresh-errors, --episodes")
     parser.add_argument("--seed", type=int, default=0, help="training seed (the first, with --runs)")
     parser.add_argument("--runs", type=int, help="pick this many runs and run them")
     parser.add_argument("--fixed-error-seed", type=int, metavar="K",
@@ -430,9 +443,9 @@ def main(argv=None) -> int:
               "fresh one every episode)")
     if args.fixed_error_seed is not None and args.runs is not None:
         _fail("--fixed-error-seed: names one run; --runs picks its own errors")
-    for name in ("episodes", "jobs") + (("runs",) if args.runs is not None else ()):
+    for name in ("episodes", "jobs", "vanilla_episodes") + (("runs",) if args.runs is not None else ()):
         if getattr(args, name) < 1:
-            _fail(f"--{name}: must be >= 1, got {getattr(args, name)}")
+            _fail(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(args, name)}")
     if args.fixed_error_seed is not None and args.fixed_error_seed < 0:
         _fail(f"--fixed-error-seed: must be >= 0, got {args.fixed_error_seed}")
     if not args.cpus_per_trial > 0:
@@ -455,7 +468,7 @@ def main(argv=None) -> int:
             _fail("give --runs R, --fixed-error-seed K or --fresh-errors")
         error_seed = None if args.fresh_errors else args.fixed_error_seed
         summary = run_one(error_seed, args.seed, args.episodes, out / _run_name(error_seed, args.seed),
-                          args.set)
+                          args.set, vanilla_episodes=args.vanilla_episodes)
         k = summary["kgrl_tqc"]
         print(f"{summary['run']}: vanilla KMP {summary['lfd_vanilla_kmp']['success_per_episode']}\n"
               f"{'':>{len(summary['run'])}}  KGRL        {k['success_per_episode']} "
