@@ -2,7 +2,7 @@
 
     kgrl bench narrow-passage [--seeds 5] [--episodes 100] [--jobs 2] [--out out/bench/narrow_passage]
                               [--address auto | ray://host:10001] [--cpus-per-trial 1]
-                              [--algo fast_tqc | tqc]
+                              [--algo fast_tqc | tqc] [--constraints manual | learned]
 
 1. Env-only timing (the peer of training): each method's env rolled out with uniformly
    random actions, no learning, to get the wall time per episode and per step.
@@ -65,6 +65,10 @@ def parse_args(argv=None):
     p.add_argument("--algo", default="fast_tqc", choices=sorted(ALGOS),
                    help="the algorithm of every run (default fast_tqc: TQC's update, faster; "
                         "kgrl bench tqc times both)")
+    p.add_argument("--constraints", default=None, choices=("manual", "learned"),
+                   help="KGRL's constraints in every run: manual (x <= 0.6) or learned from "
+                        "the demonstrations (the scenario's constraints section; default: "
+                        "the scenario's source)")
     p.add_argument("--checkpoint-every", type=int, default=10)
     p.add_argument("--round-episodes", type=int, default=10, metavar="R",
                    help="train all runs to R episodes, then all to 2R, ... so that a partial "
@@ -78,6 +82,8 @@ def parse_args(argv=None):
         p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
     if args.max_retries < 0:
         p.error(f"--max-retries must be >= 0, got {args.max_retries}")
+    if args.constraints is not None:  # a scenario override of every run (and env timing)
+        args.overrides.append(f"env_kwargs.constraints.source={args.constraints}")
     return args
 
 

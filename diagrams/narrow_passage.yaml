@@ -66,6 +66,14 @@ narrow_passage:
     horizon: 25
     n_components: 12
     solver: osqp               # the QP: Drake MathematicalProgram + OSQP (or active-set, clarabel)
+  constraints:                 # KGRL's constraints g^T p >= c at every reference point
+    source: manual             # manual: methods.kgrl.g, c (the paper's x <= 0.6); learned:
+                               # from the demonstrations (kgrl_drake.kmp.constraints)
+    kind: envelope             # envelope: their min/max at each t; covariance: mu +- k sigma
+    margin: 0.005              # added to each bound; the GMR mean leaves the raw envelope by
+                               # up to 3.1 mm where the demonstrations set off
+    outputs: [x, y]            # the bounded outputs
+    k: 2.0                     # standard deviations, kind: covariance only
   methods:
     kgrl:
       xi_scale: null           # null: calibrated so max |null-space shift| == residual.scale

@@ -188,6 +188,55 @@ def check_plant_config(config, name: str = "plant_config") -> None:
 
 
 # ---- error location ----------------------------------------------------------------------
+@dataclasses.dataclass
+class ConstraintSettings:
+    """Where a task's LC-NS-KMP constraints g^T eta(s_n) >= c (Eq. 16-17) come from.
+
+    ``source: manual`` uses the task's hand-written constraint (the paper's); ``learned``
+    extracts them from the demonstrations with
+    :func:`kgrl_drake.kmp.constraints.from_demonstrations` (``kind``, ``margin`` in the
+    outputs' units, the bounded ``outputs`` by name, ``k`` standard deviations for
+    ``kind: covariance``). The learned rows are checked to hold at the reference mean.
+    """
+
+    source: str = "manual"
+    kind: str = "envelope"
+    margin: float = 0.0
+    outputs: list[str] = dataclasses.field(default_factory=list)  # empty: every output
+    k: float = 2.0
+
+    def __post_init__(self):
+        from kgrl_drake.kmp.constraints import KINDS
+
+        check_choice("source", self.source, CONSTRAINT_SOURCES)
+        check_choice("kind", self.kind, KINDS)
+        check_number("margin", self.margin, ge=0)
+        check_number("k", self.k, ge=0)
+        if len(set(self.outputs)) != len(self.outputs):
+            raise ScenarioError(f"outputs: duplicate names in {list(self.outputs)}")
+
+    @property
+    def learned(self) -> bool:
+        return self.source == "learned"
+
+    def learn(self, demonstrations, reference, path: str = ""):
+        """``(G (N, F, O), c (N, F))`` learned from ``demonstrations`` at the points of
+        ``reference``; a bad setting or a mean outside the bounds is a ScenarioError that
+        names the field under ``path`` (this section's path in the scenario)."""
+        from kgrl_drake.kmp.constraints import from_demonstrations
+
+        try:
+            return from_demonstrations(demonstrations, reference, kind=self.kind,
+                                       margin=self.margin, outputs=list(self.outputs) or None,
+                                       k=self.k)
+        except ValueError as err:
+            raise ScenarioError(_join(path, str(err))) from None
+
+
+#: ``ConstraintSettings.source``: the task's hand-written constraint, or learned ones.
+CONSTRAINT_SOURCES = ("manual", "learned")
+
+
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
 

@@ -18,7 +18,8 @@ Diagram (all three methods; exported ports follow pydrake.gym's naming)::
 
 Command systems, per method:
 - ``kgrl``: actions → Gain(ξ scale) → :class:`LcNsKmpSystem` with ξ_n = μ_n + scaled
-  action (Eq. 17, g = [-1, 0], c = -0.6 at every reference point): a zero action is the
+  action (Eq. 17, g = [-1, 0], c = -0.6 at every reference point, or the bounds learned
+  from the demonstrations with ``constraints.source: learned``): a zero action is the
   LfD mean;
 - ``residual``: :class:`ResidualCommand`, p̂ = p^kmp + scale·a;
 - ``safe-residual``: the same, through the active-constraint projection.
@@ -41,7 +42,7 @@ from pydrake.systems.primitives import Gain, MatrixGain
 from kgrl_drake.systems.lcnskmp_system import LcNsKmpSystem
 
 from .demonstrations import generate_demonstrations
-from .scenario import NarrowPassageScenario, load_scenario
+from .scenario import CHILD_NAME, NarrowPassageScenario, load_scenario
 from .systems import NarrowPassageMonitor, ResidualCommand, make_safety_filter
 
 METHODS = ("kgrl", "residual", "safe-residual")
@@ -122,15 +123,17 @@ class NarrowPassageModels:
     demonstrations: object  # Demonstrations
     reference: object  # ReferenceTrajectory (GMR: s, mu, sigma)
     p_kmp: np.ndarray  # (N, 2) vanilla KMP mean at the reference points (residual's p^kmp)
-    stepper: object  # RecedingHorizonStepper with x <= 0.6 (KGRL)
+    stepper: object  # RecedingHorizonStepper with the KGRL constraints (G, c)
     null_space_gain: np.ndarray  # (N, 2): |d x_cmd / d xi_x|, |d y_cmd / d xi_y| per point
     xi_scale: float  # action 1 -> xi
+    G: np.ndarray  # (N, F, 2) KGRL's constraints g^T p >= c at every reference point ...
+    c: np.ndarray  # (N, F)    ... manual (x <= 0.6) or learned (scenario.constraints)
 
 
 def _scenario_key(sc: NarrowPassageScenario) -> str:
     """A hash of every field the demonstrations and the fitted models depend on."""
     parts = [yaml_dump_typed(part) for part in (sc.demonstrations, sc.kmp, sc.methods, sc.goal,
-                                                *sc.walls)]
+                                                sc.constraints, *sc.walls)]
     parts += [repr(sc.start.tolist()), repr(sc.policy_period), repr(sc.restricted_zone.x_min)]
     return hashlib.sha1("\n".join(parts).encode()).hexdigest()
 
@@ -138,8 +141,20 @@ def _scenario_key(sc: NarrowPassageScenario) -> str:
 _MODEL_CACHE: dict[str, NarrowPassageModels] = {}
 
 
+def kgrl_constraints(sc: NarrowPassageScenario, demos, ref) -> tuple[np.ndarray, np.ndarray]:
+    """KGRL's (G (N, F, 2), c (N, F)): with ``constraints.source: manual`` the paper's
+    ``methods.kgrl.g``, ``c`` at every reference point (x <= 0.6); with ``learned`` the
+    demonstrations' bounds (:func:`kgrl_drake.kmp.constraints.from_demonstrations`)."""
+    if sc.constraints.learned:
+        return sc.constraints.learn(demos, ref, path=f"{CHILD_NAME}.constraints")
+    n = ref.n_points
+    return (np.tile(sc.methods.kgrl.g[None, None, :], (n, 1, 1)),
+            np.full((n, 1), sc.methods.kgrl.c))
+
+
 def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageModels:
-    """Demonstrations → GMR reference → vanilla KMP mean and the KGRL stepper.
+    """Demonstrations → GMR reference → vanilla KMP mean and the KGRL stepper (with
+    :func:`kgrl_constraints`).
 
     The KGRL ξ scale: the null-space shift at s_n is linear in ξ (Eq. 17, last term), with
     gain ``(β/γ)(k̂* − k*AK̂)`` — largest where the demonstrations vary. With
@@ -161,13 +176,12 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
     ref = ReferenceTrajectory.from_demonstrations(demos, n_components=kmp.n_components,
                                                   seed=settings.seed)
     p_kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=kmp.l, lam=kmp.lam)
-    n = ref.n_points
-    mk = sc.methods.kgrl
-    G = np.tile(mk.g[None, None, :], (n, 1, 1))
-    c = np.full((n, 1), mk.c)
+    G, c = kgrl_constraints(sc, demos, ref)
     stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=kmp.horizon,
                                      l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
                                      solver=kmp.solver)
+    n = ref.n_points
+    mk = sc.methods.kgrl
     gain = np.zeros((n, 2))
     cross = 0.0
     for k in range(n):
@@ -180,7 +194,7 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
         xi_scale = mk.xi_scale
     else:
         xi_scale = float(sc.methods.residual.scale / max(gain.max(), cross))
-    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale)
+    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, G, c)
     _MODEL_CACHE[key] = models
     return models
 

@@ -24,7 +24,7 @@ from scipy.interpolate import PchipInterpolator
 
 from kgrl_drake.kmp.demonstrations import Demonstrations
 
-from .scenario import NarrowPassageScenario, load_scenario
+from .scenario import OUTPUT_NAMES, NarrowPassageScenario, load_scenario
 
 #: Mean duration of a demonstration (s) before it rests at the goal; ±5 % per person.
 MEAN_DURATION = 3.3
@@ -103,4 +103,4 @@ def generate_demonstrations(n: int = 9, seed: int = 0, n_samples: int = 400, *,
         eta[m, :, 0] = x
         eta[m, :, 1] = y
     s = np.broadcast_to(t, (n, n_samples)).copy()
-    return Demonstrations(s, eta, ("x", "y"), "t")
+    return Demonstrations(s, eta, OUTPUT_NAMES, "t")

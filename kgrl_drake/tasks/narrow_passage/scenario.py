@@ -22,10 +22,12 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from kgrl_drake import resources
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.kmp.qp import SOLVERS
-from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
-                                        check_plant_config, check_vector)
+from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
+                                        check_number, check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("narrow_passage")
+#: The demonstrations' outputs (what ``constraints.outputs`` may name).
+OUTPUT_NAMES = ("x", "y")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
 CHILD_NAME = "narrow_passage"
 
@@ -224,6 +226,13 @@ class KgrlMethod:
         check_number("c", self.c)
 
 
+def _constraints() -> ConstraintSettings:
+    # Learned: the demonstrations' x/y envelope at every reference point, 5 mm wider (the
+    # GMR mean leaves the raw envelope by up to 3.1 mm where the demonstrations set off).
+    return ConstraintSettings(source="manual", kind="envelope", margin=0.005,
+                              outputs=["x", "y"], k=2.0)
+
+
 @dataclass
 class ResidualMethod:
     scale: float = 0.1  # |dp| per axis at |action| = 1
@@ -268,6 +277,9 @@ class NarrowPassageScenario:
     reward: Reward = field(default_factory=Reward)
     demonstrations: DemonstrationSettings = field(default_factory=DemonstrationSettings)
     kmp: KmpSettings = field(default_factory=KmpSettings)
+    # KGRL's constraints: manual = methods.kgrl.g, c at every point (the paper's x <= 0.6);
+    # learned = kgrl_drake.kmp.constraints.from_demonstrations with these settings.
+    constraints: ConstraintSettings = field(default_factory=_constraints)
     methods: Methods = field(default_factory=Methods)
 
     def __post_init__(self):
@@ -309,6 +321,10 @@ class NarrowPassageScenario:
         if x_hi - x_lo <= 2 * r:
             raise ScenarioError(f"walls: the passage gap ({x_hi - x_lo:g}) is narrower than "
                                 f"the robot ({2 * r:g})")
+        unknown = [o for o in self.constraints.outputs if o not in OUTPUT_NAMES]
+        if unknown:
+            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; the "
+                                f"demonstrations' outputs are {list(OUTPUT_NAMES)}")
         if self.episode_steps > self.demonstrations.n_samples:
             raise ScenarioError(f"episode_steps: {self.episode_steps} exceeds "
                                 f"demonstrations.n_samples ({self.demonstrations.n_samples})")
