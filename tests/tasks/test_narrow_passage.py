@@ -58,6 +58,11 @@ def test_yaml_spells_out_the_dataclass_defaults(scenario):
     ("walls=[]", "narrow_passage.walls: expected a non-empty list"),
     ("walls=3", "narrow_passage.walls: expected a list"),
     ("kmp=3", "narrow_passage.kmp: expected a mapping"),
+    ("constraints.source=hand", "narrow_passage.constraints.source: expected one of"),
+    ("constraints.kind=hull", "narrow_passage.constraints.kind: expected one of"),
+    ("constraints.margin=-1", "narrow_passage.constraints.margin: must be >= 0"),
+    ("constraints.outputs=[z]", "narrow_passage.constraints.outputs: unknown outputs ['z']"),
+    ("constraints.outputs=[x, x]", "narrow_passage.constraints.outputs: duplicate names"),
     ("robot.radius=[1, 2]", "narrow_passage.robot.radius: Expected a float value"),
 ])
 def test_bad_fields_are_named_in_one_line(override, message):
@@ -228,3 +233,38 @@ def test_env_keyword_overrides_go_through_the_scenario_loader(scenario):
     assert again.unwrapped.scenario.init_noise == 0.0
     with pytest.raises(ScenarioError, match=r"^narrow_passage\.methods\.residual\.scael: unknown"):
         make_env("narrow-passage", "residual", methods={"residual": {"scael": 0.05}})
+
+
+# ---- constraints learned from the demonstrations ---------------------------------------
+def test_learned_constraints_keep_every_extreme_command_inside_and_out_of_the_zone(scenario):
+    from kgrl_drake.tasks.narrow_passage.builder import fit_models
+
+    manual = fit_models(scenario)
+    assert manual.G.shape == (400, 1, 2) and np.all(manual.c == -0.6)
+    learned_sc = load_scenario(overrides=["constraints.source=learned"])
+    models = fit_models(learned_sc)
+    ref, G, c = models.reference, models.G, models.c
+    assert G.shape == (400, 4, 2) and c.shape == (400, 4)
+    assert np.all(np.einsum("nfo,no->nf", G, ref.mu) >= c)     # the mean is feasible
+    # The learned upper bound on x stays below the real zone: the envelope's widest swing
+    # plus the margin.
+    assert -c[:, 1].min() < scenario.restricted_zone.x_min
+    corners = [np.array(a) for a in ((1, 1), (1, -1), (-1, 1), (-1, -1), (1, 0), (-1, 0))]
+    binds = 0
+    for n in range(0, 400, 3):
+        for a in corners:
+            res = models.stepper.step(n, ref.mu[n] + models.xi_scale * a)
+            assert res.solved
+            assert np.all(G[n] @ res.command[:2] - c[n] >= -1e-7), (n, a)
+            assert res.command[0] < scenario.restricted_zone.x_min
+            binds += res.n_active > 0
+    assert binds > 0  # the learned bounds shape the commands, they are not slack
+
+
+def test_learned_constraints_that_exclude_the_mean_name_the_point():
+    from kgrl_drake.tasks.narrow_passage.builder import fit_models
+
+    sc = load_scenario(overrides=["constraints.source=learned", "constraints.margin=0.0"])
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.constraints\.margin: infeasible "
+                                            r"for the reference mean at point n=\d+ "):
+        fit_models(sc)
