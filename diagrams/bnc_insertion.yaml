@@ -145,3 +145,11 @@ bnc:
     # free-space overshoot at the speed limit is below 0.6 mm).
     tracking_tolerance: 0.001
     demonstrations: {n: 5, seed: 0, samples: 400}
+    constraints:               # the LC-NS-KMP constraints g^T p >= c at every point
+      source: manual           # manual: the Eq. 21 box above; learned: from the
+                               # demonstrations (kgrl_drake.kmp.constraints)
+      kind: envelope           # envelope: their min/max at each t; covariance: mu +- k sigma
+      margin: 1.0e-4           # m (rad) added to each bound; the GMR mean leaves the raw
+                               # XY envelope by up to 0.07 mm
+      outputs: [x, y]          # the bounded pose outputs
+      k: 2.0                   # standard deviations, kind: covariance only

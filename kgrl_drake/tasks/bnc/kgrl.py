@@ -3,6 +3,7 @@
     demonstrations (5 x 400 samples of p = [x y z a_z a_y a_x], each in its last frame)
       -> GMM/GMR reference {s_n, mu_n, Sigma_n} on the policy grid s_n = n * period (s = t)
       -> RecedingHorizonStepper (Algorithm 1) with the Eq. 21 box |x|, |y| <= xy_limit
+         (or, with ``constraints.source: learned``, bounds learned from the demonstrations)
       -> the null-space action xi_n = mu_n + diag(xi_scale) a, a in [-1, 1]^6 (Eq. 17)
 
 The KMP works in normalised outputs eta / output_unit (1 mm for x, y, z; 1 rad for the
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kgrl_drake.kmp import Demonstrations, RecedingHorizonStepper, ReferenceTrajectory, lcns_kmp_predict
+from kgrl_drake.kmp.constraints import demonstration_envelope
 from kgrl_drake.tasks.bnc.scenario import BncScenario, KgrlSettings
 
 #: Units of the GMM fit: mm and degrees keep every output's spread well above EM's floor.
@@ -86,8 +88,54 @@ class BncKgrlModels:
         return self.stepper.step(min(int(n), self.n_steps - 1), self.xi(n, action)).command * self.unit
 
 
+def kgrl_constraints(settings: KgrlSettings, demonstrations: Demonstrations,
+                     ref: ReferenceTrajectory, unit: np.ndarray):
+    """(G, c) for the stepper, which works in normalised outputs eta / ``unit``: the Eq. 21
+    box (``constraints.source: manual``), or the bounds learned from ``demonstrations``
+    (m, rad) at the points of ``ref`` (normalised). The learned rows are built in SI units,
+    g^T p >= c, and mapped to g'^T eta >= c with g' = unit * g (p = unit * eta)."""
+    if not settings.constraints.learned:
+        G, c = box_constraints(ref.n_points, 1.0)
+        return G, c * (settings.xy_limit / unit[[0, 0, 1, 1]])  # |x| <= xy_limit in units of x
+    in_si = ReferenceTrajectory(ref.s, ref.mu * unit, ref.sigma * unit[:, None] * unit[None, :])
+    G, c = settings.constraints.learn(demonstrations, in_si, path="bnc.kgrl.constraints")
+    return G * unit[None, None, :], c
+
+
+def learned_xy_box(models: BncKgrlModels) -> dict:
+    """The XY box extracted from the demonstrations next to the paper's Eq. 21 box (mm).
+
+    The demonstrations' envelope (:func:`kgrl_drake.kmp.constraints.demonstration_envelope`:
+    each demonstration interpolated at the policy grid s_n, counted within its own
+    duration) on x and y: ``x_mm``/``y_mm`` the smallest and largest bound over the whole
+    trajectory, ``start_*``/``end_*`` the box at the first and last reference point,
+    ``width_*_mm`` the per-point width (min, median, max), ``inside_paper_box`` the share
+    of points whose learned box lies inside +-xy_limit, ``mean_margin_mm`` the margin the
+    GMR mean needs to lie inside the envelope at every point; ``paper_mm`` = xy_limit.
+    """
+    demos, ref = models.demonstrations, models.reference
+    lo, hi, _ = demonstration_envelope(demos, ref.s)
+    mu = ref.mu * models.unit
+    limit = float(models.settings.xy_limit)
+    out = {"paper_mm": 1e3 * limit, "points": int(ref.n_points)}
+    inside = np.ones(ref.n_points, dtype=bool)
+    need = 0.0
+    for j, name in enumerate(("x", "y")):
+        out[f"{name}_mm"] = [1e3 * float(lo[:, j].min()), 1e3 * float(hi[:, j].max())]
+        out[f"start_{name}_mm"] = [1e3 * float(lo[0, j]), 1e3 * float(hi[0, j])]
+        out[f"end_{name}_mm"] = [1e3 * float(lo[-1, j]), 1e3 * float(hi[-1, j])]
+        width = 1e3 * (hi[:, j] - lo[:, j])
+        out[f"width_{name}_mm"] = [float(width.min()), float(np.median(width)), float(width.max())]
+        inside &= (lo[:, j] >= -limit) & (hi[:, j] <= limit)
+        need = max(need, float(np.maximum(lo[:, j] - mu[:, j], mu[:, j] - hi[:, j]).max()))
+    out["inside_paper_box"] = float(inside.mean())
+    out["mean_margin_mm"] = 1e3 * max(need, 0.0)
+    return out
+
+
 def fit_bnc_kgrl(settings: KgrlSettings, demonstrations: Demonstrations) -> BncKgrlModels:
-    """Demonstrations -> GMR on the policy grid -> the stepper with the Eq. 21 box."""
+    """Demonstrations -> GMR on the policy grid -> the stepper with the Eq. 21 box (or the
+    learned constraints, :func:`kgrl_constraints`)."""
     from threadpoolctl import threadpool_limits
 
     period = float(settings.policy_period)
@@ -102,8 +150,7 @@ def fit_bnc_kgrl(settings: KgrlSettings, demonstrations: Demonstrations) -> BncK
             seed=int(settings.demonstrations.seed))
         d = FIT_UNIT / unit  # fit units -> KMP units
         ref = ReferenceTrajectory(fit.s, fit.mu * d, fit.sigma * d[:, None] * d[None, :])
-        G, c = box_constraints(ref.n_points, 1.0)
-        c = c * (settings.xy_limit / unit[[0, 0, 1, 1]])  # |x| <= xy_limit in units of x
+        G, c = kgrl_constraints(settings, demonstrations, ref, unit)
         kw = dict(l=float(settings.l), lam=float(settings.lam))
         stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=int(settings.horizon),
                                          beta=float(settings.beta), G=G, c=c,

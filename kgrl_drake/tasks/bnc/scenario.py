@@ -27,7 +27,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from kgrl_drake import resources
 from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
-from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
+from kgrl_drake.tasks.bnc.policies import POSE_NAMES
+from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
+                                        check_number,
                                         check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
@@ -219,6 +221,13 @@ class DemoSettings:
             check_number(name, int(value), ge=low)
 
 
+def _constraints() -> ConstraintSettings:
+    # Learned: the demonstrations' XY envelope at every reference point, 0.1 mm wider (the
+    # GMR mean leaves the raw envelope by up to 0.07 mm).
+    return ConstraintSettings(source="manual", kind="envelope", margin=1.0e-4,
+                              outputs=["x", "y"], k=2.0)
+
+
 @dataclass
 class KgrlSettings:
     """The LC-NS-KMP and action settings of the KGRL env (paper §IV-B, Eq. 17 and 21)."""
@@ -237,8 +246,15 @@ class KgrlSettings:
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
+    # manual: the Eq. 21 box |x|, |y| <= xy_limit; learned: from the demonstrations
+    # (margin in m / rad, the outputs' SI units).
+    constraints: ConstraintSettings = field(default_factory=_constraints)
 
     def __post_init__(self):
+        unknown = [o for o in self.constraints.outputs if o not in POSE_NAMES]
+        if unknown:
+            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; the pose "
+                                f"is {list(POSE_NAMES)}")
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
             check_number(name, getattr(self, name), gt=0)
         check_number("settle_time", self.settle_time, ge=0)
