@@ -159,7 +159,7 @@ def _covariance_rows(ref, idx, k, margin):
     return G, c
 
 
-def check_mean_feasible(ref, G, c, *, field: str = "margin") -> None:
+def _check_mean_feasible(ref, G, c, *, field: str = "margin") -> None:
     """Raise :class:`InfeasibleConstraintsError` (``field``) naming the first reference
     point n whose mean mu_n violates its rows g_{n,f}^T mu_n >= c_{n,f}."""
     res = np.einsum("nfo,no->nf", G, ref.mu) - c
@@ -170,7 +170,7 @@ def check_mean_feasible(ref, G, c, *, field: str = "margin") -> None:
     p, f = (int(v) for v in np.argwhere(bad)[0])
     points = np.flatnonzero(bad.any(axis=1))
     raise InfeasibleConstraintsError(
-        field, f"infeasible for the reference mean at point n={p} (s={ref.s[p]:g}), row "
+        field, f"infeasible for the reference mean at point n={p} (s={_s_text(ref.s[p])}), row "
                f"{f}: g^T mu - c = {res[p, f]:.3g}; {len(points)} point(s) affected",
         points=points, rows=[q * G.shape[1] + g for q, g in np.argwhere(bad)])
 
@@ -212,7 +212,7 @@ def from_demonstrations(demos, ref, *, kind: str = "envelope", margin: float = 0
         _raise_if_mean_outside(ref, idx, lo, hi, margin)
     else:
         G, c = _covariance_rows(ref, idx, k, margin)
-    check_mean_feasible(ref, G, c)
+    _check_mean_feasible(ref, G, c)
     return G, c
 
 
@@ -234,7 +234,7 @@ def _raise_if_mean_outside(ref, idx, lo, hi, margin) -> None:
     rows = [q * 2 * len(idx) + 2 * rr + (0 if below[q, rr] > tol[q, rr] else 1)
             for q, rr in np.argwhere(bad)]
     raise InfeasibleConstraintsError(
-        "margin", f"infeasible for the reference mean at point n={p} (s={ref.s[p]:g}): "
+        "margin", f"infeasible for the reference mean at point n={p} (s={_s_text(ref.s[p])}): "
                   f"mu[{p}, {j}]={ref.mu[p, j]:.6g} is {side} the demonstrations' range "
                   f"[{lo[p, j]:.6g}, {hi[p, j]:.6g}] by more than margin={margin:g}; "
                   f"{len(points)} point(s) affected, margin >= {need:.3g} includes the mean "
@@ -248,3 +248,9 @@ def _ceil_3(x: float) -> float:
         return 0.0
     e = 10.0 ** (np.floor(np.log10(x)) - 2)
     return float(np.ceil(x / e) * e)
+
+
+def _s_text(s_n) -> str:
+    """An input s_n for a message: ``0.31``, or ``[0.1, 2]`` for a vector input."""
+    s_n = np.atleast_1d(np.asarray(s_n, dtype=float))
+    return f"{s_n[0]:g}" if s_n.size == 1 else "[" + ", ".join(f"{v:g}" for v in s_n) + "]"
