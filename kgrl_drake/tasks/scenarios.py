@@ -33,6 +33,9 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
+from kgrl_drake.kmp.constraints import KINDS as CONSTRAINT_KINDS
+from kgrl_drake.kmp.constraints import from_demonstrations
+
 T = TypeVar("T")
 
 # What pydrake's typed loader raises for a key it does not know or a value of the wrong
@@ -206,10 +209,8 @@ class ConstraintSettings:
     k: float = 2.0
 
     def __post_init__(self):
-        from kgrl_drake.kmp.constraints import KINDS
-
         check_choice("source", self.source, CONSTRAINT_SOURCES)
-        check_choice("kind", self.kind, KINDS)
+        check_choice("kind", self.kind, CONSTRAINT_KINDS)
         check_number("margin", self.margin, ge=0)
         check_number("k", self.k, ge=0)
         if len(set(self.outputs)) != len(self.outputs):
@@ -223,8 +224,6 @@ class ConstraintSettings:
         """``(G (N, F, O), c (N, F))`` learned from ``demonstrations`` at the points of
         ``reference``; a bad setting or a mean outside the bounds is a ScenarioError that
         names the field under ``path`` (this section's path in the scenario)."""
-        from kgrl_drake.kmp.constraints import from_demonstrations
-
         try:
             return from_demonstrations(demonstrations, reference, kind=self.kind,
                                        margin=self.margin, outputs=list(self.outputs) or None,
