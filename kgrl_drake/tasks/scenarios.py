@@ -190,7 +190,7 @@ def check_plant_config(config, name: str = "plant_config") -> None:
                  config.contact_surface_representation, ("triangle", "polygon"))
 
 
-# ---- error location ----------------------------------------------------------------------
+# ---- where a task's KMP constraints come from ----------------------------------------
 @dataclasses.dataclass
 class ConstraintSettings:
     """Where a task's LC-NS-KMP constraints g^T eta(s_n) >= c (Eq. 16-17) come from.
@@ -236,6 +236,7 @@ class ConstraintSettings:
 CONSTRAINT_SOURCES = ("manual", "learned")
 
 
+# ---- error location ----------------------------------------------------------------------
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
 

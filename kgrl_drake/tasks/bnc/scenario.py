@@ -29,8 +29,7 @@ from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.tasks.bnc.policies import POSE_NAMES
 from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
-                                        check_number,
-                                        check_plant_config, check_vector)
+                                        check_number, check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
