@@ -154,9 +154,12 @@ class Arm:
     damping: np.ndarray = _vector(2.0, 2.0, 2.0, 60.0, 60.0, 60.0)
     nullspace_stiffness: float = 10.0
     torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+    # The impedance's spring wrench bound, same order as stiffness (N m, N).
+    wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 4.0)
 
     def __post_init__(self):
         self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
+        self.wrench_limit = _positive("wrench_limit", self.wrench_limit, 6)
         self.stiffness = _positive("stiffness", self.stiffness, 6)
         self.damping = _positive("damping", self.damping, 6, allow_zero=True)
         check_number("nullspace_stiffness", self.nullspace_stiffness, ge=0)
@@ -244,6 +247,8 @@ class KgrlSettings:
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
+    action_cost: float = 0.01  # Eq. 22's weights: r_a = -action_cost a^T a,
+    force_cost: float = 0.01   # r_f = -force_cost f^T f
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
     # manual: the Eq. 21 box |x|, |y| <= xy_limit; learned: from the demonstrations
     # (margin in m / rad, the outputs' SI units).
@@ -257,6 +262,8 @@ class KgrlSettings:
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
             check_number(name, getattr(self, name), gt=0)
         check_number("settle_time", self.settle_time, ge=0)
+        for name in ("action_cost", "force_cost"):
+            check_number(name, getattr(self, name), ge=0)
         for name in ("horizon", "n_components"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
