@@ -102,9 +102,11 @@ def demonstration_envelope(demos, s) -> tuple[np.ndarray, np.ndarray, np.ndarray
                                   f"(time); got inputs of shape {s.shape}")
         s = s[:, 0]
     d_s = np.asarray(demos.s, dtype=float)
+    if d_s.ndim == 3 and d_s.shape[2] == 1:
+        d_s = d_s[:, :, 0]
     if d_s.ndim != 2:
-        raise ShapeError("demos", f"the envelope needs scalar inputs s (M, N), got "
-                                  f"{d_s.shape}")
+        raise ShapeError("demos", f"the envelope aligns demonstrations along a scalar input "
+                                  f"(time); got inputs of shape {d_s.shape}")
     eta = np.asarray(demos.eta, dtype=float)
     n, o = len(s), eta.shape[2]
     lo = np.full((n, o), np.inf)

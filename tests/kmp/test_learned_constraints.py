@@ -190,3 +190,18 @@ def test_bad_input_is_a_one_line_error_naming_the_field():
                                 np.tile(np.eye(3), (len(ref.s), 1, 1)))
     with pytest.raises(ShapeError, match="^demos: 2 outputs, the reference has 3"):
         from_demonstrations(demos, three)
+
+
+def test_the_envelope_needs_a_scalar_input():
+    demos = _demos(seed=6)
+    s = _common_range(demos, 10)
+    as_column = Demonstrations(demos.s[:, :, None], demos.eta, demos.names, ("t",))
+    assert all(np.array_equal(a, b) for a, b in zip(demonstration_envelope(as_column, s),
+                                                    demonstration_envelope(demos, s)))
+    planar = Demonstrations(np.stack([demos.s, demos.s], axis=2), demos.eta, demos.names,
+                            ("u", "v"))
+    with pytest.raises(ShapeError, match=r"^demos: the envelope aligns demonstrations along "
+                                         r"a scalar input"):
+        demonstration_envelope(planar, s)
+    with pytest.raises(ShapeError, match=r"^s: the envelope aligns"):
+        demonstration_envelope(demos, np.c_[s, s])
