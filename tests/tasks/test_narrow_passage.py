@@ -240,10 +240,10 @@ def test_learned_constraints_keep_every_extreme_command_inside_and_out_of_the_zo
     from kgrl_drake.tasks.narrow_passage.builder import fit_models
 
     manual = fit_models(scenario)
-    assert manual.G.shape == (400, 1, 2) and np.all(manual.c == -0.6)
+    assert manual.stepper.G.shape == (400, 1, 2) and np.all(manual.stepper.c == -0.6)
     learned_sc = load_scenario(overrides=["constraints.source=learned"])
     models = fit_models(learned_sc)
-    ref, G, c = models.reference, models.G, models.c
+    ref, G, c = models.reference, models.stepper.G, models.stepper.c
     assert G.shape == (400, 4, 2) and c.shape == (400, 4)
     assert np.all(np.einsum("nfo,no->nf", G, ref.mu) >= c)     # the mean is feasible
     # The learned upper bound on x stays below the real zone: the envelope's widest swing

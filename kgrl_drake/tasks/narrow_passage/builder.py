@@ -123,11 +123,9 @@ class NarrowPassageModels:
     demonstrations: object  # Demonstrations
     reference: object  # ReferenceTrajectory (GMR: s, mu, sigma)
     p_kmp: np.ndarray  # (N, 2) vanilla KMP mean at the reference points (residual's p^kmp)
-    stepper: object  # RecedingHorizonStepper with the KGRL constraints (G, c)
+    stepper: object  # RecedingHorizonStepper with the KGRL constraints (.G, .c)
     null_space_gain: np.ndarray  # (N, 2): |d x_cmd / d xi_x|, |d y_cmd / d xi_y| per point
     xi_scale: float  # action 1 -> xi
-    G: np.ndarray  # (N, F, 2) KGRL's constraints g^T p >= c at every reference point ...
-    c: np.ndarray  # (N, F)    ... manual (x <= 0.6) or learned (scenario.constraints)
 
 
 def _scenario_key(sc: NarrowPassageScenario) -> str:
@@ -194,7 +192,7 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
         xi_scale = mk.xi_scale
     else:
         xi_scale = float(sc.methods.residual.scale / max(gain.max(), cross))
-    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, G, c)
+    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale)
     _MODEL_CACHE[key] = models
     return models
 
