@@ -18,6 +18,22 @@ H = K A Sigma = Sigma - gamma Sigma A Sigma; the dual QP is built from the same 
 (q = G^T m - C, Q = G^T H G). The command is then checked against the constraints of s_n
 (to 1e-7) before it is returned. With a uniform grid and a stationary kernel (the
 time-driven case), K, K^ and K_ are the same for every full window and are built once.
+
+State-driven case (vector inputs s (N, I), e.g. the robot's position): the current input
+x selects the reference point n nearest to it (:meth:`RecedingHorizonStepper.nearest`),
+and the window of n is either the h reference points nearest to s_n (``window="nearest"``,
+the default for vector inputs: n itself first, then by distance) or the next h in the
+order of the reference (``window="order"``). K, K^ and K_ then change from window to window;
+all of them, and the maps above, are still built once per window, so a step costs a
+nearest-point search plus the solve (:meth:`RecedingHorizonStepper.step_at`). The command
+is E[eta(s_n)], at the reference point where the constraints are imposed and checked.
+
+Derivative rows ``G_v, c_v`` (g_v^T eta_dot(s_i) >= c_v at the window's points, scalar
+inputs): the window's map of [eta; eta_dot] at its points is written out explicitly,
+y = y0 + Y1 xi + H_ext F alpha with H_ext = [[K A Sigma, Sigma A Db], [Da A Sigma,
+(Dab - Da A Db) / g]] and F = blockdiag(G, G_v) (``docs/lc-ns-kmp.md``), so Q = F^T H_ext F,
+q = F^T y - C, and the command and its derivative at s_n are rows of y. Both are checked
+(``StepResult.command_dot``).
 """
 from __future__ import annotations
 
@@ -27,11 +43,13 @@ from typing import Callable
 
 import numpy as np
 
-from kgrl_drake.kmp._checks import as_float_array, check_constraints, check_reference
+from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_points,
+                                    check_reference)
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
-from kgrl_drake.kmp.lcns import check_settings, raise_if_infeasible
+from kgrl_drake.kmp.lcns import (check_derivative_constraints, check_settings,
+                                 raise_if_infeasible)
 from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, solve_working_set
 
 
@@ -47,13 +65,19 @@ class StepResult:
     ``command``: E[eta(s_n)] (output_size,). ``solved``: False when the QP failed and
     ``command`` is the window's unmodulated constrained (LC-KMP) prediction, xi ignored,
     which was checked against the constraints. ``n_active``: constraints with alpha > 0.
-    ``alpha``: the window's multipliers (F_w,).
+    ``alpha``: the window's multipliers (F_w,). ``command_dot``: with derivative rows, the
+    derivative d eta/ds of the prediction at s_n, checked against them (else None).
+    ``window``: the window's reference indices
+    (the rows of ``alpha`` are window position * F + f); pass the whole result as the next
+    step's ``warm_start`` to map the active set between any two windows.
     """
 
     command: np.ndarray
     solved: bool
     n_active: int
     alpha: np.ndarray
+    window: np.ndarray | None = None
+    command_dot: np.ndarray | None = None
 
 
 @dataclass
@@ -73,23 +97,33 @@ class _Maps:
     G0: np.ndarray | None = None
     c_0: np.ndarray | None = None
     robust: bool = False
+    # With derivative rows: command_dot = d0 + D1 xi + D2 alpha, checked on G_v0 / c_v0.
+    d0: np.ndarray | None = None
+    D1: np.ndarray | None = None
+    D2: np.ndarray | None = None
+    Gv0: np.ndarray | None = None
+    cv_0: np.ndarray | None = None
 
 
 @dataclass
 class _Window:
-    start: int
-    stop: int
+    sel: slice | np.ndarray     # the window's reference points; sel[0] is the command point
+    idx: np.ndarray             # the same as indices
     maps: _Maps
     fallback: np.ndarray | None = None       # unmodulated constrained command (checked)
     fallback_alpha: np.ndarray | None = None
+    fallback_dot: np.ndarray | None = None
 
 
 class RecedingHorizonStepper:
     """LC-NS-KMP over a sliding window of ``horizon`` reference points (Algorithm 1).
 
     Parameters are those of :class:`~kgrl_drake.kmp.lcns.LcNsKmp` (``beta`` defaults to 1
-    here), plus ``horizon`` h >= 1 and ``precompute`` (True: build every window in
-    ``__init__``; False: build a window on first use and keep it).
+    here), plus ``horizon`` h >= 1, ``precompute`` (True: build every window in
+    ``__init__``; False: build a window on first use and keep it) and ``window``:
+    ``"order"`` (points n .. n+h-1, the default for scalar inputs s (N,)) or
+    ``"nearest"`` (the h reference points nearest to s_n, the default for vector inputs
+    s (N, I); see the module docstring).
 
     ``solver``: ``"active-set"`` (the default here, kept for compatibility), ``"osqp"``
     (Drake ``MathematicalProgram`` + OSQP, the default of ``LcNsKmpSystem``) or
@@ -114,14 +148,19 @@ class RecedingHorizonStepper:
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
                  beta: float = 1.0, G=None, c=None, solver: str = "active-set",
                  with_velocity: bool = False, kernel: Callable | None = None,
-                 precompute: bool = True):
+                 precompute: bool = True, window: str | None = None, G_v=None, c_v=None):
         s, mu, sigma = check_reference(s, mu, sigma)
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
         self.horizon = int(horizon)
+        if window is None:
+            window = "order" if s.ndim == 1 else "nearest"
+        if window not in ("order", "nearest"):
+            raise ShapeError("window", f"must be 'order' or 'nearest', got {window!r}")
+        self.window = window
         (self.lam, self.beta, self.l, self.kernel, self.with_velocity,
          self.solver) = check_settings(mu, l=l, lam=lam, beta=beta, kernel=kernel,
-                                       with_velocity=with_velocity, solver=solver)
+                                       with_velocity=with_velocity, solver=solver, s=s)
         self.gamma = self.lam + self.beta
         D = mu.shape[1]
         self.s, self.mu, self.sigma = s, mu, sigma
@@ -130,11 +169,19 @@ class RecedingHorizonStepper:
         self.G, self.c = check_constraints(G, c, len(s), D)
         if self.G is not None:
             raise_if_infeasible(self.G, self.c, s)
+        self.G_v, self.c_v = check_derivative_constraints(
+            G_v, c_v, s, with_velocity=self.with_velocity, kernel=self.kernel, n_out=D)
+        if self.G_v is not None and self.G is None:
+            self.G, self.c = np.zeros((len(s), 0, D)), np.zeros((len(s), 0))
+        self.n_velocity_constraints = 0 if self.G_v is None else self.G_v.shape[1]
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
-        steps = np.diff(s)
+        self._rows_per_point = self.n_constraints + self.n_velocity_constraints
         stationary = isinstance(self.kernel, SquaredExponential) or getattr(
             self.kernel, "stationary", False)
-        self._uniform = bool(stationary and len(s) > 1 and
+        scalar = s.ndim == 1 or s.shape[1] == 1
+        steps = np.diff(s.reshape(-1)) if scalar else np.zeros(0)
+        self._uniform = bool(stationary and scalar and window == "order" and len(s) > 1 and
+                             np.all(steps > 0) and
                              np.allclose(steps, steps[0], rtol=1e-9, atol=0.0))
         self._shared: dict[int, tuple] = {}
         self._qps: dict[int, NonNegativeQp] = {}
@@ -162,16 +209,52 @@ class RecedingHorizonStepper:
     def xi_size(self) -> int:
         return self._D
 
+    @property
+    def input_dim(self) -> int | None:
+        """I for vector inputs s (N, I), None for scalar inputs s (N,)."""
+        return None if self.s.ndim == 1 else self.s.shape[1]
+
+    def nearest(self, x) -> int:
+        """The index n of the reference input nearest to ``x`` (Euclidean distance; a
+        number for scalar inputs, an (I,) vector for vector inputs)."""
+        if self.s.ndim == 1:
+            arr = as_float_array("x", x, (0, 1))
+            if arr.size != 1:
+                raise ShapeError("x", f"expected one number for the scalar inputs of s, got "
+                                      f"shape {arr.shape}")
+            return int(np.abs(self.s - float(arr.reshape(-1)[0])).argmin())
+        xa = np.asarray(x, dtype=float) if isinstance(x, np.ndarray) else None
+        if xa is None or xa.shape != self.s.shape[1:] or not np.isfinite(xa).all():
+            xa = check_points("x", np.reshape(as_float_array("x", x, (1, 2)), (1, -1)),
+                              self.s, "1")[0]
+        d = self.s - xa
+        return int(np.einsum("ni,ni->n", d, d).argmin())
+
+    def window_indices(self, n: int) -> np.ndarray:
+        """The reference indices of window n; the first is n, where the command is."""
+        return self._window(int(n)).idx.copy()
+
+    def _select(self, n: int):
+        """(selector, indices) of window n."""
+        if self.window == "order":
+            stop = min(n + self.horizon, self.n_steps)
+            return slice(n, stop), np.arange(n, stop)
+        d = self.s - self.s[n]
+        dist = np.einsum("ni,ni->n", d, d) if d.ndim == 2 else d * d
+        dist[n] = -1.0                                   # n first, then by distance
+        idx = np.argsort(dist, kind="stable")[:self.horizon]
+        return idx, idx
+
     # ---- precomputation ---------------------------------------------------------------
     def _kern(self, a, b):
         return block_kernel(self.kernel, a, b, self._O, self.with_velocity)
 
-    def _kernels(self, start: int, stop: int):
+    def _kernels(self, sel):
         """(K_w, K^_w, K_) for the window; shared across full windows on a uniform grid."""
-        h = stop - start
+        sw = self.s[sel]
+        h = len(sw)
         if self._uniform and h in self._shared:
             return self._shared[h]
-        sw = self.s[start:stop]
         mats = (self._kern(sw, sw), self._kern(sw, sw[:1]), self._kern(sw[:1], sw[:1]))
         if self._uniform:
             self._shared[h] = mats
@@ -182,26 +265,25 @@ class RecedingHorizonStepper:
         win = self._windows[n]
         if win is not None:
             return win
-        start, stop = n, min(n + self.horizon, self.n_steps)
-        maps = self._maps(start, stop, self.gamma, self.beta)
-        win = _Window(start, stop, maps)
+        sel, idx = self._select(n)
+        maps = self._maps(sel, self.gamma, self.beta)
+        win = _Window(sel, idx, maps)
         # The fallback is LC-KMP without null space (A = (K + lam Sigma)^{-1}, xi unused):
         # with beta = 0 those are the maps above.
-        if not self.n_constraints:
+        if not self._rows_per_point:
             win.fallback, win.fallback_alpha = maps.c0, np.zeros(0)
         else:
-            fb = maps if self.beta == 0 else self._maps(start, stop, self.lam, 0.0)
+            fb = maps if self.beta == 0 else self._maps(sel, self.lam, 0.0)
             res = self._solve(fb, np.zeros(self._D), None)
             if res is None:
-                fb = self._maps(start, stop, self.lam, 0.0, robust=True)
+                fb = self._maps(sel, self.lam, 0.0, robust=True)
                 res = self._solve(fb, np.zeros(self._D), None)
             if res is not None:
-                win.fallback, win.fallback_alpha = res
+                win.fallback, win.fallback_alpha, win.fallback_dot = res
         self._windows[n] = win
         return win
 
-    def _maps(self, start: int, stop: int, g: float, b: float,
-              robust: bool = False) -> _Maps:
+    def _maps(self, sel, g: float, b: float, robust: bool = False) -> _Maps:
         """The window's :class:`_Maps` from one Cholesky factor L L^T = K + g Sigma and one
         triangular solve Y = L^{-1} [Sigma G, K^, mu, Sigma]; products X^T Y of its blocks
         are x^T A y. The command is written at the reference point s_n (Eq. 15
@@ -214,32 +296,35 @@ class RecedingHorizonStepper:
         Q = G^T H G), so the command's constraint values are those the QP drives to >= 0.
         ``robust``: H is formed explicitly and made PSD (for a window whose rounding broke
         the fast form; the cost is one eigendecomposition of the window)."""
+        if self.G_v is not None:
+            return self._maps_derivative(sel, g, b, robust)
         D, F = self._D, self.n_constraints
-        h = stop - start
-        K, Khat, Klow = self._kernels(start, stop)
-        sig_w = self.sigma[start:stop]
+        K, Khat, Klow = self._kernels(sel)
+        sig_w = self.sigma[sel]
+        h = len(sig_w)
+        n0 = sel.start if isinstance(sel, slice) else int(sel[0])     # the command point
         Sig = blockdiag(sig_w)
-        mu_w = self.mu[start:stop].reshape(-1)
+        mu_w = self.mu[sel].reshape(-1)
         Klow_inv = np.linalg.inv(Klow)
         fac = SpdFactor(K + g * Sig)
         Z0 = Sig if robust else Sig[:, :D]                  # Sigma (or its first block)
         nz = Z0.shape[1]
         parts = [Z0, Khat, mu_w[:, None]]
         if F and not robust:
-            G_w = self.G[start:stop]                         # (h, F, D)
+            G_w = self.G[sel]                                # (h, F, D)
             parts.insert(0, self._sigma_g(sig_w, G_w))       # Sigma G, (hD, hF)
         Y = fac.half_solve(np.hstack(parts))
         k0 = h * F if F and not robust else 0
         XZ, XK, Xm = Y[:, k0:k0 + nz], Y[:, k0 + nz:k0 + nz + D], Y[:, -1]
         # m at the points of XZ's columns; xi moves it through Mxi = b Sigma A K^ K_^{-1}.
-        m = (mu_w if robust else self.mu[start]) - g * (XZ.T @ Xm)
+        m = (mu_w if robust else self.mu[n0]) - g * (XZ.T @ Xm)
         Mxi = b * ((XZ.T @ XK) @ Klow_inv)
         maps = _Maps(c0=m[:D], C1=Mxi[:D], robust=robust)
         if not F:
             return maps
-        G_w = self.G[start:stop]
-        maps.G0, maps.c_0 = self.G[start], self.c[start]
-        C = self.c[start:stop].reshape(-1)
+        G_w = self.G[sel]
+        maps.G0, maps.c_0 = self.G[n0], self.c[n0]
+        C = self.c[sel].reshape(-1)
         if robust:
             H = psd_part(Sig - g * (XZ.T @ XZ))
             HG = np.einsum("imd,mfd->imf", H.reshape(h * D, h, D), G_w).reshape(h * D, h * F)
@@ -253,11 +338,65 @@ class RecedingHorizonStepper:
             maps.C2 = SG[:D] - g * (XZ.T @ XG)
             GSG = blockdiag(np.einsum("nfd,ned->nfe", G_w, SG_blocks(sig_w, G_w)))
             Q = GSG - g * (XG.T @ XG)
-            Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[start:stop]).reshape(-1)
+            Gt_mu = np.einsum("nfd,nd->nf", G_w, self.mu[sel]).reshape(-1)
             maps.q0 = Gt_mu - C - g * (XG.T @ Xm)
             maps.Q1 = b * ((XG.T @ XK) @ Klow_inv)
         maps.Q = 0.5 * (Q + Q.T)
         return maps
+
+    def _maps_derivative(self, sel, g: float, b: float, robust: bool) -> _Maps:
+        """The window's maps with derivative rows (module docstring): the explicit map
+        of [eta; eta_dot] at the window's points from one Cholesky factor of K + g Sigma
+        (``robust``: made PSD)."""
+        D = self._D
+        sw = self.s[sel]
+        h = len(sw)
+        n0 = sel.start if isinstance(sel, slice) else int(sel[0])
+        eye = np.eye(D)
+        K, Khat, Klow = self._kernels(sel)
+        Da, Db, Dab = (np.kron(np.asarray(fn(sw, sw), float), eye)
+                       for fn in (self.kernel.d_a, self.kernel.d_b, self.kernel.d_ab))
+        Da_hat = np.kron(np.asarray(self.kernel.d_a(sw, sw[:1]), float), eye)   # (hD, D)
+        Sig = blockdiag(self.sigma[sel])
+        mu_w = self.mu[sel].reshape(-1)
+        Klow_inv = np.linalg.inv(Klow)
+        fac = SpdFactor(K + g * Sig)
+        Y = fac.half_solve(np.hstack([Sig, Db, Khat, mu_w[:, None]]))
+        hd = h * D
+        Zs, Zd, XK, Xm = Y[:, :hd], Y[:, hd:2 * hd], Y[:, 2 * hd:2 * hd + D], Y[:, -1]
+        H = np.block([[Sig - g * (Zs.T @ Zs), Zs.T @ Zd],
+                      [Zd.T @ Zs, (Dab - Zd.T @ Zd) / g]])
+        if robust:
+            H = psd_part(H)
+        # y = [eta; eta_dot] at the window's points: y0 + Y1 xi + H F alpha.
+        y0 = np.concatenate([mu_w - g * (Zs.T @ Xm), Zd.T @ Xm])
+        Y1 = np.vstack([b * (Zs.T @ XK), (b / g) * (Da_hat - Zd.T @ XK)]) @ Klow_inv
+        Fb = np.block([[blockdiag(np.swapaxes(self.G[sel], 1, 2)),
+                        np.zeros((hd, h * self.n_velocity_constraints))],
+                       [np.zeros((hd, h * self.n_constraints)),
+                        blockdiag(np.swapaxes(self.G_v[sel], 1, 2))]])
+        HF = H @ Fb
+        # Rows of alpha point-major over [position rows, derivative rows] of each point.
+        order = self._row_order(h)
+        HF, Fb = HF[:, order], Fb[:, order]
+        C = np.concatenate([self.c[sel].reshape(-1), self.c_v[sel].reshape(-1)])[order]
+        maps = _Maps(c0=y0[:D], C1=Y1[:D], robust=robust)
+        maps.C2, maps.d0, maps.D1, maps.D2 = HF[:D], y0[hd:hd + D], Y1[hd:hd + D], HF[hd:hd + D]
+        maps.G0, maps.c_0 = self.G[n0], self.c[n0]
+        maps.Gv0, maps.cv_0 = self.G_v[n0], self.c_v[n0]
+        Q = Fb.T @ HF
+        maps.Q = 0.5 * (Q + Q.T)
+        maps.q0 = Fb.T @ y0 - C
+        maps.Q1 = Fb.T @ Y1
+        return maps
+
+    def _row_order(self, h: int) -> np.ndarray:
+        """Permutation from [all position rows; all derivative rows] to point-major rows
+        (point i: its F position rows, then its F_v derivative rows)."""
+        F, Fv = self.n_constraints, self.n_velocity_constraints
+        pos = np.arange(h * F).reshape(h, F)
+        der = h * F + np.arange(h * Fv).reshape(h, Fv)
+        return np.hstack([pos, der]).reshape(-1)
 
     @staticmethod
     def _sigma_g(sig_w, G_w) -> np.ndarray:
@@ -271,7 +410,8 @@ class RecedingHorizonStepper:
     def _solve(self, maps: _Maps, xi: np.ndarray, active):
         """The command and alpha of Eq. (16) for ``xi``, checked on the command itself:
         (command, alpha), or None when the QP fails or the command misses a constraint
-        of s_n by more than ``ACCEPT_TOL``."""
+        of s_n by more than ``ACCEPT_TOL`` (with derivative rows: (command, alpha,
+        command_dot), the derivative checked the same way)."""
         cmd = maps.c0 + maps.C1 @ xi
         q = maps.q0 + maps.Q1 @ xi
         # Constraint generation on the window's rows: usually 0-3 of them bind, so the
@@ -286,8 +426,14 @@ class RecedingHorizonStepper:
         if not sol.success:
             return None
         out = cmd + maps.C2 @ sol.alpha
-        if np.all(np.isfinite(out)) and (maps.G0 @ out - maps.c_0).min() >= -ACCEPT_TOL:
-            return out, sol.alpha
+        if not (np.all(np.isfinite(out)) and
+                (maps.G0 @ out - maps.c_0).min(initial=np.inf) >= -ACCEPT_TOL):
+            return None
+        if maps.D2 is None:
+            return out, sol.alpha, None
+        dot = maps.d0 + maps.D1 @ xi + maps.D2 @ sol.alpha
+        if np.all(np.isfinite(dot)) and (maps.Gv0 @ dot - maps.cv_0).min() >= -ACCEPT_TOL:
+            return out, sol.alpha, dot
         return None
 
     def with_solver(self, solver: str) -> "RecedingHorizonStepper":
@@ -303,9 +449,11 @@ class RecedingHorizonStepper:
         """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,).
 
         ``xi`` is the desired output at s_n (an absolute target, as in Eq. 13: xi = mu_n
-        leaves the prediction almost unchanged). ``warm_start``: optionally the
-        ``StepResult.alpha`` of step n-1; it is shifted by one point and seeds the solver.
-        A ``solved`` command meets the constraints of s_n to 1e-7, checked on the command.
+        leaves the prediction almost unchanged). ``warm_start``: optionally the previous
+        :class:`StepResult` (its active rows seed the solver on the reference points both
+        windows share, whatever the windows), or the ``StepResult.alpha`` of step n-1 of
+        ``window="order"`` windows (shifted by one point). A ``solved`` command meets the
+        constraints of s_n to 1e-7, checked on the command.
         """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
@@ -315,26 +463,47 @@ class RecedingHorizonStepper:
                                     f"s_n), got shape {np.shape(xi)}")
         win = self._window(int(n))
         maps = win.maps
-        if not self.n_constraints:
-            return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0))
+        if not self._rows_per_point:
+            return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0), win.idx)
         active = None
-        if warm_start is not None:
+        F = self._rows_per_point
+        if isinstance(warm_start, StepResult) and warm_start.window is not None:
+            # The previous window's active rows, on the points this window shares with it.
+            prev = np.asarray(warm_start.alpha, float).reshape(len(warm_start.window), F) > 0
+            pos = np.full(self.n_steps, -1)
+            pos[win.idx] = np.arange(len(win.idx))
+            here = pos[warm_start.window]
+            keep = here >= 0
+            act = np.zeros((len(win.idx), F), dtype=bool)
+            act[here[keep]] = prev[keep]
+            active = act.reshape(-1)
+        elif warm_start is not None:
             # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
             size = len(maps.q0)
-            prev = np.asarray(warm_start, float).reshape(-1)[self.n_constraints:]
+            if isinstance(warm_start, StepResult):
+                warm_start = warm_start.alpha
+            prev = np.asarray(warm_start, float).reshape(-1)[F:]
             active = np.zeros(size, dtype=bool)
             active[:min(len(prev), size)] = prev[:size] > 0
         res = self._solve(maps, xi, active)
         if res is None and not maps.robust:
             # Rounding broke the fast form of this window: rebuild it with an explicit PSD
             # output map, once, and keep it.
-            win.maps = maps = self._maps(win.start, win.stop, self.gamma, self.beta, True)
+            win.maps = maps = self._maps(win.sel, self.gamma, self.beta, True)
             res = self._solve(maps, xi, active)
         if res is not None:
-            out, alpha = res
-            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha)
+            out, alpha, dot = res
+            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha, win.idx, dot)
         if win.fallback is None:
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
         return StepResult(win.fallback.copy(), False,
-                          int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy())
+                          int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy(),
+                          win.idx, None if win.fallback_dot is None else win.fallback_dot.copy())
+
+    def step_at(self, x, xi, warm_start=None) -> StepResult:
+        """The state-driven step: :meth:`step` at the reference point nearest to the
+        current input ``x`` (:meth:`nearest`; (I,) for vector inputs). ``xi`` is placed at
+        that point and the command is E[eta] there; pass the previous result as
+        ``warm_start``."""
+        return self.step(self.nearest(x), xi, warm_start=warm_start)

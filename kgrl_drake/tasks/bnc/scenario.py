@@ -27,8 +27,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from kgrl_drake import resources
 from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
-from kgrl_drake.tasks.scenarios import (ScenarioError, check_choice, check_number,
-                                        check_plant_config, check_vector)
+from kgrl_drake.tasks.bnc.policies import POSE_NAMES
+from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
+                                        check_number, check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
@@ -153,9 +154,12 @@ class Arm:
     damping: np.ndarray = _vector(2.0, 2.0, 2.0, 60.0, 60.0, 60.0)
     nullspace_stiffness: float = 10.0
     torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+    # The impedance's spring wrench bound, same order as stiffness (N m, N).
+    wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 4.0)
 
     def __post_init__(self):
         self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
+        self.wrench_limit = _positive("wrench_limit", self.wrench_limit, 6)
         self.stiffness = _positive("stiffness", self.stiffness, 6)
         self.damping = _positive("damping", self.damping, 6, allow_zero=True)
         check_number("nullspace_stiffness", self.nullspace_stiffness, ge=0)
@@ -219,6 +223,13 @@ class DemoSettings:
             check_number(name, int(value), ge=low)
 
 
+def _constraints() -> ConstraintSettings:
+    # Learned: the demonstrations' XY envelope at every reference point, 0.1 mm wider (the
+    # GMR mean leaves the raw envelope by up to 0.07 mm).
+    return ConstraintSettings(source="manual", kind="envelope", margin=1.0e-4,
+                              outputs=["x", "y"], k=2.0)
+
+
 @dataclass
 class KgrlSettings:
     """The LC-NS-KMP and action settings of the KGRL env (paper §IV-B, Eq. 17 and 21)."""
@@ -236,12 +247,23 @@ class KgrlSettings:
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
+    action_cost: float = 0.01  # Eq. 22's weights: r_a = -action_cost a^T a,
+    force_cost: float = 0.01   # r_f = -force_cost f^T f
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
+    # manual: the Eq. 21 box |x|, |y| <= xy_limit; learned: from the demonstrations
+    # (margin in m / rad, the outputs' SI units).
+    constraints: ConstraintSettings = field(default_factory=_constraints)
 
     def __post_init__(self):
+        unknown = [o for o in self.constraints.outputs if o not in POSE_NAMES]
+        if unknown:
+            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; the pose "
+                                f"is {list(POSE_NAMES)}")
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
             check_number(name, getattr(self, name), gt=0)
         check_number("settle_time", self.settle_time, ge=0)
+        for name in ("action_cost", "force_cost"):
+            check_number(name, getattr(self, name), ge=0)
         for name in ("horizon", "n_components"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
