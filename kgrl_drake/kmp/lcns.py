@@ -62,6 +62,8 @@ WORKING_SET_BATCH = 200
 # only while its rank stays below this fraction of N.
 GUESS_RTOL = 1e-14
 GUESS_MAX_RANK_FRACTION = 1.0 / 3.0
+# A working-set QP with more rows than this and no warm start goes to the chosen solver.
+COLD_ROWS_FOR_SOLVER = 50
 # A query input within this (relative) distance of a reference input is that reference
 # point: it gets the output at the references, the one the constraints are checked on.
 REFERENCE_MATCH_RTOL = 1e-12
@@ -570,25 +572,36 @@ class LcNsKmp:
         sol = solve_working_set(q, gram, lambda W, a: q + Y.T @ (Y[:, W] @ a),
                                 lambda Qw, qw, a0: self._qp(len(qw), "active-set").solve(
                                     Qw, qw, a0, a0 > 0),
-                                WORKING_SET_BATCH, sequences=self.n_constraints)
+                                WORKING_SET_BATCH, sequences=self._sequences)
         if not np.any(sol.alpha > 0):
             return None
         rows = np.flatnonzero(sol.alpha > 0)
         return rows, sol.alpha[rows]
+
+    @property
+    def _sequences(self) -> int:
+        """F for :func:`~kgrl_drake.kmp.qp.solve_working_set` for a scalar input (N,) or
+        (N, 1) (the same path, bit for bit; with increasing s rows n and n + 1 of one
+        constraint are neighbours), else 0: for vector inputs n carries no neighbourhood.
+        Only the order in which rows enter depends on it, not the answer."""
+        return self.n_constraints if self.s.ndim == 1 or self.s.shape[1] == 1 else 0
 
     def _solve_working_set(self, fit: _Fit, q: np.ndarray, m: np.ndarray) -> QpSolution:
         """Constraint generation (:func:`kgrl_drake.kmp.qp.solve_working_set`): Q is built
         on the working set only (cached per gamma across predictions), and each round's
         residuals are those of the output itself (:meth:`_output`).
 
-        Rows enter where the violation peaks along s (local minima of the residual of each
-        constraint f over the points n): with a smooth kernel one push at a peak also
+        With a scalar input, rows enter where the violation peaks along s (local minima of
+        the residual of each constraint f over the points n): with a smooth kernel one push
+        at a peak also
         lifts its neighbours, so adding the most violated rows wholesale would fill W with
         near-duplicate rows that never become active. Each round's small QP is solved by
         the exact active-set solver, warm-started from the last round's alpha (the
-        :data:`~kgrl_drake.kmp.qp.FALLBACK_CHAIN` of ``"active-set"`` behind it); the
-        answer is exact either way, and a Drake solve per round costs more than the
-        whole warm-started solve."""
+        :data:`~kgrl_drake.kmp.qp.FALLBACK_CHAIN` of ``"active-set"`` behind it): a Drake
+        solve per round costs more than the whole warm-started solve. Only a cold start on
+        more than ``COLD_ROWS_FOR_SOLVER`` rows (vector inputs, where every violated row
+        enters at once) goes to the chosen ``solver`` first. The answer is exact either
+        way."""
         nf = len(q)
 
         def residual(W, a):
@@ -606,15 +619,23 @@ class LcNsKmp:
             grown["W"] = W.copy()
             return grown["Q"]
 
-        guess = self._support_guess(fit, q)
-        return solve_working_set(q, gram, residual,
-                                 lambda Q, qw, a0: self._qp(len(qw), "active-set").solve(
-                                     Q, qw, a0, a0 > 0),
+        # Rows entering at the residual's peaks take several rounds; the guess saves them.
+        # Without an order along s all violated rows enter at once and no guess is needed.
+        guess = self._support_guess(fit, q) if self._sequences else None
+        def subsolve(Q, qw, a0):
+            # Warm or small: the exact active-set solver. A cold start on many rows goes to
+            # the chosen solver first (its iterate's support is then polished exactly):
+            # Lawson-Hanson would add the rows one by one.
+            cold = not np.any(a0) and len(qw) > COLD_ROWS_FOR_SOLVER
+            return self._qp(len(qw), self.solver if cold else "active-set").solve(
+                Q, qw, a0, a0 > 0)
+
+        return solve_working_set(q, gram, residual, subsolve,
                                  WORKING_SET_BATCH,
                                  initial=None if guess is None else guess[0],
                                  initial_alpha=None if guess is None else guess[1],
                                  columns=lambda rows: self._Q_cols(fit, rows),
-                                 sequences=self.n_constraints)
+                                 sequences=self._sequences)
 
     def _raise_unsolved(self, sol: QpSolution) -> None:
         raise_if_infeasible(self.G, self.c, self.s)

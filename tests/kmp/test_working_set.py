@@ -139,3 +139,28 @@ def test_no_low_rank_guess_without_an_invertible_sigma_or_with_velocities():
     # The singular covariance still gets the exact answer (no guess, the plain working set).
     full = LcNsKmp(s, mu, sing, solver="clarabel", working_set=False, **kw)
     np.testing.assert_allclose(model.predict(s), full.predict(s), atol=1e-8)
+
+
+def test_vector_inputs_take_every_violated_row_and_no_guess(monkeypatch):
+    """With s (N, 2) the rows n, n + 1 are not neighbours: no local-minimum rule, no
+    low-rank guess; the answer still equals the full dense QP."""
+    import kgrl_drake.kmp.lcns as lcns
+
+    rng = np.random.default_rng(1)
+    g = np.stack(np.meshgrid(np.linspace(0, 3, 12), np.linspace(0, 3, 12)), -1).reshape(-1, 2)
+    s = g + 0.01 * rng.standard_normal(g.shape)
+    mu = np.column_stack([np.sin(s[:, 0]), np.cos(s[:, 1])])
+    sigma = np.tile(1e-3 * np.eye(2), (len(s), 1, 1))
+    G = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    c = np.array([-np.quantile(mu[:, 0], 0.6), np.quantile(mu[:, 1], 0.4)])
+    seen = []
+    real = lcns.solve_working_set
+    monkeypatch.setattr(lcns, "solve_working_set",
+                        lambda *a, **k: seen.append(k.get("sequences")) or real(*a, **k))
+    model = LcNsKmp(s, mu, sigma, l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+    got = model.predict(s)
+    assert model.working_set and seen == [0]            # one call: the exact path, no guess
+    full = LcNsKmp(s, mu, sigma, l=2.0, lam=1.0, beta=1.0, G=G, c=c, solver="clarabel",
+                   working_set=False)
+    np.testing.assert_allclose(got, full.predict(s), atol=1e-8)
+    assert np.count_nonzero(model.alpha_) >= 5
