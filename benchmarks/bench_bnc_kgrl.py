@@ -2,6 +2,7 @@
 
     kgrl bench bnc-kgrl --runs 8 [--episodes 45] [--jobs 2] [--out out/bench/bnc_kgrl]
                         [--address auto | ray://host:10001] [--cpus-per-trial 1]
+                        [--max-retries 3] [--vanilla-episodes 5]
     kgrl bench bnc-kgrl --fixed-error-seed K --seed S [--episodes 45]     # one run
     kgrl bench bnc-kgrl --fresh-errors --runs 3 --episodes 100             # beyond the paper
     kgrl bench bnc-kgrl --report [--out DIR]                               # table of saved runs
@@ -11,12 +12,14 @@ insert and lock within 45 episodes, reducing the interaction force and the episo
 with no constraint violation". A **run** is one systematic jack pose error, drawn from the
 scenario's distribution (``draw_jack_error(scenario, K)``, ``--fixed-error-seed K``), plus
 one training seed ``S``; with ``--fresh-errors`` every episode draws a new error instead.
-Both arms of a run see the same errors, episode by episode:
+Both arms of a run see the same errors:
 
 * ``lfd_vanilla_kmp``: the vanilla KMP (no constraints, no null space) learned from the
-  same demonstrations, played in the same env (``command_source="vanilla-kmp"``);
-* ``kgrl_tqc``: ``kgrl train --env kgrl/Bnc-KGRL-v0`` with ``hyperparams/bnc.yml`` (the
-  paper's TQC settings), resumable.
+  same demonstrations, played in the same env (``command_source="vanilla-kmp"``); with a
+  fixed error the world is deterministic and its episodes repeat, so it plays
+  ``--vanilla-episodes`` of them; with fresh errors, one per training episode, the same draws;
+* ``kgrl_tqc``: ``kgrl train --task bnc --method kgrl`` (the id ``kgrl/Bnc-KGRL-v0``) with
+  ``hyperparams/bnc.yml`` (the paper's TQC settings), resumable.
 
 ``--runs R`` picks R runs: training seeds ``--seed`` .. ``--seed + R - 1``; with fixed errors,
 half of them with errors where the vanilla KMP fails and half where it succeeds, taken in

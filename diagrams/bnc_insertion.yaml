@@ -82,13 +82,14 @@ bnc:
     damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
-    # Bound of the impedance's spring wrench, same order (N m, N): the gantry's effort limits,
-    # and 4 N down. A plug that misses the jack and sits on its rim is pressed down by at most
-    # 4 N however deep the reference goes; the bayonet turn then drags it sideways by the rim's
-    # friction over the lateral stiffness. Measured on a missed landing (vanilla KMP, error
-    # seed 1000): 14.7 N unbounded pushed the plug 3.6 mm off the box centre, 9 N (an 8 N
-    # bound) 3.2 mm, 5 N (this bound) 2.6 mm, inside the box plus the tracking tolerance;
-    # the landings that lock (error seed 1002) are unchanged.
+    # Bound of the impedance's spring wrench |K e| per axis, same order (N m, N): the
+    # gantry's effort limits, and 4 N along the tool axis (either way). A plug that misses
+    # the jack sits on its rim and is pressed down by at most 4 N however deep the reference
+    # goes; the bayonet turn then drags it sideways by the rim's friction over the lateral
+    # stiffness. Measured on a missed landing (vanilla KMP, error seed 1000; the measured
+    # F/T force in brackets): unbounded (14.7 N) the plug went 3.6 mm off the box centre, an
+    # 8 N bound (9 N) 3.2 mm, this bound (5 N) 2.6 mm, inside the box plus the tracking
+    # tolerance; the landing that locks (error seed 1002) is unchanged.
     wrench_limit: [5.0, 5.0, 5.0, 40.0, 40.0, 4.0]
 
   lock:

@@ -47,8 +47,8 @@ from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_poi
                                     check_positive, check_reference, format_input)
 from kgrl_drake.kmp._linalg import (Gt_apply, SpdFactor, blockdiag, blockdiag_apply,
                                     pivoted_cholesky, psd_part)
-from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, QpSolveError, ShapeError,
-                                   XiSizeError)
+from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, KmpInputError, NonFiniteError,
+                                   QpSolveError, ShapeError, XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
 from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
                                solve_working_set)
@@ -186,7 +186,7 @@ def check_length(l, s: np.ndarray):
         raise ShapeError("l", f"expected shape ({s.shape[1]},) (one per input dimension of s), "
                               f"got {arr.shape}")
     if np.any(arr <= 0):
-        raise ShapeError("l", f"must be > 0, got {arr.tolist()}")
+        raise KmpInputError("l", f"must be > 0, got {arr.tolist()}")
     return tuple(float(v) for v in arr)
 
 
@@ -235,8 +235,8 @@ def check_derivative_constraints(G_v, c_v, s: np.ndarray, *, with_velocity: bool
         raise ShapeError("kernel", "derivative constraints G_v need d_a, d_b and d_ab methods")
     try:
         Gv, cv = check_constraints(G_v, c_v, len(s), n_out)
-    except ShapeError as err:                     # the same checks, named for G_v / c_v
-        raise ShapeError(err.field + "_v", str(err).split(": ", 1)[1]) from None
+    except (ShapeError, NonFiniteError) as err:  # the same checks, named for G_v / c_v
+        raise type(err)(err.field + "_v", str(err).split(": ", 1)[1]) from None
     raise_if_infeasible(Gv, cv, s, field="G_v", what="eta_dot")
     return Gv, cv
 
@@ -697,7 +697,7 @@ class LcNsKmp:
         if not np.any(alpha):
             y = m.copy()
             return y, self._Gt(y) - self._C, None
-        N, D = self.n_points, self.output_size
+        N = self.n_points
         nf = self._n_rows[0]
         ap, av = alpha[:nf], alpha[nf:]
         u_v = np.einsum("nfd,nf->nd", self.G_v, av.reshape(N, -1)).reshape(-1)   # G_v alpha_v

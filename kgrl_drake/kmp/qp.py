@@ -175,7 +175,7 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
         cand = cand[np.argsort(r[cand], kind="stable")[:batch]]
         seeded = seed
         if seed.size:
-            cand = np.union1d(cand[~np.isin(cand, seed)], seed[~np.isin(seed, W)])
+            cand = np.union1d(cand, seed[~np.isin(seed, W)])  # sorted, each row once
             seed = seed[:0]
         W = np.concatenate([W, cand])
         alpha0 = np.zeros(len(W))

@@ -68,7 +68,9 @@ class StepResult:
     ``alpha``: the window's multipliers (F_w,). ``command_dot``: with derivative rows, the
     derivative d eta/ds of the prediction at s_n, checked against them (else None).
     ``window``: the window's reference indices
-    (the rows of ``alpha`` are window position * F + f); pass the whole result as the next
+    (the rows of ``alpha`` are point-major: window position * (F + F_v) + f, a point's F
+    position rows before its F_v derivative rows; ``LcNsKmp.alpha_`` instead stacks
+    [alpha_p; alpha_v]); pass the whole result as the next
     step's ``warm_start`` to map the active set between any two windows.
     """
 

@@ -226,18 +226,25 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
     kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     if address is None:
         kwargs.update(num_cpus=num_cpus or os.cpu_count() or 1, object_store_memory=OBJECT_STORE_BYTES)
-        # A local Ray starts its workers 15 nice levels below the driver; here the workers do
-        # the sweep's work, so they keep the driver's priority (measured: beside other jobs a
-        # niced trainer ran 16x slower). The user's own RAY_worker_niceness wins.
-        os.environ.setdefault("RAY_worker_niceness", "0")
     elif num_cpus is not None:
         raise SweepError("num_cpus applies to a local Ray only, not with an address")
     # Workers inherit the driver's import path (a local Ray; a cluster's nodes need the
     # package installed).
+    # A local Ray starts its workers 15 nice levels below the driver; here the workers do
+    # the sweep's work, so they keep the driver's priority (measured: beside other jobs a
+    # niced trainer ran 16x slower). The user's own RAY_worker_niceness wins; the variable
+    # is read when the local Ray starts, and restored after.
+    niceness = "RAY_worker_niceness"
+    own = os.environ.get(niceness)
+    if address is None and own is None:
+        os.environ[niceness] = "0"
     try:
         ray.init(address=address, **kwargs)
     except ConnectionError as err:
         raise SweepError(f"address {address!r}: cannot connect to a Ray cluster ({err})") from None
+    finally:
+        if own is None:
+            os.environ.pop(niceness, None)
     try:
         yield
     finally:

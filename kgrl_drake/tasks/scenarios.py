@@ -229,7 +229,11 @@ class ConstraintSettings:
                                        margin=self.margin, outputs=list(self.outputs) or None,
                                        k=self.k)
         except ValueError as err:
-            raise ScenarioError(_join(path, str(err))) from None
+            if getattr(err, "field", None) in {f.name for f in dataclasses.fields(self)}:
+                raise ScenarioError(_join(path, str(err))) from None  # a setting of this section
+            # the demonstrations themselves (their inputs or samples), not a scenario field
+            raise ScenarioError(f"{path or 'constraints'}: cannot learn from the "
+                                f"demonstrations: {err}") from None
 
 
 #: ``ConstraintSettings.source``: the task's hand-written constraint, or learned ones.

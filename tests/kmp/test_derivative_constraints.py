@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kgrl_drake.kmp import (InfeasibleConstraintsError, LcNsKmp, RecedingHorizonStepper,
-                            ShapeError)
+from kgrl_drake.kmp import (InfeasibleConstraintsError, LcNsKmp, NonFiniteError,
+                            RecedingHorizonStepper, ShapeError)
 from _kmp_oracle import BumpKernel, primal_predict
 
 
@@ -174,6 +174,10 @@ def test_derivative_constraint_errors_name_the_field():
         LcNsKmp(s, mu, sigma, G_v=np.ones((8, 4, 3)), c_v=np.ones((8, 4)))
     with pytest.raises(ShapeError, match=r"^c_v: expected shape \(8, 4\)"):
         LcNsKmp(s, mu, sigma, G_v=Gv, c_v=np.ones((8, 3)))
+    bad = Gv.copy()
+    bad[0, 1] = np.nan  # the same rows at every point (broadcast)
+    with pytest.raises(NonFiniteError, match=r"^G_v: "):
+        LcNsKmp(s, mu, sigma, G_v=bad, c_v=cv)
     with pytest.raises(ShapeError, match=r"^G_v: derivative constraints need a scalar input"):
         LcNsKmp(np.column_stack([s, s ** 2]), mu, sigma, G_v=Gv, c_v=cv)
     with pytest.raises(ShapeError, match=r"^G_v: derivative constraints need a scalar input"):

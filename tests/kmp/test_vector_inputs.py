@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kgrl_drake.kmp import (GMM, Demonstrations, LcNsKmp, RecedingHorizonStepper,
-                            ReferenceTrajectory, RepeatedInputError, ShapeError,
+                            KmpInputError, ReferenceTrajectory, RepeatedInputError, ShapeError,
                             SquaredExponential, XiSizeError, fit_gmm, gmr, lcns_kmp_predict)
 from _kmp_oracle import BumpKernel, primal_predict
 
@@ -135,7 +135,7 @@ def test_vector_input_errors_name_the_field():
         lcns_kmp_predict(s, mu, sigma, s, beta=1.0, xi=[[0.0, 0.0]], s_xi=s[:2])
     with pytest.raises(ShapeError, match=r"^l: expected shape \(2,\).*got \(3,\)"):
         lcns_kmp_predict(s, mu, sigma, s, l=[1.0, 2.0, 3.0])
-    with pytest.raises(ShapeError, match=r"^l: must be > 0"):
+    with pytest.raises(KmpInputError, match=r"^l: must be > 0"):
         lcns_kmp_predict(s, mu, sigma, s, l=[1.0, -2.0])
     with pytest.raises(ShapeError, match=r"^l: per-dimension length parameters need vector"):
         lcns_kmp_predict(np.linspace(0, 1, 10), mu, sigma, [0.5], l=[1.0, 2.0])

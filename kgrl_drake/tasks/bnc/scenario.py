@@ -28,6 +28,7 @@ from kgrl_drake import resources
 from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.tasks.bnc.policies import POSE_NAMES
+from kgrl_drake.tasks.bnc.reward import W_ACTION, W_FORCE
 from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
                                         check_number, check_plant_config, check_vector)
 
@@ -247,8 +248,8 @@ class KgrlSettings:
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
-    action_cost: float = 0.01  # Eq. 22's weights: r_a = -action_cost a^T a,
-    force_cost: float = 0.01   # r_f = -force_cost f^T f
+    action_cost: float = W_ACTION  # Eq. 22's weights: r_a = -action_cost a^T a,
+    force_cost: float = W_FORCE    # r_f = -force_cost f^T f
     demonstrations: DemoSettings = field(default_factory=DemoSettings)
     # manual: the Eq. 21 box |x|, |y| <= xy_limit; learned: from the demonstrations
     # (margin in m / rad, the outputs' SI units).
