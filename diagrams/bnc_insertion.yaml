@@ -83,14 +83,12 @@ bnc:
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
     # Bound of the impedance's spring wrench |K e| per axis, same order (N m, N): the
-    # gantry's effort limits, and 4 N along the tool axis (either way). A plug that misses
-    # the jack sits on its rim and is pressed down by at most 4 N however deep the reference
-    # goes; the bayonet turn then drags it sideways by the rim's friction over the lateral
-    # stiffness. Measured on a missed landing (vanilla KMP, error seed 1000; the measured
-    # F/T force in brackets): unbounded (14.7 N) the plug went 3.6 mm off the box centre, an
-    # 8 N bound (9 N) 3.2 mm, this bound (5 N) 2.6 mm, inside the box plus the tracking
-    # tolerance; the landing that locks (error seed 1002) is unchanged.
-    wrench_limit: [5.0, 5.0, 5.0, 40.0, 40.0, 4.0]
+    # gantry's effort limits. Measured (kgrl bench bnc-kgrl, 8 runs): a 4 N bound along the
+    # tool axis cut the physical box violations from 849 to 63 (a plug on the jack's rim is
+    # pressed less, so the bayonet turn drags it less far), but it also stopped the KGRL mean
+    # of kinematic demonstrations from seating the plug at the nominal pose (6 N too; 8 N
+    # seats it) and the agent's late success fell; so the default leaves the tool axis at 40 N.
+    wrench_limit: [5.0, 5.0, 5.0, 40.0, 40.0, 40.0]
 
   lock:
     depth_tol: 0.0005                      # ceiling within 0.5 mm of the jack's top face

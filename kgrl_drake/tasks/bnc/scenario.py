@@ -156,7 +156,7 @@ class Arm:
     nullspace_stiffness: float = 10.0
     torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
     # The impedance's spring wrench bound, same order as stiffness (N m, N).
-    wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 4.0)
+    wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 40.0)
 
     def __post_init__(self):
         self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
