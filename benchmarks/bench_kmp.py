@@ -334,6 +334,36 @@ def peer_formulation_exact(P, lam, beta):
     return eta.reshape(N, D)
 
 
+def compare_solvers(entry: dict, ours, peer_out, P, lam, beta, repeats) -> dict:
+    """Time ``ours(solver)`` for both solvers against the peer's answer into ``entry``
+    (``ours_<solver>``, ``speedup_``, ``agreement_rel_``, ``max_violation_``; on OSQP the
+    on-bound fraction and, where the libraries disagree, both dual objectives); returns the
+    outputs by solver. A solver that raises is recorded under ``errors`` (a failed target)."""
+    g, c = P["g"], P["c"]
+    outs = {}
+    for solver in ("osqp", "active-set"):
+        key = solver.replace("-", "_")
+        try:
+            ours_out, ours_t = timed(ours(solver), repeats)
+        except Exception as err:          # recorded and shown as a failed target
+            entry["errors"][f"ours_{key}"] = f"{type(err).__name__}: {err}"
+            entry[f"ours_{key}"] = None
+            continue
+        entry[f"ours_{key}"] = stats_ms(ours_t)
+        entry[f"speedup_{key}"] = entry["peer"]["median_ms"] / entry[f"ours_{key}"]["median_ms"]
+        entry[f"agreement_rel_{key}"] = rel_err(ours_out, peer_out)
+        entry[f"max_violation_{key}"] = float(max(0.0, -(ours_out @ g.T - c).min()))
+        outs[solver] = ours_out
+        if solver == "osqp":
+            entry["on_bound_fraction"] = float(
+                (np.abs(ours_out @ g.T - c) <= 1e-6).any(axis=1).mean())
+            if entry["agreement_rel_osqp"] > TARGETS["agreement_rel"]:
+                f_o, f_p, fit_res = dual_gap(P, lam, beta, ours_out, peer_out)
+                entry["dual_objective"] = {"ours": f_o, "peer": f_p,
+                                           "peer_alpha_fit_residual": fit_res}
+    return outs
+
+
 def bench_families(peer_mod, args, res):
     from kgrl_drake.kmp import lcns_kmp_predict
 
@@ -361,29 +391,7 @@ def bench_families(peer_mod, args, res):
                  "unconstrained_break_fraction": frac, "peer": stats_ms(peer_t),
                  "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
                  "errors": {}}
-        outs = {}
-        for solver in ("osqp", "active-set"):
-            key = f"ours_{solver.replace('-', '_')}"
-            try:
-                ours_out, ours_t = timed(ours(solver), args.repeats)
-            except Exception as err:          # recorded and shown as a failed target
-                entry["errors"][key] = f"{type(err).__name__}: {err}"
-                entry[key] = None
-                continue
-            entry[key] = stats_ms(ours_t)
-            entry[f"speedup_{solver.replace('-', '_')}"] = (
-                entry["peer"]["median_ms"] / entry[key]["median_ms"])
-            entry[f"agreement_rel_{solver.replace('-', '_')}"] = rel_err(ours_out, peer_out)
-            entry[f"max_violation_{solver.replace('-', '_')}"] = float(
-                max(0.0, -(ours_out @ g.T - c).min()))
-            outs[solver] = ours_out
-            if solver == "osqp":
-                on_bound = np.abs(ours_out @ g.T - c) <= 1e-6
-                entry["on_bound_fraction"] = float(on_bound.any(axis=1).mean())
-                if entry["agreement_rel_osqp"] > TARGETS["agreement_rel"]:
-                    f_o, f_p, fit_res = dual_gap(P, lam, beta, ours_out, peer_out)
-                    entry["dual_objective"] = {"ours": f_o, "peer": f_p,
-                                               "peer_alpha_fit_residual": fit_res}
+        outs = compare_solvers(entry, ours, peer_out, P, lam, beta, args.repeats)
         # Both sides against the extended-precision reference, on the support of our
         # answer (a candidate only: the reference is certified by its own KKT check).
         try:
@@ -451,25 +459,7 @@ def bench_vector(peer_mod, args, res):
                  "peer": stats_ms(peer_t),
                  "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
                  "errors": {}}
-        for solver in ("osqp", "active-set"):
-            key = solver.replace("-", "_")
-            try:
-                ours_out, ours_t = timed(ours(solver), args.repeats)
-            except Exception as err:          # recorded and shown as a failed target
-                entry["errors"][f"ours_{key}"] = f"{type(err).__name__}: {err}"
-                entry[f"ours_{key}"] = None
-                continue
-            entry[f"ours_{key}"] = stats_ms(ours_t)
-            entry[f"speedup_{key}"] = entry["peer"]["median_ms"] / entry[f"ours_{key}"]["median_ms"]
-            entry[f"agreement_rel_{key}"] = rel_err(ours_out, peer_out)
-            entry[f"max_violation_{key}"] = float(max(0.0, -(ours_out @ g.T - c).min()))
-            if solver == "osqp":
-                entry["on_bound_fraction"] = float(
-                    (np.abs(ours_out @ g.T - c) <= 1e-6).any(axis=1).mean())
-                if entry["agreement_rel_osqp"] > TARGETS["agreement_rel"]:
-                    f_o, f_p, fit_res = dual_gap(P, LAM, BETA, ours_out, peer_out)
-                    entry["dual_objective"] = {"ours": f_o, "peer": f_p,
-                                               "peer_alpha_fit_residual": fit_res}
+        compare_solvers(entry, ours, peer_out, P, LAM, BETA, args.repeats)
         out.append(entry)
     res["vector"] = out
 
