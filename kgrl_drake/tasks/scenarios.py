@@ -220,6 +220,14 @@ class ConstraintSettings:
     def learned(self) -> bool:
         return self.source == "learned"
 
+    def check_outputs(self, names, what: str) -> None:
+        """Refuse ``outputs`` that are not among the task's output ``names`` (``what``
+        says what those are, for the message)."""
+        unknown = [o for o in self.outputs if o not in names]
+        if unknown:
+            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; {what} "
+                                f"{list(names)}")
+
     def learn(self, demonstrations, reference, path: str = ""):
         """``(G (N, F, O), c (N, F))`` learned from ``demonstrations`` at the points of
         ``reference``; a bad setting or a mean outside the bounds is a ScenarioError that

@@ -78,3 +78,8 @@ def test_the_constraints_section_is_checked_and_defaults_to_the_paper_box():
         load_scenario(overrides=["kgrl.constraints.outputs=[x, q]"])
     with pytest.raises(ScenarioError, match=r"^bnc\.kgrl\.constraints\.source: expected one of"):
         load_scenario(overrides=["kgrl.constraints.source=auto"])
+
+
+def test_unknown_constraint_output_is_named():
+    with pytest.raises(ScenarioError, match=r"^bnc\.kgrl\.constraints\.outputs: unknown outputs \['q'\]"):
+        load_scenario(overrides={"kgrl": {"constraints": {"outputs": ["q"]}}})

@@ -256,10 +256,7 @@ class KgrlSettings:
     constraints: ConstraintSettings = field(default_factory=_constraints)
 
     def __post_init__(self):
-        unknown = [o for o in self.constraints.outputs if o not in POSE_NAMES]
-        if unknown:
-            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; the pose "
-                                f"is {list(POSE_NAMES)}")
+        self.constraints.check_outputs(POSE_NAMES, "the pose is")
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
             check_number(name, getattr(self, name), gt=0)
         check_number("settle_time", self.settle_time, ge=0)

@@ -321,10 +321,7 @@ class NarrowPassageScenario:
         if x_hi - x_lo <= 2 * r:
             raise ScenarioError(f"walls: the passage gap ({x_hi - x_lo:g}) is narrower than "
                                 f"the robot ({2 * r:g})")
-        unknown = [o for o in self.constraints.outputs if o not in OUTPUT_NAMES]
-        if unknown:
-            raise ScenarioError(f"constraints.outputs: unknown outputs {unknown}; the "
-                                f"demonstrations' outputs are {list(OUTPUT_NAMES)}")
+        self.constraints.check_outputs(OUTPUT_NAMES, "the demonstrations' outputs are")
         if self.episode_steps > self.demonstrations.n_samples:
             raise ScenarioError(f"episode_steps: {self.episode_steps} exceeds "
                                 f"demonstrations.n_samples ({self.demonstrations.n_samples})")
