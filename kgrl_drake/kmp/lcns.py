@@ -302,7 +302,11 @@ class LcNsKmp:
         nf = self.n_points * self.n_constraints
         self.working_set = (nf > WORKING_SET_MIN_ROWS) if working_set is None else bool(working_set)
         if self.G_v is not None:
-            self.working_set = False         # the rows couple all points: the dense QP
+            if working_set:
+                raise ShapeError("working_set", "derivative rows G_v couple all points, so "
+                                                "they are solved as the full dense QP; leave "
+                                                "working_set unset or False")
+            self.working_set = False
         self._K = self._kern(s, s)
         self._mu_flat = mu.reshape(-1)
         if self.G is not None:

@@ -174,6 +174,8 @@ def test_derivative_constraint_errors_name_the_field():
         LcNsKmp(s, mu, sigma, G_v=np.ones((8, 4, 3)), c_v=np.ones((8, 4)))
     with pytest.raises(ShapeError, match=r"^c_v: expected shape \(8, 4\)"):
         LcNsKmp(s, mu, sigma, G_v=Gv, c_v=np.ones((8, 3)))
+    with pytest.raises(ShapeError, match=r"^working_set: derivative rows G_v couple all points"):
+        LcNsKmp(s, mu, sigma, G_v=Gv, c_v=cv, working_set=True)
     bad = Gv.copy()
     bad[0, 1] = np.nan  # the same rows at every point (broadcast)
     with pytest.raises(NonFiniteError, match=r"^G_v: "):
