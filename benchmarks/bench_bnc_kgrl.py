@@ -2,7 +2,7 @@
 
     kgrl bench bnc-kgrl --runs 8 [--episodes 45] [--jobs 2] [--out out/bench/bnc_kgrl]
                         [--address auto | ray://host:10001] [--cpus-per-trial 1]
-                        [--max-retries 3] [--vanilla-episodes 5]
+                        [--max-retries 3] [--vanilla-episodes 5] [--algo fast_tqc | tqc]
     kgrl bench bnc-kgrl --fixed-error-seed K --seed S [--episodes 45]     # one run
     kgrl bench bnc-kgrl --fresh-errors --runs 3 --episodes 100             # beyond the paper
     kgrl bench bnc-kgrl --report [--out DIR]                               # table of saved runs
@@ -19,7 +19,8 @@ Both arms of a run see the same errors:
   fixed error the world is deterministic and its episodes repeat, so it plays
   ``--vanilla-episodes`` of them; with fresh errors, one per training episode, the same draws;
 * ``kgrl_tqc``: ``kgrl train --task bnc --method kgrl`` (the id ``kgrl/Bnc-KGRL-v0``) with
-  ``hyperparams/bnc.yml`` (the paper's TQC settings), resumable.
+  ``hyperparams/bnc.yml`` (the paper's TQC settings), resumable; ``--algo`` (default
+  ``fast_tqc``: the same update as stock TQC, faster; ``tqc`` for stock).
 
 ``--runs R`` picks R runs: training seeds ``--seed`` .. ``--seed + R - 1``; with fixed errors,
 half of them with errors where the vanilla KMP fails and half where it succeeds, taken in
@@ -50,6 +51,8 @@ import platform
 import sys
 import time
 from pathlib import Path
+
+from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
 #: Episodes between the training's checkpoints (what a resumed run can lose at most).
@@ -204,7 +207,7 @@ def write_summary(run_dir: Path, error_seed, seed, lfd: list[dict], lfd_wall_s: 
 
 
 def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: list[str],
-            vanilla_episodes: int) -> dict:
+            vanilla_episodes: int, algo: str) -> dict:
     """One run in this process: the vanilla arm, then ``kgrl train``'s own function."""
     from kgrl_drake.rl.train import train
 
@@ -213,7 +216,7 @@ def run_one(error_seed: int | None, seed: int, episodes: int, out: Path, sets: l
                       out / "lfd.jsonl")
     t0 = time.perf_counter()
     train(TASK, METHOD, episodes, seed, out / "train", overrides=train_overrides(error_seed, sets),
-          progress=False, checkpoint_every=CHECKPOINT_EVERY)
+          progress=False, checkpoint_every=CHECKPOINT_EVERY, algo=algo)
     return write_summary(out, error_seed, seed, lfd["rows"], lfd["wall_s"],
                          time.perf_counter() - t0, {})
 
@@ -239,14 +242,15 @@ def pick_fixed_errors(runs: int, base: int) -> list[tuple[int, bool]]:
     return [(k, False) for k in fails] + [(k, True) for k in oks]
 
 
-def sweep_trials(plan: list[tuple[int | None, int]], episodes: int, sets: list[str]) -> list:
+def sweep_trials(plan: list[tuple[int | None, int]], episodes: int, sets: list[str],
+                 algo: str) -> list:
     """The ``kgrl_tqc`` arm of every run as a sweep trial: ``kgrl train --task bnc --method
     kgrl`` into ``<run>/train``, with the run's overrides."""
     from kgrl_drake.rl.sweep import Trial
 
     trials = []
     for error_seed, seed in plan:
-        extra = ["--checkpoint-every", str(CHECKPOINT_EVERY)]
+        extra = ["--checkpoint-every", str(CHECKPOINT_EVERY), "--algo", algo]
         for override in train_overrides(error_seed, sets):
             extra += ["--set", override]
         trials.append(Trial(TASK, METHOD, seed, episodes, tuple(extra),
@@ -267,7 +271,7 @@ def run_many(plan: list[tuple[int | None, int]], args) -> list[str]:
 
     out = Path(args.out).resolve()
     names = [_run_name(e, s) for e, s in plan]
-    trials = sweep_trials(plan, args.episodes, args.set)
+    trials = sweep_trials(plan, args.episodes, args.set, args.algo)
     print(f"{len(plan)} runs as a Ray sweep ({args.address or f'local, {args.jobs} CPUs'}; "
           f"{args.cpus_per_trial:g} per run): {', '.join(names)}", flush=True)
     with ray_session(args.address, None if args.address else args.jobs):
@@ -440,6 +444,9 @@ def main(argv=None) -> int:
     parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override, as kgrl train --set")
+    parser.add_argument("--algo", default="fast_tqc", choices=sorted(ALGOS),
+                        help="the algorithm of every run (default fast_tqc: TQC's update, "
+                             "faster; kgrl bench tqc times both)")
     args = parser.parse_args(argv)
     if args.fixed_error_seed is not None and args.fresh_errors:
         _fail("--fixed-error-seed: cannot be combined with --fresh-errors (one fixed error, or a "
@@ -471,7 +478,7 @@ def main(argv=None) -> int:
             _fail("give --runs R, --fixed-error-seed K or --fresh-errors")
         error_seed = None if args.fresh_errors else args.fixed_error_seed
         summary = run_one(error_seed, args.seed, args.episodes, out / _run_name(error_seed, args.seed),
-                          args.set, vanilla_episodes=args.vanilla_episodes)
+                          args.set, vanilla_episodes=args.vanilla_episodes, algo=args.algo)
         k = summary["kgrl_tqc"]
         print(f"{summary['run']}: vanilla KMP {summary['lfd_vanilla_kmp']['success_per_episode']}\n"
               f"{'':>{len(summary['run'])}}  KGRL        {k['success_per_episode']} "
