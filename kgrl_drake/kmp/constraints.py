@@ -33,6 +33,11 @@ Rows are point-major as everywhere in the package; at each point, for each chose
 (envelope) or principal axis in descending eigenvalue order (covariance), the lower bound
 then the upper bound: F = 2 x (number of chosen outputs).
 
+**Speed limits.** :func:`speed_limit_rows` builds derivative rows for the same solvers
+(``G_v``, ``c_v`` of ``LcNsKmp`` and ``RecedingHorizonStepper``): |d eta_j/ds| <= v_j with
+v_j a fraction of the demonstrations' peak speed along output j, as the two rows
+d eta_j/ds >= -v_j and -d eta_j/ds >= -v_j.
+
 **Feasible for the reference mean.** A constraint set that excludes the mean mu_n would
 make the KGRL mean action (xi_n = mu_n) a constrained, different motion, and a set with
 lo > hi none at all. Every returned (G, c) therefore satisfies G_n mu_n >= c_n at every
@@ -256,3 +261,44 @@ def _s_text(s_n) -> str:
     """An input s_n for a message: ``0.31``, or ``[0.1, 2]`` for a vector input."""
     s_n = np.atleast_1d(np.asarray(s_n, dtype=float))
     return f"{s_n[0]:g}" if s_n.size == 1 else "[" + ", ".join(f"{v:g}" for v in s_n) + "]"
+
+
+def peak_speed(demos) -> np.ndarray:
+    """The demonstrations' peak speed per output, max over m and n of |d eta_{m,j}/ds|
+    (O,), the derivative taken by central differences along each demonstration's own
+    inputs (``np.gradient``; one-sided at its ends). Scalar inputs only."""
+    d_s = np.asarray(demos.s, dtype=float)
+    if d_s.ndim == 3 and d_s.shape[2] == 1:
+        d_s = d_s[:, :, 0]
+    if d_s.ndim != 2:
+        raise ShapeError("demos", f"a speed d eta/ds needs a scalar input (time); got inputs "
+                                  f"of shape {d_s.shape}")
+    eta = np.asarray(demos.eta, dtype=float)
+    speed = np.stack([np.abs(np.gradient(eta[m], d_s[m], axis=0)).max(axis=0)
+                      for m in range(d_s.shape[0])])
+    return speed.max(axis=0)
+
+
+def speed_limit_rows(demos, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Derivative rows g_v^T eta_dot >= c_v for |d eta_j/ds| <= fraction * v_peak_j on
+    every output j (:func:`peak_speed`), shared by all reference points: ``(G_v (2 O, O),
+    c_v (2 O,))``, per output its lower then its upper bound (rows -v_j <= eta_dot_j and
+    eta_dot_j <= v_j). ``fraction`` in (0, 1]. With s = t this is a per-axis speed limit in
+    the outputs' units per second."""
+    try:
+        fraction = float(fraction)
+    except (TypeError, ValueError):
+        raise ShapeError("fraction", f"expected a number in (0, 1], got {fraction!r}") from None
+    if not (np.isfinite(fraction) and 0.0 < fraction <= 1.0):
+        raise ShapeError("fraction", f"must be in (0, 1], got {fraction:g}")
+    v = fraction * peak_speed(demos)
+    if not np.all(v > 0):
+        j = int(np.flatnonzero(~(v > 0))[0])
+        raise ShapeError("demos", f"output {j} never moves in the demonstrations (peak speed "
+                                  f"0): no speed limit can be a fraction of it")
+    o = len(v)
+    G_v = np.zeros((2 * o, o))
+    G_v[0::2] = np.eye(o)
+    G_v[1::2] = -np.eye(o)
+    c_v = np.repeat(-v, 2)
+    return G_v, c_v

@@ -6,13 +6,16 @@ Paper → code:
 - ξ (null-space action from the RL policy π(ξ|q))  → input port ``xi`` (size O, or 2 O with
   velocity outputs)
 - E[η(s_n)] of Eq. 17, applied to the robot (step 13) → output port ``command``
+- with derivative rows g_vᵀη̇ ≥ c_v in the stepper (``G_v``): d E[η]/ds at s_n, the slope
+  of the prediction whose value is the command → output port ``command_rate`` (with
+  s = t, the commanded velocity)
 - n (current reference index, s_n = t_n in the time-driven case) → discrete state ``step``
 - α, the dual QP of Eq. 16 → solved inside ``RecedingHorizonStepper.step`` (kgrl_drake.kmp)
 
 Timing. A periodic discrete update at the policy period does one solve per period: at
 t_k = k·period it reads ξ, computes the command for reference index n, stores it and
-n + 1 in the Context. ``command`` and ``status`` read the state only (no direct
-feedthrough), so this system never forms an algebraic loop and costs one QP per period,
+n + 1 in the Context. ``command``, ``command_rate`` and ``status`` read the state only
+(no direct feedthrough), so this system never forms an algebraic loop and costs one QP per period,
 however often its outputs are evaluated.
 
 KMP input. By default the KMP is time-driven (s = t, the paper's choice for both tasks):
@@ -30,9 +33,11 @@ Passing the reference means (``xi_offset=mu``) makes a zero input reproduce the 
 
 Failure path. If the QP fails (``StepResult.solved`` False, a solver exception, a
 non-finite command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
-than ``constraint_tol``), the system does *not* output the new command: it holds the last
-safe command and reports it on ``status`` = [qp_solved, qp_failed_holding_last_safe,
-n_active_constraints] = [0, 1, n_active].
+than ``constraint_tol``; with derivative rows also a missing or non-finite derivative,
+or one that violates g_v,nᵀη̇ ≥ c_v,n by more than ``constraint_tol``), the system does
+*not* output the new command: it holds the last safe command (and its ``command_rate``,
+so the two always come from one verified solution) and reports it on ``status`` =
+[qp_solved, qp_failed_holding_last_safe, n_active_constraints] = [0, 1, n_active].
 
 The default Context starts at index 0 holding the zero-input command at s_0, so a
 Simulator reset (a fresh or reset Context) restarts the trajectory.
@@ -88,6 +93,8 @@ class LcNsKmpSystem(LeafSystem):
         self._tol = float(constraint_tol)
         self._G = getattr(stepper, "G", None)
         self._c = getattr(stepper, "c", None)
+        self._G_v = getattr(stepper, "G_v", None)
+        self._c_v = getattr(stepper, "c_v", None)
         self._s_ref = np.asarray(getattr(stepper, "s", np.arange(stepper.n_steps)), float)
         n_xi = int(stepper.xi_size)
         if xi_offset is None:
@@ -111,16 +118,22 @@ class LcNsKmpSystem(LeafSystem):
 
         first = stepper.step(0, self._xi_offset[0])
         cmd0 = np.asarray(first.command, float)
-        if not first.solved or not self._is_safe(0, cmd0):
+        dot0 = self._rate(first)
+        if not first.solved or not self._is_safe(0, cmd0, dot0):
             raise ValueError("stepper: the command at s_0 for a zero input is not a "
                              "verified solution; cannot initialise the system")
         self._step_index = self.DeclareDiscreteState(BasicVector([0.0]))
         self._command_index = self.DeclareDiscreteState(cmd0)
         self._status_index = self.DeclareDiscreteState(
             np.array([1.0, 0.0, float(first.n_active)]))
+        self._rate_index = None
+        if self._G_v is not None:
+            self._rate_index = self.DeclareDiscreteState(dot0)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         self.DeclareStateOutputPort("command", self._command_index)
         self.DeclareStateOutputPort("status", self._status_index)
+        if self._rate_index is not None:
+            self.DeclareStateOutputPort("command_rate", self._rate_index)
 
     # ---- accessors ------------------------------------------------------------------
     @property
@@ -146,10 +159,33 @@ class LcNsKmpSystem(LeafSystem):
     def get_status_output_port(self):
         return self.GetOutputPort("status")
 
+    @property
+    def has_command_rate(self) -> bool:
+        """Whether the stepper has derivative rows, so the system outputs ``command_rate``."""
+        return self._rate_index is not None
+
+    def get_command_rate_output_port(self):
+        if self._rate_index is None:
+            raise RuntimeError("command_rate: this LcNsKmpSystem's stepper has no derivative "
+                               "rows (G_v); build the stepper with G_v and c_v")
+        return self.GetOutputPort("command_rate")
+
     # ---- the update -----------------------------------------------------------------
-    def _is_safe(self, n: int, cmd: np.ndarray) -> bool:
+    def _rate(self, result) -> np.ndarray | None:
+        """The result's d eta/ds when the stepper has derivative rows (else None)."""
+        if self._G_v is None or result.command_dot is None:
+            return None
+        return np.asarray(result.command_dot, float)
+
+    def _is_safe(self, n: int, cmd: np.ndarray, dot: np.ndarray | None = None) -> bool:
         if not np.all(np.isfinite(cmd)):
             return False
+        if self._G_v is not None:
+            if dot is None or not np.all(np.isfinite(dot)):
+                return False
+            g, c = np.asarray(self._G_v[n]), np.asarray(self._c_v[n])
+            if not np.all(g @ dot >= c - self._tol):
+                return False
         if self._G is None:
             return True
         g, c = np.asarray(self._G[n]), np.asarray(self._c[n])
@@ -167,17 +203,20 @@ class LcNsKmpSystem(LeafSystem):
         stored = int(round(context.get_discrete_state(self._step_index).GetAtIndex(0)))
         n = self._index(context, stored)
         xi = self._xi_offset[n] + self._xi_port.Eval(context)
-        solved, n_active, cmd = False, 0, None
+        solved, n_active, cmd, dot = False, 0, None, None
         try:
             result = self._stepper.step(n, xi)
             cmd = np.asarray(result.command, float)
+            dot = self._rate(result)
             n_active = int(result.n_active)
-            solved = bool(result.solved) and self._is_safe(n, cmd)
+            solved = bool(result.solved) and self._is_safe(n, cmd, dot)
         except (RuntimeError, ValueError, ArithmeticError):
             solved = False
         discrete_state.get_mutable_vector(self._step_index).SetAtIndex(0, float(stored + 1))
         if solved:
             discrete_state.get_mutable_vector(self._command_index).SetFromVector(cmd)
+            if self._rate_index is not None:
+                discrete_state.get_mutable_vector(self._rate_index).SetFromVector(dot)
             status = (1.0, 0.0, float(n_active))
         else:  # hold the last safe command (already in the state) and flag it
             status = (0.0, 1.0, float(n_active))

@@ -126,6 +126,86 @@ def test_failure_holds_last_safe_command(stepper):
     assert np.all(cmds[:, 0] <= 0.5 + 1e-6)
 
 
+SPEED = 0.8  # |d eta_j/ds| <= SPEED on both outputs (xi = [40, -3] drives y faster)
+
+
+@pytest.fixture(scope="module")
+def rate_stepper(stepper):
+    G_v = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    return RecedingHorizonStepper(stepper.s, stepper.mu, stepper.sigma, horizon=8, l=2.0,
+                                  lam=1.0, beta=1.0, G=stepper.G, c=stepper.c, G_v=G_v,
+                                  c_v=np.full(4, -SPEED))
+
+
+def _run_rate(system, xi, steps):
+    b = DiagramBuilder()
+    sys_ = b.AddSystem(system)
+    src = b.AddSystem(ConstantVectorSource(np.asarray(xi, float)))
+    b.Connect(src.get_output_port(), sys_.get_xi_input_port())
+    b.ExportOutput(sys_.get_command_output_port(), "command")
+    b.ExportOutput(sys_.get_command_rate_output_port(), "command_rate")
+    b.ExportOutput(sys_.get_status_output_port(), "status")
+    sim = Simulator(b.Build())
+    d, ctx = sim.get_system(), sim.get_mutable_context()
+    out = {name: [] for name in ("command", "command_rate", "status")}
+    for k in range(steps):
+        sim.AdvanceTo((k + 1) * PERIOD)
+        for name, rows in out.items():
+            rows.append(d.GetOutputPort(name).Eval(ctx).copy())
+    return {name: np.array(rows) for name, rows in out.items()}
+
+
+def test_command_rate_port_only_with_derivative_rows(stepper, rate_stepper):
+    plain = LcNsKmpSystem(stepper, PERIOD)
+    assert not plain.has_command_rate
+    assert not plain.HasOutputPort("command_rate")
+    with pytest.raises(RuntimeError, match="command_rate: .*no derivative rows"):
+        plain.get_command_rate_output_port()
+    sys_ = LcNsKmpSystem(rate_stepper, PERIOD)
+    assert sys_.has_command_rate
+    assert sys_.get_command_rate_output_port().size() == rate_stepper.output_size
+    assert not sys_.HasAnyDirectFeedthrough()
+    fresh = sys_.CreateDefaultContext()  # the zero-input rate at s_0, in the Context
+    np.testing.assert_allclose(sys_.get_command_rate_output_port().Eval(fresh),
+                               rate_stepper.step(0, np.zeros(2)).command_dot)
+
+
+def test_command_rate_is_the_steppers_checked_derivative(rate_stepper):
+    xi = np.array([40.0, -3.0])  # a push far from the reference: the limit binds
+    out = _run_rate(LcNsKmpSystem(rate_stepper, PERIOD), xi, 30)
+    for k in range(30):
+        res = rate_stepper.step(k, xi)
+        np.testing.assert_allclose(out["command"][k], res.command, atol=1e-12)
+        np.testing.assert_allclose(out["command_rate"][k], res.command_dot, atol=1e-12)
+    assert np.all(out["status"][:, 0] == 1)
+    assert np.abs(out["command_rate"]).max() <= SPEED + 1e-6
+    assert np.abs(out["command_rate"]).max() >= SPEED - 1e-6, "the limit should bind"
+
+
+class _FastStepper(_FlakyStepper):
+    """Claims success at ``fast_at`` with a derivative that breaks the speed limit."""
+
+    def __init__(self, inner, fast_at=()):
+        super().__init__(inner)
+        self.fast_at, self.G_v, self.c_v = fast_at, inner.G_v, inner.c_v
+
+    def step(self, n, xi):
+        r = self.inner.step(n, xi)
+        if n in self.fast_at:
+            return StepResult(r.command, True, 0, r.alpha, r.window, r.command_dot + 2 * SPEED)
+        return r
+
+
+def test_a_command_whose_rate_breaks_the_limit_is_not_output(rate_stepper):
+    xi = np.array([2.0, 0.0])
+    out = _run_rate(LcNsKmpSystem(_FastStepper(rate_stepper, fast_at={6}), PERIOD), xi, 9)
+    np.testing.assert_allclose(out["command"][6], out["command"][5])  # held, with its rate
+    np.testing.assert_allclose(out["command_rate"][6], out["command_rate"][5])
+    assert out["status"][6, 0] == 0 and out["status"][6, 1] == 1
+    np.testing.assert_allclose(out["command_rate"][7], rate_stepper.step(7, xi).command_dot)
+    assert np.abs(out["command_rate"]).max() <= SPEED + 1e-6
+
+
 def test_measured_state_drives_the_index(stepper):
     sys_ = LcNsKmpSystem(stepper, PERIOD, phase_of_state=lambda x: x[0], measured_state_size=1)
     b = DiagramBuilder()

@@ -19,8 +19,9 @@ Diagram (all three methods; exported ports follow pydrake.gym's naming)::
 Command systems, per method:
 - ``kgrl``: actions → Gain(ξ scale) → :class:`LcNsKmpSystem` with ξ_n = μ_n + scaled
   action (Eq. 17, g = [-1, 0], c = -0.6 at every reference point, or the bounds learned
-  from the demonstrations with ``constraints.source: learned``): a zero action is the
-  LfD mean;
+  from the demonstrations with ``constraints.source: learned``; with
+  ``constraints.speed_limit`` also |d eta/dt| <= a fraction of the demonstrations' peak
+  speed, exported as ``command_rate``): a zero action is the LfD mean;
 - ``residual``: :class:`ResidualCommand`, p̂ = p^kmp + scale·a;
 - ``safe-residual``: the same, through the active-constraint projection.
 """
@@ -126,6 +127,9 @@ class NarrowPassageModels:
     stepper: object  # RecedingHorizonStepper with the KGRL constraints (.G, .c)
     null_space_gain: np.ndarray  # (N, 2): |d x_cmd / d xi_x|, |d y_cmd / d xi_y| per point
     xi_scale: float  # action 1 -> xi
+    # (2,): the commands' speed limit per axis |d eta/dt| (constraints.speed_limit times
+    # the demonstrations' peak speed); None when off
+    speed_limit: np.ndarray | None = None
 
 
 def _scenario_key(sc: NarrowPassageScenario) -> str:
@@ -150,16 +154,33 @@ def kgrl_constraints(sc: NarrowPassageScenario, demos, ref) -> tuple[np.ndarray,
             np.full((n, 1), sc.methods.kgrl.c))
 
 
+def kgrl_speed_limit(sc: NarrowPassageScenario, demos) -> tuple[np.ndarray | None,
+                                                                  np.ndarray | None]:
+    """KGRL's derivative rows (G_v (4, 2), c_v (4,)), |d eta_j/dt| <= v_j with v_j =
+    ``constraints.speed_limit`` times the demonstrations' peak speed along axis j
+    (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`), or (None, None) when the
+    limit is off."""
+    from kgrl_drake.kmp.constraints import speed_limit_rows
+
+    if sc.constraints.speed_limit is None:
+        return None, None
+    return speed_limit_rows(demos, sc.constraints.speed_limit)
+
+
 def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageModels:
     """Demonstrations → GMR reference → vanilla KMP mean and the KGRL stepper (with
-    :func:`kgrl_constraints`).
+    :func:`kgrl_constraints`, and with :func:`kgrl_speed_limit`'s derivative rows when
+    ``constraints.speed_limit`` is set).
 
     The KGRL ξ scale: the null-space shift at s_n is linear in ξ (Eq. 17, last term), with
     gain ``(β/γ)(k̂* − k*AK̂)`` — largest where the demonstrations vary. With
     ``methods.kgrl.xi_scale: null`` the scale is set so that the *largest* shift any
     reference point allows for |action| = 1 equals the residual's ``scale`` (0.1): both
     methods then have the same action-bound semantics, "a unit action moves the robot at
-    most 0.1 per axis", and KGRL's reach shrinks where the demonstrations agree.
+    most 0.1 per axis", and KGRL's reach shrinks where the demonstrations agree. The gain
+    is measured on the stepper without the speed limit (the limit clips shifts, it does
+    not change the null space), so a speed limit leaves ``xi_scale`` and the meaning of an
+    action as they are.
     Cached per process by the scenario's model-relevant fields.
     """
     from kgrl_drake.kmp import RecedingHorizonStepper, ReferenceTrajectory, lcns_kmp_predict
@@ -175,9 +196,9 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
                                                   seed=settings.seed)
     p_kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=kmp.l, lam=kmp.lam)
     G, c = kgrl_constraints(sc, demos, ref)
-    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, horizon=kmp.horizon,
-                                     l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
-                                     solver=kmp.solver)
+    settings = dict(horizon=kmp.horizon, l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
+                    solver=kmp.solver)
+    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, **settings)
     n = ref.n_points
     mk = sc.methods.kgrl
     gain = np.zeros((n, 2))
@@ -192,7 +213,13 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
         xi_scale = mk.xi_scale
     else:
         xi_scale = float(sc.methods.residual.scale / max(gain.max(), cross))
-    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale)
+    G_v, c_v = kgrl_speed_limit(sc, demos)
+    limit = None
+    if G_v is not None:
+        stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, G_v=G_v, c_v=c_v,
+                                         **settings)
+        limit = -c_v[0::2]
+    models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, limit)
     _MODEL_CACHE[key] = models
     return models
 
@@ -239,7 +266,9 @@ def build_diagram(method: str, scenario: NarrowPassageScenario | None = None,
     """Build the narrow-passage diagram for ``method`` (``kgrl``, ``residual``,
     ``safe-residual``). Exported ports: input ``actions`` (2, in [-1, 1]); outputs
     ``observations`` (3), ``reward`` (1), ``info``, ``command`` (2), ``robot_state`` (4)
-    and, for KGRL, ``kmp_status`` (3)."""
+    and, for KGRL, ``kmp_status`` (3) and, with ``constraints.speed_limit``,
+    ``command_rate`` (2): d command/dt of the prediction the command is the value of,
+    checked against the limit."""
     method = normalise_method(method)
     sc = scenario if scenario is not None else load_scenario()
     models = models if models is not None else fit_models(sc)
@@ -255,6 +284,8 @@ def build_diagram(method: str, scenario: NarrowPassageScenario | None = None,
         builder.Connect(scale.get_output_port(), cmd_sys.get_xi_input_port())
         builder.ExportInput(scale.get_input_port(), "actions")
         builder.ExportOutput(cmd_sys.get_status_output_port(), "kmp_status")
+        if cmd_sys.has_command_rate:  # constraints.speed_limit: the checked d eta/dt
+            builder.ExportOutput(cmd_sys.get_command_rate_output_port(), "command_rate")
         action_scale = (f"xi = mu_n + {models.xi_scale:.4g} * action (null-space shift <= "
                         f"{sc.methods.residual.scale:g} per axis at |action| = 1)")
     else:

@@ -226,11 +226,32 @@ class KgrlMethod:
         check_number("c", self.c)
 
 
-def _constraints() -> ConstraintSettings:
+@dataclass
+class NarrowPassageConstraints(ConstraintSettings):
+    """The shared :class:`ConstraintSettings` (position rows: manual or learned) plus a
+    speed limit on KGRL's commands: ``speed_limit`` is a fraction in (0, 1] of the
+    demonstrations' peak speed per axis, imposed as derivative rows |d eta_j/dt| <= limit_j
+    at every reference point of the stepper's windows
+    (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`); None (the default) is off."""
+
+    speed_limit: float | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.speed_limit is not None:
+            check_number("speed_limit", self.speed_limit)
+            if not 0 < self.speed_limit <= 1:
+                raise ScenarioError(f"speed_limit: must be a fraction in (0, 1] of the "
+                                    f"demonstrations' peak speed (null: off), got "
+                                    f"{self.speed_limit!r}")
+
+
+def _constraints() -> NarrowPassageConstraints:
     # Learned: the demonstrations' x/y envelope at every reference point, 5 mm wider (the
     # GMR mean leaves the raw envelope by up to 3.1 mm where the demonstrations set off).
-    return ConstraintSettings(source="manual", kind="envelope", margin=0.005,
-                              outputs=["x", "y"], k=2.0)
+    # No speed limit: the paper's KGRL constrains positions only.
+    return NarrowPassageConstraints(source="manual", kind="envelope", margin=0.005,
+                                    outputs=["x", "y"], k=2.0, speed_limit=None)
 
 
 @dataclass
@@ -279,7 +300,9 @@ class NarrowPassageScenario:
     kmp: KmpSettings = field(default_factory=KmpSettings)
     # KGRL's constraints: manual = methods.kgrl.g, c at every point (the paper's x <= 0.6);
     # learned = kgrl_drake.kmp.constraints.from_demonstrations with these settings.
-    constraints: ConstraintSettings = field(default_factory=_constraints)
+    # speed_limit: derivative rows |d eta/dt| <= speed_limit * the demonstrations' peak
+    # speed per axis (None: off).
+    constraints: NarrowPassageConstraints = field(default_factory=_constraints)
     methods: Methods = field(default_factory=Methods)
 
     def __post_init__(self):
