@@ -216,8 +216,13 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
     G_v, c_v = kgrl_speed_limit(sc, demos)
     limit = None
     if G_v is not None:
-        stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, G_v=G_v, c_v=c_v,
-                                         **settings)
+        from threadpoolctl import threadpool_limits
+
+        # The derivative windows' maps are 100 wide: BLAS threads only oversubscribe the
+        # cores (30x slower on a busy 2-core machine).
+        with threadpool_limits(1):
+            stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, G_v=G_v, c_v=c_v,
+                                             **settings)
         limit = -c_v[0::2]
     models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, limit)
     _MODEL_CACHE[key] = models
