@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from kgrl_drake.kmp import Demonstrations, ReferenceTrajectory, lcns_kmp_predict
-from kgrl_drake.kmp.constraints import demonstration_envelope, from_demonstrations
+from kgrl_drake.kmp import LcNsKmp
+from kgrl_drake.kmp.constraints import (demonstration_envelope, from_demonstrations,
+                                        peak_speed, speed_limit_rows)
 from kgrl_drake.kmp.errors import InfeasibleConstraintsError, KmpInputError, ShapeError
 
 
@@ -205,3 +207,59 @@ def test_the_envelope_needs_a_scalar_input():
         demonstration_envelope(planar, s)
     with pytest.raises(ShapeError, match=r"^s: the envelope aligns"):
         demonstration_envelope(demos, np.c_[s, s])
+
+
+# ---- speed limits from the demonstrations' peak speed ----------------------------------
+def test_peak_speed_is_the_fastest_demonstrated_motion_per_output():
+    # Straight lines at known speeds: central differences are exact.
+    t = np.linspace(0.0, 2.0, 41)
+    eta = np.stack([np.stack([v * t, -w * t], axis=1) for v, w in ((0.3, 0.1), (0.5, 0.2))])
+    demos = Demonstrations(np.stack([t, t]), eta, ("x", "y"))
+    np.testing.assert_allclose(peak_speed(demos), [0.5, 0.2], rtol=1e-12)
+    # A demonstration's own timing counts: the same path in half the time is twice as fast.
+    fast = Demonstrations(np.stack([t, t / 2]), eta, ("x", "y"))
+    np.testing.assert_allclose(peak_speed(fast), [1.0, 0.4], rtol=1e-12)
+
+
+def test_speed_limit_rows_bound_each_output_from_both_sides():
+    demos = _demos(seed=2)
+    G_v, c_v = speed_limit_rows(demos, 0.8)
+    v = 0.8 * peak_speed(demos)
+    assert G_v.shape == (4, 2) and c_v.shape == (4,)
+    # rows: x lower, x upper, y lower, y upper (g_v^T eta_dot >= c_v)
+    np.testing.assert_array_equal(G_v, [[1, 0], [-1, 0], [0, 1], [0, -1]])
+    np.testing.assert_allclose(c_v, [-v[0], -v[0], -v[1], -v[1]])
+    for eta_dot, ok in (([0.0, 0.0], True), (v, True), (-v, True), (v * [1.01, 0], False),
+                        (-v * [0, 1.01], False)):
+        assert bool(np.all(G_v @ np.asarray(eta_dot) >= c_v - 1e-12)) == ok, eta_dot
+
+
+def test_the_kmp_honours_the_speed_limit_rows():
+    demos = _demos(seed=3)
+    ref = _mean_reference(demos, _common_range(demos, 30))
+    G_v, c_v = speed_limit_rows(demos, 0.5)
+    kmp = LcNsKmp(ref.s, ref.mu, ref.sigma, l=2.0, lam=1.0, beta=1.0, G_v=G_v, c_v=c_v)
+    rng = np.random.default_rng(3)
+    xi = ref.mu[[10]] + rng.normal(scale=2.0, size=(1, 2))
+    _, eta_dot = kmp.predict_with_derivative(ref.s, xi=xi, s_xi=ref.s[[10]])
+    assert np.all(np.abs(eta_dot) <= -c_v[0::2] + 1e-6)
+    free = LcNsKmp(ref.s, ref.mu, ref.sigma, l=2.0, lam=1.0, beta=1.0)
+    _, free_dot = free.predict_with_derivative(ref.s, xi=xi, s_xi=ref.s[[10]])
+    assert (np.abs(free_dot) / -c_v[0::2]).max() > 1.2  # the rows bind for this xi
+
+
+def test_speed_limit_errors_name_the_field():
+    demos = _demos()
+    for fraction in (0.0, -0.5, 1.2, float("nan"), "fast", None):
+        with pytest.raises(ShapeError) as err:
+            speed_limit_rows(demos, fraction)
+        assert err.value.field == "fraction" and "\n" not in str(err.value), fraction
+    still = Demonstrations(demos.s, np.stack([demos.eta[:, :, 0],
+                                              np.zeros_like(demos.eta[:, :, 0])], axis=2),
+                           ("x", "y"))
+    with pytest.raises(ShapeError, match="^demos: output 1 never moves"):
+        speed_limit_rows(still, 0.8)
+    planar = Demonstrations(np.stack([demos.s, demos.s], axis=2), demos.eta, demos.names,
+                            ("u", "v"))
+    with pytest.raises(ShapeError, match="^demos: a speed d eta/ds needs a scalar input"):
+        speed_limit_rows(planar, 0.8)

@@ -59,6 +59,8 @@ def test_hold_does_not_lock(scenario):
     ("arm.directives=[{add_model: {nmae: x}}]", r"^bnc\.arm\.directives\[0\]\.add_model\.nmae: unknown"),
     ("kgrl.demonstrations.n=0", r"^bnc\.kgrl\.demonstrations\.n: must be >= 1"),
     ("kgrl.solver=cvx", r"^bnc\.kgrl\.solver: expected one of"),
+    # the speed limit is the narrow passage's (its stepper's derivative rows), not BNC's
+    ("kgrl.constraints.speed_limit=0.8", r"^bnc\.kgrl\.constraints\.speed_limit: unknown field"),
 ])
 def test_scenario_errors_name_the_field_path(override, match):
     with pytest.raises(ScenarioError, match=match):

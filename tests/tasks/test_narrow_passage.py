@@ -21,6 +21,7 @@ def scenario():
 
 # ---- scenario -------------------------------------------------------------------------
 def test_default_scenario_matches_the_paper(scenario):
+    assert scenario.constraints.speed_limit is None  # the paper's KGRL: position rows only
     assert scenario.restricted_zone.x_min == 0.6
     assert scenario.episode_steps == 400
     assert scenario.reward.obstacle_margin == 0.04
@@ -63,6 +64,13 @@ def test_yaml_spells_out_the_dataclass_defaults(scenario):
     ("constraints.margin=-1", "narrow_passage.constraints.margin: must be >= 0"),
     ("constraints.outputs=[z]", "narrow_passage.constraints.outputs: unknown outputs ['z']"),
     ("constraints.outputs=[x, x]", "narrow_passage.constraints.outputs: duplicate names"),
+    ("constraints.speed_limit=-0.1", "narrow_passage.constraints.speed_limit: must be a "
+                                     "fraction in (0, 1]"),
+    ("constraints.speed_limit=0", "narrow_passage.constraints.speed_limit: must be a fraction"),
+    ("constraints.speed_limit=1.5", "narrow_passage.constraints.speed_limit: must be a fraction"),
+    ("constraints.speed_limit=fast", "narrow_passage.constraints.speed_limit: "),
+    ("constraints.speed_limit=[0.8, 0.8]", "narrow_passage.constraints.speed_limit: Expected a "
+                                          "float value"),
     ("robot.radius=[1, 2]", "narrow_passage.robot.radius: Expected a float value"),
 ])
 def test_bad_fields_are_named_in_one_line(override, message):
@@ -207,6 +215,7 @@ def test_diagram_ports(method, scenario):
     assert d.GetOutputPort("observations").size() == 3
     assert d.GetOutputPort("reward").size() == 1
     assert d.HasOutputPort("kmp_status") == (method == "kgrl")
+    assert not d.HasOutputPort("command_rate")  # constraints.speed_limit is off by default
     assert built.plant.num_positions() == 2 and built.plant.num_actuators() == 2
 
 
