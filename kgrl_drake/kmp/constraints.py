@@ -91,6 +91,18 @@ def _output_indices(outputs, n_outputs: int, names: Sequence[str]) -> np.ndarray
     return np.array(idx)
 
 
+def _scalar_inputs(demos, what: str) -> np.ndarray:
+    """The demonstrations' scalar inputs (M, N) (an (M, N, 1) input squeezed); vector
+    inputs raise ``demos: <what> a scalar input (time); got inputs of shape ...``."""
+    d_s = np.asarray(demos.s, dtype=float)
+    if d_s.ndim == 3 and d_s.shape[2] == 1:
+        d_s = d_s[:, :, 0]
+    if d_s.ndim != 2:
+        raise ShapeError("demos", f"{what} a scalar input (time); got inputs of shape "
+                                  f"{d_s.shape}")
+    return d_s
+
+
 def demonstration_envelope(demos, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The demonstrations' envelope at the inputs ``s`` (N,): ``(lo (N, O), hi (N, O),
     count (N,))``, the per-point minimum and maximum over the demonstrations and how many
@@ -106,12 +118,7 @@ def demonstration_envelope(demos, s) -> tuple[np.ndarray, np.ndarray, np.ndarray
             raise ShapeError("s", f"the envelope aligns demonstrations along a scalar input "
                                   f"(time); got inputs of shape {s.shape}")
         s = s[:, 0]
-    d_s = np.asarray(demos.s, dtype=float)
-    if d_s.ndim == 3 and d_s.shape[2] == 1:
-        d_s = d_s[:, :, 0]
-    if d_s.ndim != 2:
-        raise ShapeError("demos", f"the envelope aligns demonstrations along a scalar input "
-                                  f"(time); got inputs of shape {d_s.shape}")
+    d_s = _scalar_inputs(demos, "the envelope aligns demonstrations along")
     eta = np.asarray(demos.eta, dtype=float)
     n, o = len(s), eta.shape[2]
     lo = np.full((n, o), np.inf)
@@ -267,12 +274,7 @@ def peak_speed(demos) -> np.ndarray:
     """The demonstrations' peak speed per output, max over m and n of |d eta_{m,j}/ds|
     (O,), the derivative taken by central differences along each demonstration's own
     inputs (``np.gradient``; one-sided at its ends). Scalar inputs only."""
-    d_s = np.asarray(demos.s, dtype=float)
-    if d_s.ndim == 3 and d_s.shape[2] == 1:
-        d_s = d_s[:, :, 0]
-    if d_s.ndim != 2:
-        raise ShapeError("demos", f"a speed d eta/ds needs a scalar input (time); got inputs "
-                                  f"of shape {d_s.shape}")
+    d_s = _scalar_inputs(demos, "a speed d eta/ds needs")
     eta = np.asarray(demos.eta, dtype=float)
     speed = np.stack([np.abs(np.gradient(eta[m], d_s[m], axis=0)).max(axis=0)
                       for m in range(d_s.shape[0])])

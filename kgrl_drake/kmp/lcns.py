@@ -120,9 +120,7 @@ class _DerivativeFit(_Fit):
         S = blockdiag(sigma)
         Z = self.fac.half_solve(S)                             # L^{-1} Sigma
         Y = self.fac.half_solve(self.Db)                       # L^{-1} Db
-        H = np.block([[S - self.gamma * (Z.T @ Z), Z.T @ Y],
-                      [Y.T @ Z, (self.Dab - Y.T @ Y) / self.gamma]])
-        self.H_ext = psd_part(H)
+        self.H_ext = psd_part(extended_output_map(S, Z, Y, self.Dab, self.gamma))
         nd = len(S)
         self.H = self.H_ext[:nd, :nd]
         self.P_cols, self.Q = {}, None
@@ -239,6 +237,32 @@ def check_derivative_constraints(G_v, c_v, s: np.ndarray, *, with_velocity: bool
         raise type(err)(err.field + "_v", str(err).split(": ", 1)[1]) from None
     raise_if_infeasible(Gv, cv, s, field="G_v", what="eta_dot")
     return Gv, cv
+
+
+def derivative_kernels(kernel, a: np.ndarray, b: np.ndarray, n_out: int):
+    """(Da, Db, Dab): dk/da, dk/db and d2k/da db between the scalar inputs ``a`` and
+    ``b``, each kron I_{n_out} (the derivative kernels of the module docstring)."""
+    eye = np.eye(n_out)
+    return tuple(np.kron(np.asarray(fn(a, b), float), eye)
+                 for fn in (kernel.d_a, kernel.d_b, kernel.d_ab))
+
+
+def extended_output_map(S: np.ndarray, Z: np.ndarray, Y: np.ndarray, Dab: np.ndarray,
+                        gamma: float) -> np.ndarray:
+    """H_ext = [[K A Sigma, Sigma A Db], [Da A Sigma, (Dab - Da A Db) / gamma]], the map of
+    [eta; eta_dot] at the references (module docstring), from Z = L^{-1} Sigma and
+    Y = L^{-1} Db with L L^T = K + gamma Sigma (K A Sigma = Sigma - gamma Sigma A Sigma).
+    Symmetric; not made PSD here."""
+    return np.block([[S - gamma * (Z.T @ Z), Z.T @ Y],
+                     [Y.T @ Z, (Dab - Y.T @ Y) / gamma]])
+
+
+def stacked_rows(G: np.ndarray, G_v: np.ndarray) -> np.ndarray:
+    """F = blockdiag(G_bar, G_v_bar) with G_bar = blockdiag(G_n^T): (2 N D, N (F + F_v)),
+    the columns [all position rows; all derivative rows]."""
+    Gp, Gv = blockdiag(np.swapaxes(G, 1, 2)), blockdiag(np.swapaxes(G_v, 1, 2))
+    return np.block([[Gp, np.zeros((len(Gp), Gv.shape[1]))],
+                     [np.zeros((len(Gv), Gp.shape[1])), Gv]])
 
 
 class LcNsKmp:
@@ -452,9 +476,7 @@ class LcNsKmp:
 
     def _derivative_kernels(self):
         """Da, Db, Dab (ND square): dk/da, dk/db, d2k/da db between the references."""
-        eye = np.eye(self.output_size)
-        return tuple(np.kron(np.asarray(fn(self.s, self.s), float), eye)
-                     for fn in (self.kernel.d_a, self.kernel.d_b, self.kernel.d_ab))
+        return derivative_kernels(self.kernel, self.s, self.s, self.output_size)
 
     def _d_apply(self, fn, a, b, x: np.ndarray) -> np.ndarray:
         """(fn(a, b) kron I_D) @ x for a scalar-kernel derivative ``fn``."""
@@ -484,12 +506,11 @@ class LcNsKmp:
     def _full_Q_derivative(self, fit: _DerivativeFit) -> np.ndarray:
         """Q = F^T H_ext F over [position rows; derivative rows] (module docstring): fast
         form with X = L^{-1} Sigma G, Y = L^{-1} Db G_v, or the explicit PSD H_ext."""
-        Gp, Gv = self._Gbar(self.G), self._Gbar(self.G_v)
         if fit.H_ext is not None:
-            Fb = np.block([[Gp, np.zeros((len(Gp), Gv.shape[1]))],
-                           [np.zeros((len(Gv), Gp.shape[1])), Gv]])
+            Fb = stacked_rows(self.G, self.G_v)
             Q = Fb.T @ fit.H_ext @ Fb
         else:
+            Gv = self._Gbar(self.G_v)
             nf = self._n_rows[0]
             Qpp = self._gram(fit, np.arange(nf)) if nf else np.zeros((0, 0))
             X = self._X(fit, np.arange(nf))

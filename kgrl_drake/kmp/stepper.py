@@ -49,7 +49,8 @@ from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
 from kgrl_drake.kmp.lcns import (check_derivative_constraints, check_settings,
-                                 raise_if_infeasible)
+                                 derivative_kernels, extended_output_map, raise_if_infeasible,
+                                 stacked_rows)
 from kgrl_drake.kmp.qp import ACCEPT_TOL, NonNegativeQp, check_solver, solve_working_set
 
 
@@ -354,11 +355,9 @@ class RecedingHorizonStepper:
         sw = self.s[sel]
         h = len(sw)
         n0 = sel.start if isinstance(sel, slice) else int(sel[0])
-        eye = np.eye(D)
         K, Khat, Klow = self._kernels(sel)
-        Da, Db, Dab = (np.kron(np.asarray(fn(sw, sw), float), eye)
-                       for fn in (self.kernel.d_a, self.kernel.d_b, self.kernel.d_ab))
-        Da_hat = np.kron(np.asarray(self.kernel.d_a(sw, sw[:1]), float), eye)   # (hD, D)
+        _, Db, Dab = derivative_kernels(self.kernel, sw, sw, D)
+        Da_hat = derivative_kernels(self.kernel, sw, sw[:1], D)[0]              # (hD, D)
         Sig = blockdiag(self.sigma[sel])
         mu_w = self.mu[sel].reshape(-1)
         Klow_inv = np.linalg.inv(Klow)
@@ -366,17 +365,13 @@ class RecedingHorizonStepper:
         Y = fac.half_solve(np.hstack([Sig, Db, Khat, mu_w[:, None]]))
         hd = h * D
         Zs, Zd, XK, Xm = Y[:, :hd], Y[:, hd:2 * hd], Y[:, 2 * hd:2 * hd + D], Y[:, -1]
-        H = np.block([[Sig - g * (Zs.T @ Zs), Zs.T @ Zd],
-                      [Zd.T @ Zs, (Dab - Zd.T @ Zd) / g]])
+        H = extended_output_map(Sig, Zs, Zd, Dab, g)
         if robust:
             H = psd_part(H)
         # y = [eta; eta_dot] at the window's points: y0 + Y1 xi + H F alpha.
         y0 = np.concatenate([mu_w - g * (Zs.T @ Xm), Zd.T @ Xm])
         Y1 = np.vstack([b * (Zs.T @ XK), (b / g) * (Da_hat - Zd.T @ XK)]) @ Klow_inv
-        Fb = np.block([[blockdiag(np.swapaxes(self.G[sel], 1, 2)),
-                        np.zeros((hd, h * self.n_velocity_constraints))],
-                       [np.zeros((hd, h * self.n_constraints)),
-                        blockdiag(np.swapaxes(self.G_v[sel], 1, 2))]])
+        Fb = stacked_rows(self.G[sel], self.G_v[sel])
         HF = H @ Fb
         # Rows of alpha point-major over [position rows, derivative rows] of each point.
         order = self._row_order(h)

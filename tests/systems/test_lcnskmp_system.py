@@ -28,16 +28,21 @@ def stepper():
     return RecedingHorizonStepper(s, mu, sigma, horizon=8, l=2.0, lam=1.0, beta=1.0, G=G, c=c)
 
 
+def _simulator(system, xi, outputs=("command", "status")):
+    """The system fed a constant xi, with its ``outputs`` exported under their names."""
+    b = DiagramBuilder()
+    sys_ = b.AddSystem(system)
+    src = b.AddSystem(ConstantVectorSource(np.asarray(xi, float)))
+    b.Connect(src.get_output_port(), sys_.get_xi_input_port())
+    for name in outputs:
+        b.ExportOutput(sys_.GetOutputPort(name), name)
+    return Simulator(b.Build())
+
+
 def _run(system, xi, steps, simulator=None):
     """Simulate with constant xi; return the command/status after each period."""
     if simulator is None:
-        b = DiagramBuilder()
-        sys_ = b.AddSystem(system)
-        src = b.AddSystem(ConstantVectorSource(np.asarray(xi, float)))
-        b.Connect(src.get_output_port(), sys_.get_xi_input_port())
-        b.ExportOutput(sys_.get_command_output_port(), "command")
-        b.ExportOutput(sys_.get_status_output_port(), "status")
-        simulator = Simulator(b.Build())
+        simulator = _simulator(system, xi)
     d = simulator.get_system()
     ctx = simulator.get_mutable_context()
     cmds, stats = [], []
@@ -138,16 +143,11 @@ def rate_stepper(stepper):
 
 
 def _run_rate(system, xi, steps):
-    b = DiagramBuilder()
-    sys_ = b.AddSystem(system)
-    src = b.AddSystem(ConstantVectorSource(np.asarray(xi, float)))
-    b.Connect(src.get_output_port(), sys_.get_xi_input_port())
-    b.ExportOutput(sys_.get_command_output_port(), "command")
-    b.ExportOutput(sys_.get_command_rate_output_port(), "command_rate")
-    b.ExportOutput(sys_.get_status_output_port(), "status")
-    sim = Simulator(b.Build())
+    """Like :func:`_run`, with ``command_rate``: a dict of each output after each period."""
+    names = ("command", "command_rate", "status")
+    sim = _simulator(system, xi, names)
     d, ctx = sim.get_system(), sim.get_mutable_context()
-    out = {name: [] for name in ("command", "command_rate", "status")}
+    out = {name: [] for name in names}
     for k in range(steps):
         sim.AdvanceTo((k + 1) * PERIOD)
         for name, rows in out.items():
