@@ -34,6 +34,20 @@ y = y0 + Y1 xi + H_ext F alpha with H_ext = [[K A Sigma, Sigma A Db], [Da A Sigm
 (Dab - Da A Db) / g]] and F = blockdiag(G, G_v) (``docs/lc-ns-kmp.md``), so Q = F^T H_ext F,
 q = F^T y - C, and the command and its derivative at s_n are rows of y. Both are checked
 (``StepResult.command_dot``).
+
+Step bound ``max_step`` (a per-output bound on the change of the command between
+consecutive steps, |eta_j(s_n) - p_j| <= max_step_j with p = ``previous_command``, the
+command the caller executed last): these are 2 position rows per bounded output at the
+window's first point, g = +e_j, c = p_j - max_step_j and g = -e_j, c = -p_j - max_step_j
+in the g^T eta >= c convention of Eq. (16). Only c depends on the call. Their columns of
+the output map at s_n are H_00 E (E = [+e_j, -e_j, ...], H_00 the command point's block of
+H, or of H_ext), their block of Q is E^T H_00 E and their cross block with the window's
+rows is (H F)_0^T E = C2^T E (H is symmetric), so the augmented Q, the command and
+derivative maps are built once per window, and a call only sets q's and c's new entries
+from p. The command is checked on these rows like on the others. With s = t and a policy
+period dt, max_step = v dt bounds the executed commands' finite-difference speed
+(command_n - command_{n-1}) / dt by v, which derivative rows alone do not: each step
+solves a new window with a new xi.
 """
 from __future__ import annotations
 
@@ -46,7 +60,7 @@ import numpy as np
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_points,
                                     check_reference)
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
-from kgrl_drake.kmp.errors import QpSolveError, ShapeError, XiSizeError
+from kgrl_drake.kmp.errors import NonFiniteError, QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
 from kgrl_drake.kmp.lcns import (check_derivative_constraints, check_settings,
                                  derivative_kernels, extended_output_map, raise_if_infeasible,
@@ -81,6 +95,10 @@ class StepResult:
     alpha: np.ndarray
     window: np.ndarray | None = None
     command_dot: np.ndarray | None = None
+    #: With ``max_step`` and a ``previous_command``: the multipliers of the step rows
+    #: (2 per bounded output j: eta_j >= p_j - max_step_j, then -eta_j >= -p_j - max_step_j);
+    #: else None.
+    alpha_step: np.ndarray | None = None
 
 
 @dataclass
@@ -106,6 +124,12 @@ class _Maps:
     D2: np.ndarray | None = None
     Gv0: np.ndarray | None = None
     cv_0: np.ndarray | None = None
+    # With max_step: the command point's blocks of H (D, D) that map a position multiplier
+    # at s_n to the command (H00) and to its derivative (Hd0, derivative rows only), and
+    # the maps with the step rows appended (built on first use, module docstring).
+    H00: np.ndarray | None = None
+    Hd0: np.ndarray | None = None
+    stepped: "_Maps | None" = None
 
 
 @dataclass
@@ -136,8 +160,15 @@ class RecedingHorizonStepper:
     active set, so the solver sees the few rows that bind (``kgrl bench kmp`` times both
     solvers per step). :meth:`with_solver` switches the solver and shares the windows.
 
+    ``max_step`` (output_size,): optional per-output bound on the change of the command
+    from the caller's ``previous_command`` (``step(n, xi, previous_command=p)``),
+    |eta_j(s_n) - p_j| <= max_step_j; entries > 0, ``inf`` leaves an output unbounded
+    (module docstring). None (the default) builds nothing for it: the steps are those of a
+    stepper without the option, bit for bit.
+
     ``step(n, xi)`` is pure in n: the only state kept between calls is the built windows
-    and the Drake programs, so a LeafSystem can hold n and the last command in its Context.
+    and the Drake programs, so a LeafSystem can hold n and the last command in its Context
+    (and passes that command as ``previous_command``).
 
     Failure behaviour: if the QP fails, or the command violates a constraint of s_n by more
     than 1e-7 (checked on the command itself) even after an exact re-solve on its rows,
@@ -145,13 +176,18 @@ class RecedingHorizonStepper:
     (LC-KMP: no null space, A = (K + lam Sigma)^{-1}; xi is ignored), precomputed and
     checked the same way; if that fallback could not be verified, it raises
     ``QpSolveError``. Infeasible constraints raise :class:`InfeasibleConstraintsError` in
-    ``__init__``.
+    ``__init__``. The step rows depend on the call, so the QP of a step may be infeasible
+    with them (a previous command farther than max_step from every command the other rows
+    allow): the step then fails the same way, ``solved=False``; the fallback is computed
+    without the step rows and need not meet them, so a caller holds its previous command
+    (as ``LcNsKmpSystem`` does), which meets them trivially.
     """
 
     def __init__(self, s, mu, sigma, *, horizon: int, l: float = 2.0, lam: float = 1.0,
                  beta: float = 1.0, G=None, c=None, solver: str = "active-set",
                  with_velocity: bool = False, kernel: Callable | None = None,
-                 precompute: bool = True, window: str | None = None, G_v=None, c_v=None):
+                 precompute: bool = True, window: str | None = None, G_v=None, c_v=None,
+                 max_step=None):
         s, mu, sigma = check_reference(s, mu, sigma)
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
@@ -179,6 +215,9 @@ class RecedingHorizonStepper:
         self.n_velocity_constraints = 0 if self.G_v is None else self.G_v.shape[1]
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
         self._rows_per_point = self.n_constraints + self.n_velocity_constraints
+        self.max_step, self._E, self._step_slack = self._check_max_step(max_step, D)
+        if self.max_step is not None and self.G is None:
+            self.G, self.c = np.zeros((len(s), 0, D)), np.zeros((len(s), 0))
         stationary = isinstance(self.kernel, SquaredExponential) or getattr(
             self.kernel, "stationary", False)
         scalar = s.ndim == 1 or s.shape[1] == 1
@@ -192,6 +231,32 @@ class RecedingHorizonStepper:
         if precompute:
             for n in range(len(s)):
                 self._window(n)
+
+    @staticmethod
+    def _check_max_step(max_step, D: int):
+        """(max_step (D,), E (D, 2k), slack (2k,)) of the bounded outputs, or Nones."""
+        if max_step is None:
+            return None, None, None
+        try:
+            m = np.array(np.atleast_1d(max_step), dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ShapeError("max_step", f"cannot be converted to a float array ({err})") \
+                from None
+        if m.shape != (D,):
+            raise ShapeError("max_step", f"expected {D} values (one per output), got shape "
+                                         f"{m.shape}")
+        if np.isnan(m).any():
+            raise NonFiniteError("max_step", f"NaN at index {int(np.flatnonzero(np.isnan(m))[0])}")
+        if (m <= 0).any():
+            raise ShapeError("max_step", f"every entry must be > 0 (inf: unbounded), got {m}")
+        bounded = np.flatnonzero(np.isfinite(m))
+        if not len(bounded):
+            raise ShapeError("max_step", "every entry is inf; pass None for no step bound")
+        E = np.zeros((D, 2 * len(bounded)))
+        E[bounded, 0::2] = np.eye(len(bounded))
+        E[bounded, 1::2] = -np.eye(len(bounded))
+        m.setflags(write=False)
+        return m, E, np.repeat(m[bounded], 2)
 
     @classmethod
     def from_reference(cls, ref, *, horizon: int, **kwargs) -> "RecedingHorizonStepper":
@@ -323,13 +388,19 @@ class RecedingHorizonStepper:
         m = (mu_w if robust else self.mu[n0]) - g * (XZ.T @ Xm)
         Mxi = b * ((XZ.T @ XK) @ Klow_inv)
         maps = _Maps(c0=m[:D], C1=Mxi[:D], robust=robust)
+        H = psd_part(Sig - g * (XZ.T @ XZ)) if robust else None
+        if self.max_step is not None:      # H_00 = Sigma_0 - g (Sigma A Sigma)_00
+            maps.H00 = H[:D, :D] if robust else sig_w[0] - g * (XZ.T @ XZ)
         if not F:
+            if self.max_step is not None:  # the step rows only
+                maps.C2, maps.Q = np.zeros((D, 0)), np.zeros((0, 0))
+                maps.q0, maps.Q1 = np.zeros(0), np.zeros((0, D))
+                maps.G0, maps.c_0 = np.zeros((0, D)), np.zeros(0)
             return maps
         G_w = self.G[sel]
         maps.G0, maps.c_0 = self.G[n0], self.c[n0]
         C = self.c[sel].reshape(-1)
         if robust:
-            H = psd_part(Sig - g * (XZ.T @ XZ))
             HG = np.einsum("imd,mfd->imf", H.reshape(h * D, h, D), G_w).reshape(h * D, h * F)
             maps.C2 = HG[:D]
             Q = Gt_apply(G_w, HG)
@@ -381,6 +452,8 @@ class RecedingHorizonStepper:
         maps.C2, maps.d0, maps.D1, maps.D2 = HF[:D], y0[hd:hd + D], Y1[hd:hd + D], HF[hd:hd + D]
         maps.G0, maps.c_0 = self.G[n0], self.c[n0]
         maps.Gv0, maps.cv_0 = self.G_v[n0], self.c_v[n0]
+        if self.max_step is not None:
+            maps.H00, maps.Hd0 = H[:D, :D], H[hd:hd + D, :D]
         Q = Fb.T @ HF
         maps.Q = 0.5 * (Q + Q.T)
         maps.q0 = Fb.T @ y0 - C
@@ -398,6 +471,39 @@ class RecedingHorizonStepper:
     @staticmethod
     def _sigma_g(sig_w, G_w) -> np.ndarray:
         return blockdiag(np.swapaxes(SG_blocks(sig_w, G_w), 1, 2))
+
+    def _stepped(self, maps: _Maps) -> _Maps:
+        """``maps`` with the step rows appended (module docstring); q0 and c_0 hold the
+        rows' terms for previous_command = 0 and max_step = 0 (:meth:`_with_previous`)."""
+        if maps.stepped is None:
+            E = self._E
+            C2E = maps.C2.T @ E                                   # (H F)_0^T E
+            Qe = E.T @ maps.H00 @ E
+            st = copy.copy(maps)
+            st.C2 = np.hstack([maps.C2, maps.H00 @ E])
+            Q = np.block([[maps.Q, C2E], [C2E.T, 0.5 * (Qe + Qe.T)]])
+            st.Q = Q
+            st.q0 = np.concatenate([maps.q0, E.T @ maps.c0])
+            st.Q1 = np.vstack([maps.Q1, E.T @ maps.C1])
+            st.G0 = np.vstack([maps.G0, E.T])
+            st.c_0 = np.concatenate([maps.c_0, np.zeros(E.shape[1])])
+            if maps.D2 is not None:
+                st.D2 = np.hstack([maps.D2, maps.Hd0 @ E])
+            st.stepped = None
+            maps.stepped = st
+        return maps.stepped
+
+    def _with_previous(self, stepped: _Maps, previous: np.ndarray) -> _Maps:
+        """The step rows' c = E^T p - max_step for the previous command p: it enters c_0
+        and, as q = F^T m - C, q0."""
+        ce = self._E.T @ previous - self._step_slack
+        k = len(ce)
+        out = copy.copy(stepped)
+        out.q0 = stepped.q0.copy()
+        out.q0[-k:] -= ce
+        out.c_0 = stepped.c_0.copy()
+        out.c_0[-k:] = ce
+        return out
 
     def _qp(self, size: int) -> NonNegativeQp:
         if size not in self._qps:
@@ -442,7 +548,7 @@ class RecedingHorizonStepper:
         return other
 
     # ---- the step ---------------------------------------------------------------------
-    def step(self, n: int, xi, warm_start=None) -> StepResult:
+    def step(self, n: int, xi, warm_start=None, previous_command=None) -> StepResult:
         """Algorithm 1 steps 8-12 at index n with null-space action ``xi`` (xi_size,).
 
         ``xi`` is the desired output at s_n (an absolute target, as in Eq. 13: xi = mu_n
@@ -451,6 +557,10 @@ class RecedingHorizonStepper:
         windows share, whatever the windows), or the ``StepResult.alpha`` of step n-1 of
         ``window="order"`` windows (shifted by one point). A ``solved`` command meets the
         constraints of s_n to 1e-7, checked on the command.
+
+        ``previous_command`` (output_size,): with ``max_step``, the command executed last;
+        the command then also meets |eta_j(s_n) - previous_j| <= max_step_j to 1e-7
+        (``StepResult.alpha_step``). None: no step rows (the first step of a trajectory).
         """
         if isinstance(n, bool) or int(n) != n or not 0 <= n < self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
@@ -458,39 +568,59 @@ class RecedingHorizonStepper:
         if xi.shape != (self._D,):
             raise XiSizeError("xi", f"expected {self._D} values (one null-space action at "
                                     f"s_n), got shape {np.shape(xi)}")
+        prev = None
+        if previous_command is not None:
+            if self.max_step is None:
+                raise ShapeError("previous_command", "given, but this stepper has no "
+                                                     "max_step (no step rows to build)")
+            prev = np.asarray(previous_command, dtype=float)
+            if prev.shape != (self._D,) or not np.all(np.isfinite(prev)):
+                prev = as_float_array("previous_command", np.atleast_1d(previous_command),
+                                      (1,))
+                if prev.shape != (self._D,):
+                    raise ShapeError("previous_command", f"expected {self._D} values, got "
+                                                         f"shape {prev.shape}")
         win = self._window(int(n))
         maps = win.maps
-        if not self._rows_per_point:
+        if not self._rows_per_point and prev is None:
             return StepResult(maps.c0 + maps.C1 @ xi, True, 0, np.zeros(0), win.idx)
         active = None
         F = self._rows_per_point
         if isinstance(warm_start, StepResult) and warm_start.window is not None:
             # The previous window's active rows, on the points this window shares with it.
-            prev = np.asarray(warm_start.alpha, float).reshape(len(warm_start.window), F) > 0
+            was = np.asarray(warm_start.alpha, float).reshape(len(warm_start.window), F) > 0
             pos = np.full(self.n_steps, -1)
             pos[win.idx] = np.arange(len(win.idx))
             here = pos[warm_start.window]
             keep = here >= 0
             act = np.zeros((len(win.idx), F), dtype=bool)
-            act[here[keep]] = prev[keep]
+            act[here[keep]] = was[keep]
             active = act.reshape(-1)
         elif warm_start is not None:
             # alpha of window n-1 (points n-1 .. ): drop point n-1, pad the new last point.
             size = len(maps.q0)
             if isinstance(warm_start, StepResult):
                 warm_start = warm_start.alpha
-            prev = np.asarray(warm_start, float).reshape(-1)[F:]
+            prev_alpha = np.asarray(warm_start, float).reshape(-1)[F:]
             active = np.zeros(size, dtype=bool)
-            active[:min(len(prev), size)] = prev[:size] > 0
-        res = self._solve(maps, xi, active)
-        if res is None and not maps.robust:
-            # Rounding broke the fast form of this window: rebuild it with an explicit PSD
-            # output map, once, and keep it.
-            win.maps = maps = self._maps(win.sel, self.gamma, self.beta, True)
+            active[:min(len(prev_alpha), size)] = prev_alpha[:size] > 0
+        if prev is None:
             res = self._solve(maps, xi, active)
+            if res is None and not maps.robust:
+                # Rounding broke the fast form of this window: rebuild it with an explicit
+                # PSD output map, once, and keep it.
+                win.maps = maps = self._maps(win.sel, self.gamma, self.beta, True)
+                res = self._solve(maps, xi, active)
+        else:
+            res = self._solve_stepped(win, xi, active, prev, warm_start)
         if res is not None:
             out, alpha, dot = res
-            return StepResult(out, True, int(np.count_nonzero(alpha)), alpha, win.idx, dot)
+            n_active = int(np.count_nonzero(alpha))
+            if prev is None:
+                return StepResult(out, True, n_active, alpha, win.idx, dot)
+            n_rows = len(win.maps.q0)
+            return StepResult(out, True, n_active, alpha[:n_rows], win.idx, dot,
+                              alpha[n_rows:])
         if win.fallback is None:
             raise QpSolveError(f"solver: window n={n} failed and its unmodulated constrained "
                                f"prediction could not be verified")
@@ -498,9 +628,27 @@ class RecedingHorizonStepper:
                           int(np.count_nonzero(win.fallback_alpha)), win.fallback_alpha.copy(),
                           win.idx, None if win.fallback_dot is None else win.fallback_dot.copy())
 
-    def step_at(self, x, xi, warm_start=None) -> StepResult:
+    def _solve_stepped(self, win: _Window, xi, active, prev, warm_start):
+        """:meth:`_solve` with the step rows for the previous command ``prev`` appended
+        (their multipliers last), with the same one-time robust rebuild of the window."""
+        k = self._E.shape[1]
+        act = np.zeros(len(win.maps.q0) + k, dtype=bool)
+        if active is not None:
+            act[:len(active)] = active
+        seed = getattr(warm_start, "alpha_step", None)
+        if seed is not None and len(seed) == k:
+            act[-k:] = np.asarray(seed) > 0
+        res = self._solve(self._with_previous(self._stepped(win.maps), prev), xi, act)
+        if res is None and not win.maps.robust:
+            win.maps = self._maps(win.sel, self.gamma, self.beta, True)
+            res = self._solve(self._with_previous(self._stepped(win.maps), prev), xi, act)
+        return res
+
+    def step_at(self, x, xi, warm_start=None, previous_command=None) -> StepResult:
         """The state-driven step: :meth:`step` at the reference point nearest to the
         current input ``x`` (:meth:`nearest`; (I,) for vector inputs). ``xi`` is placed at
         that point and the command is E[eta] there; pass the previous result as
-        ``warm_start``."""
-        return self.step(self.nearest(x), xi, warm_start=warm_start)
+        ``warm_start`` (and, with ``max_step``, the executed command as
+        ``previous_command``)."""
+        return self.step(self.nearest(x), xi, warm_start=warm_start,
+                         previous_command=previous_command)
