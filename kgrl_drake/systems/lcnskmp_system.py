@@ -26,6 +26,14 @@ returning s) and ``measured_state_size``: the system then declares an input port
 ``phase_of_state(measured_state)`` (a number, or an (I,) vector for a stepper over vector
 inputs s (N, I): a state-driven KMP, see ``RecedingHorizonStepper.nearest``).
 
+Step bound. With a stepper built with ``max_step`` (|η_j(s_n) − p_j| ≤ max_step_j, p the
+command executed last), each update passes the held command (the Context's ``command``
+state) as ``previous_command``, and the run-time check also requires the new command to
+be within ``max_step`` of it (+ ``constraint_tol``). The held command is what the robot
+received at the previous update, so consecutive values of ``command`` never differ by
+more than ``max_step``: with s = t, max_step = v · period bounds the finite-difference
+speed of the executed commands by v. A failed step holds the command, a change of 0.
+
 Null-space target. ξ is a desired output at s_n (Eq. 15's ξ = Φ̂ᵀμ̂_w). With
 ``xi_offset`` (N, xi_size), the input is read relative to it: ξ_n = xi_offset[n] + input.
 Passing the reference means (``xi_offset=mu``) makes a zero input reproduce the LfD mean
@@ -34,7 +42,8 @@ Passing the reference means (``xi_offset=mu``) makes a zero input reproduce the 
 Failure path. If the QP fails (``StepResult.solved`` False, a solver exception, a
 non-finite command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
 than ``constraint_tol``; with derivative rows also a missing or non-finite derivative,
-or one that violates g_v,nᵀη̇ ≥ c_v,n by more than ``constraint_tol``), the system does
+or one that violates g_v,nᵀη̇ ≥ c_v,n by more than ``constraint_tol``; with a step bound a
+command farther than max_step + ``constraint_tol`` from the held one), the system does
 *not* output the new command: it holds the last safe command (and its ``command_rate``,
 so the two always come from one verified solution) and reports it on ``status`` =
 [qp_solved, qp_failed_holding_last_safe, n_active_constraints] = [0, 1, n_active].
@@ -95,6 +104,8 @@ class LcNsKmpSystem(LeafSystem):
         self._c = getattr(stepper, "c", None)
         self._G_v = getattr(stepper, "G_v", None)
         self._c_v = getattr(stepper, "c_v", None)
+        max_step = getattr(stepper, "max_step", None)
+        self._max_step = None if max_step is None else np.asarray(max_step, float)
         self._s_ref = np.asarray(getattr(stepper, "s", np.arange(stepper.n_steps)), float)
         n_xi = int(stepper.xi_size)
         if xi_offset is None:
@@ -160,6 +171,11 @@ class LcNsKmpSystem(LeafSystem):
         return self.GetOutputPort("status")
 
     @property
+    def max_step(self) -> np.ndarray | None:
+        """The stepper's bound on the change of ``command`` per update (None: none)."""
+        return self._max_step
+
+    @property
     def has_command_rate(self) -> bool:
         """Whether the stepper has derivative rows, so the system outputs ``command_rate``."""
         return self._rate_index is not None
@@ -177,8 +193,12 @@ class LcNsKmpSystem(LeafSystem):
             return None
         return np.asarray(result.command_dot, float)
 
-    def _is_safe(self, n: int, cmd: np.ndarray, dot: np.ndarray | None = None) -> bool:
+    def _is_safe(self, n: int, cmd: np.ndarray, dot: np.ndarray | None = None,
+                 previous: np.ndarray | None = None) -> bool:
         if not np.all(np.isfinite(cmd)):
+            return False
+        if previous is not None and not np.all(np.abs(cmd - previous) <=
+                                               self._max_step + self._tol):
             return False
         if self._G_v is not None:
             if dot is None or not np.all(np.isfinite(dot)):
@@ -204,12 +224,18 @@ class LcNsKmpSystem(LeafSystem):
         n = self._index(context, stored)
         xi = self._xi_offset[n] + self._xi_port.Eval(context)
         solved, n_active, cmd, dot = False, 0, None, None
+        previous = None
+        if self._max_step is not None:  # the command executed last, held in the Context
+            previous = context.get_discrete_state(self._command_index).CopyToVector()
         try:
-            result = self._stepper.step(n, xi)
+            if previous is None:
+                result = self._stepper.step(n, xi)
+            else:
+                result = self._stepper.step(n, xi, previous_command=previous)
             cmd = np.asarray(result.command, float)
             dot = self._rate(result)
             n_active = int(result.n_active)
-            solved = bool(result.solved) and self._is_safe(n, cmd, dot)
+            solved = bool(result.solved) and self._is_safe(n, cmd, dot, previous)
         except (RuntimeError, ValueError, ArithmeticError):
             solved = False
         discrete_state.get_mutable_vector(self._step_index).SetAtIndex(0, float(stored + 1))

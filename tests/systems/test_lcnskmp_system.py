@@ -294,3 +294,58 @@ def test_ill_conditioned_reference_never_emits_a_violating_command():
     cmds, stats, _ = _run(sys_, np.array([0.3, -0.2]), n)
     assert cmds[:, 0].max() <= 0.1 + 1e-7
     assert stats[:, 0].mean() > 0.9
+
+
+STEP = np.array([0.004, 0.006])  # |command_k - command_{k-1}| <= STEP per output
+
+
+@pytest.fixture(scope="module")
+def step_stepper(stepper):
+    return RecedingHorizonStepper(stepper.s, stepper.mu, stepper.sigma, horizon=8, l=2.0,
+                                  lam=1.0, beta=1.0, G=stepper.G, c=stepper.c, max_step=STEP)
+
+
+def test_step_bound_passes_the_held_command_and_bounds_the_change(stepper, step_stepper):
+    xi = np.array([40.0, -3.0])  # far from the reference: every step wants to jump
+    sys_ = LcNsKmpSystem(step_stepper, PERIOD)
+    np.testing.assert_array_equal(sys_.max_step, STEP)
+    assert LcNsKmpSystem(stepper, PERIOD).max_step is None
+    cmds, stats, _ = _run(sys_, xi, 30)
+    assert np.all(stats[:, 0] == 1)
+    # the same as the stepper fed the previous command (the Context's held one)
+    prev = sys_.get_command_output_port().Eval(sys_.CreateDefaultContext())
+    for k in range(30):
+        np.testing.assert_allclose(cmds[k], step_stepper.step(
+            k, xi, previous_command=prev).command, atol=1e-12)
+        prev = cmds[k]
+    change = np.abs(np.diff(np.vstack([step_stepper.step(0, np.zeros(2)).command, cmds]),
+                            axis=0))
+    assert np.all(change <= STEP + 1e-7)
+    assert np.any(change >= STEP - 1e-7), "the bound should bind"
+    assert np.all(cmds[:, 0] <= 0.5 + 1e-6)
+    free, _, _ = _run(LcNsKmpSystem(stepper, PERIOD), xi, 30)
+    assert np.abs(np.diff(free, axis=0)).max(axis=0) @ [1, 1] > 2 * STEP.sum()
+
+
+class _JumpyStepper(_FlakyStepper):
+    """Claims success at ``jump_at`` with a command farther than max_step from the last."""
+
+    def __init__(self, inner, jump_at=()):
+        super().__init__(inner)
+        self.jump_at, self.max_step = jump_at, inner.max_step
+
+    def step(self, n, xi, previous_command=None):
+        r = self.inner.step(n, xi, previous_command=previous_command)
+        if n in self.jump_at:
+            return StepResult(r.command + np.array([0.0, 3 * STEP[1]]), True, 0, r.alpha)
+        return r
+
+
+def test_a_command_that_jumps_past_the_step_bound_is_not_output(step_stepper):
+    xi = np.array([2.0, 0.0])
+    cmds, stats, _ = _run(LcNsKmpSystem(_JumpyStepper(step_stepper, jump_at={6}), PERIOD),
+                          xi, 9)
+    np.testing.assert_allclose(cmds[6], cmds[5])
+    assert stats[6, 0] == 0 and stats[6, 1] == 1
+    assert stats[7, 0] == 1
+    assert np.all(np.abs(np.diff(cmds, axis=0)) <= STEP + 1e-7)

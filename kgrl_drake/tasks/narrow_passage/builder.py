@@ -20,8 +20,9 @@ Command systems, per method:
 - ``kgrl``: actions → Gain(ξ scale) → :class:`LcNsKmpSystem` with ξ_n = μ_n + scaled
   action (Eq. 17, g = [-1, 0], c = -0.6 at every reference point, or the bounds learned
   from the demonstrations with ``constraints.source: learned``; with
-  ``constraints.speed_limit`` also |d eta/dt| <= a fraction of the demonstrations' peak
-  speed, exported as ``command_rate``): a zero action is the LfD mean;
+  ``constraints.speed_limit`` also |d eta/dt| <= a fraction v of the demonstrations' peak
+  speed, exported as ``command_rate``, and |command_n - command_{n-1}| <= v * period, so
+  the executed commands move no faster than v either): a zero action is the LfD mean;
 - ``residual``: :class:`ResidualCommand`, p̂ = p^kmp + scale·a;
 - ``safe-residual``: the same, through the active-constraint projection.
 """
@@ -128,7 +129,8 @@ class NarrowPassageModels:
     null_space_gain: np.ndarray  # (N, 2): |d x_cmd / d xi_x|, |d y_cmd / d xi_y| per point
     xi_scale: float  # action 1 -> xi
     # (2,): the commands' speed limit per axis |d eta/dt| (constraints.speed_limit times
-    # the demonstrations' peak speed); None when off
+    # the demonstrations' peak speed); None when off. The stepper then also bounds the
+    # change of the command per policy period by speed_limit * policy_period (max_step).
     speed_limit: np.ndarray | None = None
 
 
@@ -170,7 +172,9 @@ def kgrl_speed_limit(sc: NarrowPassageScenario, demos) -> tuple[np.ndarray | Non
 def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageModels:
     """Demonstrations → GMR reference → vanilla KMP mean and the KGRL stepper (with
     :func:`kgrl_constraints`, and with :func:`kgrl_speed_limit`'s derivative rows when
-    ``constraints.speed_limit`` is set).
+    ``constraints.speed_limit`` is set, together with the step bound
+    ``max_step = limit * policy_period``: the derivative rows bound the slope of each
+    step's prediction, the step bound the executed commands' finite-difference speed).
 
     The KGRL ξ scale: the null-space shift at s_n is linear in ξ (Eq. 17, last term), with
     gain ``(β/γ)(k̂* − k*AK̂)`` — largest where the demonstrations vary. With
@@ -220,10 +224,10 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
 
         # The derivative windows' maps are 100 wide: BLAS threads only oversubscribe the
         # cores (30x slower on a busy 2-core machine).
+        limit = -c_v[0::2]
         with threadpool_limits(1):
             stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, G_v=G_v, c_v=c_v,
-                                             **settings)
-        limit = -c_v[0::2]
+                                             max_step=limit * sc.policy_period, **settings)
     models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, limit)
     _MODEL_CACHE[key] = models
     return models
