@@ -74,11 +74,13 @@ narrow_passage:
                                # up to 3.1 mm where the demonstrations set off
     outputs: [x, y]            # the bounded outputs
     k: 2.0                     # standard deviations, kind: covariance only
-    # Speed limit on KGRL's commands: |d eta_j/dt| <= speed_limit * the demonstrations'
-    # peak speed along axis j, as derivative rows at every reference point (a fraction in
-    # (0, 1]). null: off, the paper's KGRL (position rows only). 0.8 keeps the commanded
-    # motion clearly slower than anything demonstrated; set it with
-    # constraints.speed_limit=0.8.
+    # Speed limit on KGRL's commands, v_j = speed_limit * the demonstrations' peak speed
+    # along axis j (a fraction in (0, 1]): derivative rows |d eta_j/dt| <= v_j at every
+    # reference point, and a step bound |command_n - command_{n-1}| <= v_j * policy_period
+    # tying each command to the one executed before it, so the executed commands'
+    # finite-difference speed is <= v_j too. null: off, the paper's KGRL (position rows
+    # only). 0.8 keeps the commanded motion clearly slower than anything demonstrated;
+    # set it with constraints.speed_limit=0.8.
     speed_limit: null
   methods:
     kgrl:

@@ -1,23 +1,18 @@
 """The narrow passage's speed limit, end to end: ``make_env("narrow-passage", "kgrl",
-constraints={"speed_limit": 0.8})`` adds derivative rows |d eta_j/dt| <= 0.8 x the
-demonstrations' peak speed along axis j to the KGRL stepper, and the env's diagram exports
-the checked derivative as ``command_rate``.
+constraints={"speed_limit": 0.8})`` bounds KGRL's commands by v_j = 0.8 x the
+demonstrations' peak speed along axis j, in two ways, both checked on the diagram's
+outputs at every env step of an episode of extreme actions (random corners of the action
+box):
 
-"Measured on the commanded trajectory" means here: at every env step, the derivative
-d eta/dt at s_n of the LC-NS-KMP prediction whose value at s_n is the command sent to the
-robot (the diagram's ``command_rate`` output, the same solution as ``command``). That is
-what the QP constrains, and it holds to solver precision in every step of an episode of
-extreme actions (random corners of the action box).
+- the executed commands: their finite-difference speed |command_n - command_{n-1}| /
+  period <= v_j (the stepper's step bound, max_step = v * period, tied to the command the
+  LcNsKmpSystem holds in its Context);
+- the slope of each step's prediction: |d eta_j/dt| at s_n <= v_j (derivative rows,
+  exported as ``command_rate``, the same solution as ``command``).
 
-It is not the speed of the sequence of commands. Each step solves a new window with a new
-xi, so the commands of consecutive steps come from different predictions; their finite-
-difference speed (command_{n+1} - command_n) / period is not bounded by the limit. Measured
-in this test's episode (seed 0, 275 steps to the goal): max |d eta/dt| / limit = 1.000000
-with the limit, 3.13 without; the finite-difference speed of the commands reaches 23.4x
-the limit with it (36.9x without). Even a constant zero action (the LfD mean) gives 1.27x
-(1.51x without): the GMR mean itself moves at up to 1.46x the limit (faster than 0.8 of
-the demonstrations' peak), so the limit slows each window's prediction and the next
-window, anchored to the mean further on, catches up.
+The position rows x <= 0.6 still hold, no step falls back to the held command, and the
+episode still reaches the goal. Without the limit the same actions drive the commands'
+finite-difference speed to about 37 times v and the derivative to about 3 times.
 """
 import numpy as np
 import pytest
@@ -32,19 +27,31 @@ TOL = 1e-6
 
 def _episode(env, actions):
     """Run ``actions`` until the episode ends; per step the diagram's command, its rate
-    (when exported) and the KMP status, read after the step."""
+    (when exported) and the KMP status, read after the step; ``command0`` is the command
+    output after the reset (the one the first step starts from); ``success`` the last
+    step's ``is_success``."""
     u = env.unwrapped
     env.reset(seed=0)
     d, ctx = u.diagram, u.context
     out = {"command": [], "command_rate": [], "kmp_status": []}
+    command0 = d.GetOutputPort("command").Eval(ctx).copy()
+    info, term = {}, False
     for a in actions:
-        _, _, term, trunc, _ = env.step(a)
+        _, _, term, trunc, info = env.step(a)
         for name, rows in out.items():
             if d.HasOutputPort(name):
                 rows.append(d.GetOutputPort(name).Eval(ctx).copy())
         if term or trunc:
             break
-    return {name: np.array(rows) for name, rows in out.items()}
+    ep = {name: np.array(rows) for name, rows in out.items()}
+    ep["command0"], ep["success"], ep["terminated"] = command0, info.get("is_success"), term
+    return ep
+
+
+def _fd_speed(env, ep):
+    """|command_n - command_{n-1}| / period at every step (n = 0 against ``command0``)."""
+    cmds = np.vstack([ep["command0"], ep["command"]])
+    return np.abs(np.diff(cmds, axis=0)) / env.unwrapped.scenario.policy_period
 
 
 @pytest.fixture(scope="module")
@@ -73,24 +80,30 @@ def test_speed_limit_holds_in_every_step_of_a_kgrl_episode(limited):
                    for m in range(demos.n_demos)], axis=0)
     np.testing.assert_allclose(models.speed_limit, FRACTION * peak, rtol=1e-12)
     limit = models.speed_limit
+    np.testing.assert_allclose(env.unwrapped.built.command_system.max_step,
+                               limit * env.unwrapped.scenario.policy_period, rtol=1e-12)
     n = len(ep["command"])
     assert n >= 100 and ep["command_rate"].shape == (n, 2)
-    assert np.all(ep["kmp_status"][:, 0] == 1), "every step solved (no held command)"
+    fallbacks = int(np.count_nonzero(ep["kmp_status"][:, 1]))
+    fd = _fd_speed(env, ep)
     ratio = np.abs(ep["command_rate"]) / limit
+    print(f"{n} steps, {fallbacks} held (fallback) steps, success {ep['success']}; "
+          f"max finite-difference speed / limit = {(fd / limit).max():.9f} (excess "
+          f"{(fd - limit).max():.2e}); max |command_rate| / limit = {ratio.max():.9f}")
+    # the executed commands move no faster than the limit, in every step
+    assert (fd - limit).max() <= TOL
+    assert (fd / limit).max() >= 1 - TOL, "the extreme actions should drive them to it"
+    # the slope of every step's prediction too
     assert (np.abs(ep["command_rate"]) - limit).max() <= TOL
-    assert ratio.max() >= 1 - TOL, "the extreme actions should drive the command to the limit"
+    assert ratio.max() >= 1 - TOL
     assert ep["command"][:, 0].max() <= 0.6 + 1e-7  # the position rows x <= 0.6 still hold
-    fd = np.abs(np.diff(ep["command"], axis=0)) / env.unwrapped.scenario.policy_period
-    print(f"max |command_rate| / limit = {ratio.max():.6f}; finite-difference speed of the "
-          f"commands / limit = {(fd / limit).max():.3g}")
-    # Not a bound on the step-to-step speed (module docstring): switching corners moves the
-    # null-space target by up to 0.2 per axis between steps.
-    assert (fd / limit).max() > 1
+    assert fallbacks == 0, "every step solved (no held command)"
+    assert ep["terminated"] and ep["success"], "the limited episode still reaches the goal"
 
 
 def test_the_limit_binds(limited, unlimited, corners):
     """Without the limit, the same actions drive the commanded derivative more than 20 %
-    past it: the derivative of the unlimited env's commands is read from the same stepper
+    past it and the commands' finite-difference speed more than 10 times: the derivative of the unlimited env's commands is read from the same stepper
     with slack derivative rows, whose commands are checked to be the env's."""
     env, ep = unlimited
     assert not env.unwrapped.diagram.HasOutputPort("command_rate")
@@ -107,6 +120,10 @@ def test_the_limit_binds(limited, unlimited, corners):
     steps = [slack.step(k, ref.mu[k] + models.xi_scale * corners[k].astype(float))
              for k in range(n)]
     np.testing.assert_allclose([r.command for r in steps], ep["command"], atol=1e-7)
-    ratio = np.abs([r.command_dot for r in steps]) / limited[0].unwrapped.built.models.speed_limit
-    print(f"without the limit: max |d eta/dt| / limit = {ratio.max():.3g}")
+    limit = limited[0].unwrapped.built.models.speed_limit
+    ratio = np.abs([r.command_dot for r in steps]) / limit
+    fd = _fd_speed(env, ep) / limit
+    print(f"without the limit: max |d eta/dt| / limit = {ratio.max():.3g}, max "
+          f"finite-difference speed / limit = {fd.max():.3g}")
     assert ratio.max() > 1.2
+    assert fd.max() > 10

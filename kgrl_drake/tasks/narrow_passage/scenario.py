@@ -232,7 +232,8 @@ class NarrowPassageConstraints(ConstraintSettings):
     speed limit on KGRL's commands: ``speed_limit`` is a fraction in (0, 1] of the
     demonstrations' peak speed per axis, imposed as derivative rows |d eta_j/dt| <= limit_j
     at every reference point of the stepper's windows
-    (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`); None (the default) is off."""
+    (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`) and as the stepper's step bound
+    |command_n - command_{n-1}| <= limit_j * policy_period; None (the default) is off."""
 
     speed_limit: float | None = None
 
@@ -301,7 +302,8 @@ class NarrowPassageScenario:
     # KGRL's constraints: manual = methods.kgrl.g, c at every point (the paper's x <= 0.6);
     # learned = kgrl_drake.kmp.constraints.from_demonstrations with these settings.
     # speed_limit: derivative rows |d eta/dt| <= speed_limit * the demonstrations' peak
-    # speed per axis (None: off).
+    # speed per axis, and the same bound on the executed commands' step-to-step speed
+    # (None: off).
     constraints: NarrowPassageConstraints = field(default_factory=_constraints)
     methods: Methods = field(default_factory=Methods)
 
