@@ -1,6 +1,7 @@
 """``kgrl bench kmp``: this project's LC-NS-KMP against the authors' ``lc-ns-kmp`` (PyPI).
 
     kgrl bench kmp [--quick] [--json out/bench/kmp.json] [--repeats R] [--episodes E]
+                   [--problems full,families,windows,vector,state]
 
 Measured in one run, on the same problems, for both libraries:
 
@@ -43,7 +44,10 @@ Measured in one run, on the same problems, for both libraries:
    200, O = 2, F = 2, one xi at a reference state, on two spans of the plane. Ours:
    ``lcns_kmp_predict`` (Drake OSQP, everything built per call) and
    ``solver="active-set"``; peer: ``predict_LCNS`` with s as an (N, 2) matrix (its kernel
-   is exp(-l ||a - b||^2), as ours). Targets: agreement <= 1e-6, >= 10x faster.
+   is exp(-l ||a - b||^2), as ours). Targets: agreement <= 1e-6, >= 10x faster. Each
+   span also gets the diagnostics of 6 (the extended-precision reference with vector
+   inputs, and where the libraries disagree the peer's own QP solved exactly), so the
+   agreement figure is read next to whose answer is off.
 8. ``state25``: the state-driven receding-horizon stepper, I = 2, h = 25, O = 6, F = 4:
    400 reference states along a planar path, episodes of states near the path;
    ``RecedingHorizonStepper.step_at`` finds the nearest reference point and solves on
@@ -92,6 +96,7 @@ TARGETS = {
     "vector_speedup": 10.0,
 }
 VECTOR_SPANS = (3.0, 10.0)
+PROBLEMS = ("full", "families", "windows", "vector", "state")   # --problems, run in this order
 
 
 def parse_args(argv=None):
@@ -109,6 +114,9 @@ def parse_args(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--families", choices=("all", "none"), default="all",
                    help="time the N = 500 problem families (default all; quick: a subset)")
+    p.add_argument("--problems", default="all",
+                   help="comma-separated subset of " + ",".join(PROBLEMS) + " (default all; "
+                        "--families none drops families)")
     p.add_argument("--blas-threads", type=int, default=1,
                    help="BLAS threads for our side (default 1)")
     p.add_argument("--peer-threads", type=int, default=1,
@@ -124,6 +132,14 @@ def parse_args(argv=None):
     if args.peer_threads < 0:
         p.error(f"--peer-threads must be >= 0, got {args.peer_threads}")
     args.peer_threads = args.peer_threads or None
+    picked = PROBLEMS if args.problems == "all" else tuple(
+        x.strip() for x in args.problems.split(",") if x.strip())
+    bad = [x for x in picked if x not in PROBLEMS]
+    if bad or not picked:
+        p.error(f"--problems: expected a comma-separated subset of {','.join(PROBLEMS)}, "
+                f"got {args.problems!r}")
+    args.problems = tuple(x for x in PROBLEMS if x in picked
+                          and not (x == "families" and args.families == "none"))
     args.repeats = args.repeats or (2 if args.quick else 7)
     args.episodes = args.episodes or (1 if args.quick else 5)
     args.peer_steps = args.peer_steps or (8 if args.quick else 40)
@@ -225,6 +241,17 @@ def dual_gap(P, lam, beta, ours_out, peer_out):
     return f(model.alpha_), f(a_peer), float(resid / max(np.linalg.norm(d), 1e-300))
 
 
+def sq_dist(a, b):
+    """||a_i - b_j||^2 for scalar inputs (P,), (Q,) or vector inputs (P, I), (Q, I), in
+    the inputs' own dtype (longdouble stays longdouble): (P, Q). The kernel of both
+    libraries is exp(-l ||a - b||^2) (the peer's ``kernel_function``: exp(-l diff^T diff))."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.ndim == 1 and b.ndim == 1:
+        return (a[:, None] - b[None, :]) ** 2
+    a, b = a.reshape(len(a), -1), b.reshape(len(b), -1)
+    return ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1)
+
+
 def reference_solution(P, lam, beta, support):
     """An extended-precision reference for a family problem, independent of both libraries'
     solve paths: the kernel, A = (K + gamma Sigma)^{-1} (by iterative refinement with the
@@ -242,7 +269,7 @@ def reference_solution(P, lam, beta, support):
     F = len(c)
     gamma = ld(lam) + ld(beta)
     sl = s.astype(ld)
-    k = np.exp(-ld(L_KERNEL) * (sl[:, None] - sl[None, :]) ** 2)
+    k = np.exp(-ld(L_KERNEL) * sq_dist(sl, sl))
     Sig = sigma.astype(ld)
 
     def sig_apply(X):
@@ -268,7 +295,8 @@ def reference_solution(P, lam, beta, support):
         return refine(M_apply, lambda b: cho_solve(fac, b), B.reshape(N * D, -1))
 
     mu_f = mu.astype(ld).reshape(N * D, 1)
-    kxi = np.exp(-ld(L_KERNEL) * (sl - ld(s_xi)) ** 2)          # k(s_n, s_xi); K_ = I
+    s_xi_l = np.asarray(s_xi, dtype=ld).reshape((1,) + sl.shape[1:])
+    kxi = np.exp(-ld(L_KERNEL) * sq_dist(sl, s_xi_l))[:, 0]      # k(s_n, s_xi); K_ = I
     Khat_z = (kxi[:, None] * xi.astype(ld)[None, :]).reshape(N * D, 1)
     m = mu_f - gamma * sig_apply(A_apply(mu_f)) + ld(beta) * sig_apply(A_apply(Khat_z))
     S = np.asarray(support, dtype=int)
@@ -312,7 +340,7 @@ def peer_formulation_exact(P, lam, beta):
     N, D = mu.shape
     F = len(c)
     gamma = lam + beta
-    K = np.kron(np.exp(-L_KERNEL * np.subtract.outer(s, s) ** 2), np.eye(D))
+    K = np.kron(np.exp(-L_KERNEL * sq_dist(s, s)), np.eye(D))
     Sig, Sinv = np.zeros((N * D, N * D)), np.zeros((N * D, N * D))
     Gb = np.zeros((N * D, N * F))
     for n in range(N):
@@ -322,7 +350,8 @@ def peer_formulation_exact(P, lam, beta):
     Cb = np.tile(c, N)
     A = np.linalg.inv(K + gamma * Sig)
     A_quad = -0.5 * A @ (K @ Sinv @ K + gamma * K) @ A
-    Khat = np.kron(np.exp(-L_KERNEL * (s_xi - s) ** 2)[None, :], np.eye(D))
+    Khat = np.kron(np.exp(-L_KERNEL * sq_dist(np.reshape(s_xi, (1,) + s.shape[1:]), s)),
+                   np.eye(D))
     mu_f = mu.reshape(-1)
     B1 = Gb.T @ Sig @ A_quad @ Sig @ Gb
     B2 = 2 * mu_f @ A_quad @ Sig @ Gb + Cb
@@ -364,6 +393,35 @@ def compare_solvers(entry: dict, ours, peer_out, P, lam, beta, repeats) -> dict:
     return outs
 
 
+def reference_diagnostics(entry: dict, P, lam, beta, outs: dict, peer_out) -> None:
+    """Both libraries against the extended-precision reference (``reference_solution``), on
+    the support of our answer (a candidate only: the reference is certified by its own KKT
+    check, so a wrong support fails it), into ``entry["reference"]``: ``ours_<solver>_rel``,
+    ``peer_rel``, and, where ours (OSQP) and the peer disagree by more than the target, the
+    peer's own float64 QP solved exactly (``peer_formulation_exact``) against the reference
+    (``peer_formulation_solved_exactly_rel``) and against the peer's answer
+    (``peer_formulation_exact_vs_peer_rel``): the first is the peer's formulation error,
+    the second its solver's. Scalar or vector inputs. A failure is recorded under
+    ``errors`` (a failed target)."""
+    from kgrl_drake.kmp import LcNsKmp
+
+    s, mu, sigma, g, c, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "c", "xi", "s_xi"))
+    try:
+        model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=lam, beta=beta, G=g, c=c)
+        model.predict(s, xi=xi[None], s_xi=np.reshape(s_xi, (1,) + np.shape(s_xi)))
+        ref, info = reference_solution(P, lam, beta, np.flatnonzero(model.alpha_))
+        info["peer_rel"] = rel_err(peer_out, ref)
+        if rel_err(outs.get("osqp", ref), peer_out) > TARGETS["agreement_rel"]:
+            exact = peer_formulation_exact(P, lam, beta)
+            info["peer_formulation_solved_exactly_rel"] = rel_err(exact, ref)
+            info["peer_formulation_exact_vs_peer_rel"] = rel_err(exact, peer_out)
+        for solver, o in outs.items():
+            info[f"ours_{solver.replace('-', '_')}_rel"] = rel_err(o, ref)
+        entry["reference"] = info
+    except Exception as err:              # recorded and shown as a failed target
+        entry["errors"]["reference"] = f"{type(err).__name__}: {err}"
+
+
 def bench_families(peer_mod, args, res):
     from kgrl_drake.kmp import lcns_kmp_predict
 
@@ -392,23 +450,7 @@ def bench_families(peer_mod, args, res):
                  "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
                  "errors": {}}
         outs = compare_solvers(entry, ours, peer_out, P, lam, beta, args.repeats)
-        # Both sides against the extended-precision reference, on the support of our
-        # answer (a candidate only: the reference is certified by its own KKT check).
-        try:
-            from kgrl_drake.kmp import LcNsKmp
-
-            model = LcNsKmp(s, mu, sigma, l=L_KERNEL, lam=lam, beta=beta, G=g, c=c)
-            model.predict(s, xi=xi[None], s_xi=[s_xi])
-            ref, info = reference_solution(P, lam, beta, np.flatnonzero(model.alpha_))
-            info["peer_rel"] = rel_err(peer_out, ref)
-            if rel_err(outs.get("osqp", ref), peer_out) > TARGETS["agreement_rel"]:
-                exact = peer_formulation_exact(P, lam, beta)
-                info["peer_formulation_solved_exactly_rel"] = rel_err(exact, ref)
-            for solver, o in outs.items():
-                info[f"ours_{solver.replace('-', '_')}_rel"] = rel_err(o, ref)
-            entry["reference"] = info
-        except Exception as err:              # recorded and shown as a failed target
-            entry["errors"]["reference"] = f"{type(err).__name__}: {err}"
+        reference_diagnostics(entry, P, lam, beta, outs, peer_out)
         out.append(entry)
     res["families"] = out
 
@@ -459,9 +501,38 @@ def bench_vector(peer_mod, args, res):
                  "peer": stats_ms(peer_t),
                  "max_violation_peer": float(max(0.0, -(peer_out @ g.T - c).min())),
                  "errors": {}}
-        compare_solvers(entry, ours, peer_out, P, LAM, BETA, args.repeats)
+        outs = compare_solvers(entry, ours, peer_out, P, LAM, BETA, args.repeats)
+        reference_diagnostics(entry, P, LAM, BETA, outs, peer_out)
+        try:
+            entry["conventions"] = convention_check(peer_mod, P)
+        except Exception as err:          # recorded and shown as a failed target
+            entry["errors"]["conventions"] = f"{type(err).__name__}: {err}"
         out.append(entry)
     res["vector"] = out
+
+
+def convention_check(peer_mod, P, lam: float = 0.5, beta: float = 2.0) -> dict:
+    """Kernel and lambda / beta conventions of the two libraries on P's inputs, without the
+    dual QP (so without either solver's tolerance): vanilla KMP (``predict``: k* (K + lambda
+    Sigma)^{-1} mu) and the null-space prediction with both rows far from the outputs
+    (``predict_LCNS``: gamma = lambda + beta and beta / gamma enter), at lambda != beta so
+    that a swap of the two would show. Returns the relative differences ours vs peer."""
+    from kgrl_drake.kmp import lcns_kmp_predict
+
+    s, mu, sigma, g, xi, s_xi = (P[k] for k in ("s", "mu", "sigma", "g", "xi", "s_xi"))
+    N, D = mu.shape
+    s_hat = np.reshape(s_xi, (1,) + np.shape(s_xi))
+    k = peer_mod.LC_NS_KMP(D, N, lam, beta, L_KERNEL)
+    peer_kmp = k.predict(s, s, mu, sigma)
+    ours_kmp = lcns_kmp_predict(s, mu, sigma, s, l=L_KERNEL, lam=lam)
+    far = -1e3 * np.ones(len(g))                       # g^T eta >= -1000: never active
+    k = peer_mod.LC_NS_KMP(D, N, lam, beta, L_KERNEL)
+    k.add_constraints(g, far)
+    peer_ns = k.predict_LCNS(s, xi, s_hat[0], s, mu, sigma)
+    ours_ns = lcns_kmp_predict(s, mu, sigma, s, l=L_KERNEL, lam=lam, beta=beta, xi=xi[None],
+                               s_xi=s_hat)
+    return {"lam": lam, "beta": beta, "kmp_rel": rel_err(ours_kmp, peer_kmp),
+            "null_space_inactive_rows_rel": rel_err(ours_ns, peer_ns)}
 
 
 def state_reference(seed: int):
@@ -772,24 +843,41 @@ def bench_windows(peer_mod, args, res):
 
 def table(res) -> str:
     rows = [("problem", "ours", "median ms", "p99 ms", "peer median ms", "peer p99 ms",
-             "speedup", "agreement")]
+             "speedup", "agreement", "vs reference: ours / peer")]
 
     def row(name, key, ours, peer=None, agree=None):
         o = res[key].get(ours)
         if o is None:
-            rows.append((name, ours, "error", "", "", "", "", ""))
+            rows.append((name, ours, "error", "", "", "", "", "", ""))
             return
         p = res[key][peer] if peer else None
         a = res[key].get(agree) if agree else None
         rows.append((name, ours, f"{o['median_ms']:.4g}", f"{o['p99_ms']:.4g}",
                      f"{p['median_ms']:.4g}" if p else "", f"{p['p99_ms']:.4g}" if p else "",
                      f"{p['median_ms'] / o['median_ms']:.1f}x" if p else "",
-                     f"{a:.1e}" if a is not None else ""))
+                     f"{a:.1e}" if a is not None else "", ""))
 
-    row("full N=500 O=2 F=2", "full", "ours_functional_osqp", "peer", "agreement_rel")
-    row("full N=500 (re-predict)", "full", "ours_class_active_set_repredict", "peer",
-        "agreement_rel_class")
-    for h in (25, 50):
+    def solver_rows(name, e):
+        """One row per solver of a family / vector entry, with both sides' distance to the
+        extended-precision reference where it was computed."""
+        r = e.get("reference")
+        for solver in ("osqp", "active_set"):
+            o = e.get(f"ours_{solver}")
+            if o is None:
+                rows.append((name, solver, "error", "", "", "", "", "", ""))
+                continue
+            vs_ref = (f"{r.get(f'ours_{solver}_rel', float('nan')):.1e} / "
+                      f"{r['peer_rel']:.1e}") if r else ""
+            rows.append((name, f"lcns_kmp_predict {solver}", f"{o['median_ms']:.4g}",
+                         f"{o['p99_ms']:.4g}", f"{e['peer']['median_ms']:.4g}",
+                         f"{e['peer']['p99_ms']:.4g}", f"{e[f'speedup_{solver}']:.1f}x",
+                         f"{e[f'agreement_rel_{solver}']:.1e}", vs_ref))
+
+    if "full" in res:
+        row("full N=500 O=2 F=2", "full", "ours_functional_osqp", "peer", "agreement_rel")
+        row("full N=500 (re-predict)", "full", "ours_class_active_set_repredict", "peer",
+            "agreement_rel_class")
+    for h in ((25, 50) if "window25" in res else ()):
         row(f"window N={h} O=6 F=4", f"window{h}", "ours_stepper_active_set", "peer",
             "agreement_rel")
         fails = len(res[f"window{h}"]["oneshot_failures"])
@@ -810,16 +898,7 @@ def table(res) -> str:
         row(f"episode h={h}, Drake OSQP, thread CPU time", f"episode{h}",
             "ours_stepper_osqp_thread_cpu")
     for e in res.get("vector", []):
-        for solver in ("osqp", "active_set"):
-            o = e.get(f"ours_{solver}")
-            name = f"vector I=2 N={e['problem']['N']} [0,{e['problem']['span']:g}]^2"
-            if o is None:
-                rows.append((name, solver, "error", "", "", "", "", ""))
-                continue
-            rows.append((name, f"lcns_kmp_predict {solver}", f"{o['median_ms']:.4g}",
-                         f"{o['p99_ms']:.4g}", f"{e['peer']['median_ms']:.4g}",
-                         f"{e['peer']['p99_ms']:.4g}", f"{e[f'speedup_{solver}']:.1f}x",
-                         f"{e[f'agreement_rel_{solver}']:.1e}"))
+        solver_rows(f"vector I=2 N={e['problem']['N']} [0,{e['problem']['span']:g}]^2", e)
     if "state25" in res:
         e = res["state25"]
         row(f"state-driven I=2 h=25 O=6 F=4, {e['active_fraction']:.0%} active", "state25",
@@ -828,35 +907,20 @@ def table(res) -> str:
             "ours_stepper_active_set_thread_cpu")
         row("state-driven I=2 h=25, Drake OSQP", "state25", "ours_stepper_osqp")
     for e in res.get("families", []):
-        for solver in ("osqp", "active_set"):
-            o = e.get(f"ours_{solver}")
-            if o is None:
-                rows.append((f"family {e['family']}", solver, "error", "", "", "", "", ""))
-                continue
-            rows.append((f"family {e['family']} ({e.get('on_bound_fraction', 0):.0%} on a bound)",
-                         f"lcns_kmp_predict {solver}", f"{o['median_ms']:.4g}",
-                         f"{o['p99_ms']:.4g}", f"{e['peer']['median_ms']:.4g}",
-                         f"{e['peer']['p99_ms']:.4g}", f"{e[f'speedup_{solver}']:.1f}x",
-                         f"{e[f'agreement_rel_{solver}']:.1e}"))
+        solver_rows(f"family {e['family']} ({e.get('on_bound_fraction', 0):.0%} on a bound)", e)
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
 
-def check_targets(res) -> dict:
-    nan = float("nan")
-    agrees = [res["full"].get("agreement_rel"), res["window25"]["agreement_rel"],
-              res["window50"]["agreement_rel"]]
-    agree = nan if None in agrees else max(agrees)
-    speedup = res["full"].get("speedup", nan)
+def window_checks(res) -> dict:
+    """The stepper targets of the window / episode problems."""
     e25, e50 = res["episode25"]["ours_stepper_active_set"], \
         res["episode50"]["ours_stepper_active_set"]
     o25 = res["episode25"]["ours_stepper_osqp"]
     act = min(res["episode25"]["active_fraction"], res["episode50"]["active_fraction"])
-    checks = {
-        "agreement <= 1e-6 relative": (agree, agree <= TARGETS["agreement_rel"]),
-        "full trajectory >= 10x faster": (speedup, speedup >= TARGETS["full_speedup"]),
+    return {
         "stepper N=25 median <= 0.25 ms": (e25["median_ms"],
                                            e25["median_ms"] <= TARGETS["stepper25_median_ms"]),
         "stepper N=25 p99 <= 1 ms": (e25["p99_ms"], e25["p99_ms"] <= TARGETS["stepper25_p99_ms"]),
@@ -868,6 +932,44 @@ def check_targets(res) -> dict:
             e50["median_ms"], e50["median_ms"] <= TARGETS["stepper50_median_ms"]),
         "constraints active >= 30% of steps (h=25, h=50)": (act, act >= ACTIVE_TARGET),
     }
+
+
+def reference_checks(label: str, every: str, entries) -> dict:
+    """The extended-precision reference's checks over ``entries`` (families or vector
+    spans, each with its ``reference`` from ``reference_diagnostics``): certified on every
+    entry, ours within the agreement target of it, and the peer's distance to it (a target
+    of the peer's, reported next to the agreement with the peer, which stays as measured).
+    Empty when an entry has no reference (its error is reported and the agreement fails)."""
+    nan = float("nan")
+    refs = [e.get("reference") for e in entries]
+    if any(r is None for r in refs):
+        return {}
+    cert = all(r["certified"] for r in refs)
+    worst_ref = max(max(r.get("ours_osqp_rel", nan), r.get("ours_active_set_rel", nan))
+                    for r in refs)
+    peer_ref = max(r["peer_rel"] for r in refs)
+    return {
+        f"{label}: extended-precision reference certified (KKT) {every}": (
+            float(sum(r["certified"] for r in refs)), cert),
+        f"{label}: worst agreement of ours with the reference <= 1e-6 relative": (
+            worst_ref, cert and worst_ref <= TARGETS["agreement_rel"]),
+        f"{label}: worst agreement of the peer with the reference <= 1e-6 (peer)": (
+            peer_ref, cert and peer_ref <= TARGETS["agreement_rel"]),
+    }
+
+
+def check_targets(res) -> dict:
+    nan = float("nan")
+    checks = {}
+    if "full" in res:
+        speedup = res["full"].get("speedup", nan)
+        checks["full trajectory >= 10x faster"] = (speedup, speedup >= TARGETS["full_speedup"])
+    if "window25" in res:
+        agrees = [res["full"].get("agreement_rel") if "full" in res else 0.0,
+                  res["window25"]["agreement_rel"], res["window50"]["agreement_rel"]]
+        agree = nan if None in agrees else max(agrees)
+        checks["agreement <= 1e-6 relative"] = (agree, agree <= TARGETS["agreement_rel"])
+        checks.update(window_checks(res))
     vec = res.get("vector", [])
     if vec:
         ok = [e for e in vec if e.get("ours_osqp") is not None]
@@ -881,6 +983,13 @@ def check_targets(res) -> dict:
         checks["vector I=2 N=200: lcns_kmp_predict >= 10x faster"] = (
             worst, worst >= TARGETS["vector_speedup"])
         checks["vector I=2: max violation of our outputs <= 1e-7"] = (viol, viol <= 1e-7)
+        if full:
+            checks.update(reference_checks("vector I=2", "on every span", vec))
+        conv = [e.get("conventions") for e in vec]
+        worst_conv = max(max(v["kmp_rel"], v["null_space_inactive_rows_rel"]) for v in conv) \
+            if all(conv) else nan
+        checks["vector I=2: kernel / lambda / beta conventions match the peer (no QP) <= 1e-9"] = (
+            worst_conv, worst_conv <= 1e-9)
     if "state25" in res:
         e = res["state25"]
         med, p99 = e["ours_stepper_active_set"]["median_ms"], e["ours_stepper_active_set"]["p99_ms"]
@@ -906,19 +1015,24 @@ def check_targets(res) -> dict:
         viol = max((max(e["max_violation_osqp"], e.get("max_violation_active_set", 0.0))
                     for e in ok), default=nan)
         checks["families: max violation of our outputs <= 1e-7"] = (viol, viol <= 1e-7)
-        refs = [e.get("reference") for e in fams]
-        if all(r is not None for r in refs) and len(ok) == len(fams):
-            cert = all(r["certified"] for r in refs)
-            worst_ref = max(max(r.get("ours_osqp_rel", nan), r.get("ours_active_set_rel", nan))
-                            for r in refs)
-            checks["families: extended-precision reference certified (KKT) on every family"] = (
-                float(sum(r["certified"] for r in refs)), cert)
-            checks["families: worst agreement of ours with the reference <= 1e-6 relative"] = (
-                worst_ref, cert and worst_ref <= TARGETS["agreement_rel"])
-            peer_ref = max(r["peer_rel"] for r in refs)
-            checks["families: worst agreement of the peer with the reference <= 1e-6 (peer)"] = (
-                peer_ref, cert and peer_ref <= TARGETS["agreement_rel"])
+        if len(ok) == len(fams):
+            checks.update(reference_checks("families", "on every family", fams))
     return {k: {"value": float(v), "pass": bool(ok)} for k, (v, ok) in checks.items()}
+
+
+def reference_line(name: str, r: dict) -> str:
+    """One printed line of ``reference_diagnostics``: whose answer is off, and, where the
+    libraries disagree, whether the peer's formulation or its solver is."""
+    return (f"{name}: extended-precision reference "
+            f"{'certified' if r['certified'] else 'NOT certified'} (support "
+            f"{r['support_size']}, min alpha {r['min_alpha']:.3g}, min constraint value "
+            f"{r['min_constraint_value']:.1e}); max rel. error: ours OSQP "
+            f"{r.get('ours_osqp_rel', float('nan')):.1e}, ours active set "
+            f"{r.get('ours_active_set_rel', float('nan')):.1e}, peer {r['peer_rel']:.1e}"
+            + (f"; the peer's own float64 QP solved exactly: "
+               f"{r['peer_formulation_solved_exactly_rel']:.1e} from the reference, "
+               f"{r['peer_formulation_exact_vs_peer_rel']:.1e} from the peer"
+               if "peer_formulation_solved_exactly_rel" in r else ""))
 
 
 def main(argv=None) -> int:
@@ -941,13 +1055,17 @@ def main(argv=None) -> int:
     with threadpool_limits(limits=args.blas_threads, user_api="blas"):
         pools = [{k: d.get(k) for k in ("internal_api", "num_threads", "filepath")}
                  for d in threadpool_info()]
-        print("[bench kmp] full trajectory N=500", flush=True)
-        bench_full(peer_mod, args, res)
-        if args.families == "all":
+        if "full" in args.problems:
+            print("[bench kmp] full trajectory N=500", flush=True)
+            bench_full(peer_mod, args, res)
+        if "families" in args.problems:
             bench_families(peer_mod, args, res)
-        bench_windows(peer_mod, args, res)
-        bench_vector(peer_mod, args, res)
-        bench_state_stepper(peer_mod, args, res)
+        if "windows" in args.problems:
+            bench_windows(peer_mod, args, res)
+        if "vector" in args.problems:
+            bench_vector(peer_mod, args, res)
+        if "state" in args.problems:
+            bench_state_stepper(peer_mod, args, res)
     res["targets"] = check_targets(res)
     res["meta"] = {
         "command": "kgrl bench kmp " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -959,13 +1077,14 @@ def main(argv=None) -> int:
         "omp_num_threads_env": os.environ.get("OMP_NUM_THREADS"),
         "threadpools_during_run": pools,
         "quick": args.quick, "repeats": args.repeats, "episodes": args.episodes,
+        "problems": list(args.problems),
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     print(table(res))
     print()
     for name, t in res["targets"].items():
         print(f"{'PASS' if t['pass'] else 'FAIL'}  {name}: {t['value']:.4g}")
-    for key in ("full", "window25", "window50"):
+    for key in [k for k in ("full", "window25", "window50") if k in res]:
         for what, msg in res[key].get("errors", {}).items():
             print(f"ERROR {key}/{what}: {msg}")
         for f in res[key].get("oneshot_failures", [])[:3]:
@@ -973,6 +1092,14 @@ def main(argv=None) -> int:
     for e in res.get("vector", []):
         for what, msg in e["errors"].items():
             print(f"ERROR vector [0,{e['problem']['span']:g}]^2/{what}: {msg[:200]}")
+        if "reference" in e:
+            print(reference_line(f"vector [0,{e['problem']['span']:g}]^2", e["reference"]))
+        if "conventions" in e:
+            v = e["conventions"]
+            print(f"vector [0,{e['problem']['span']:g}]^2: conventions without the QP "
+                  f"(lambda={v['lam']:g}, beta={v['beta']:g}): vanilla KMP ours vs peer "
+                  f"{v['kmp_rel']:.1e}, null space with inactive rows "
+                  f"{v['null_space_inactive_rows_rel']:.1e}")
         if "dual_objective" in e:
             d = e["dual_objective"]
             print(f"vector [0,{e['problem']['span']:g}]^2: agreement "
@@ -983,22 +1110,13 @@ def main(argv=None) -> int:
         for what, msg in e["errors"].items():
             print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
         if "reference" in e:
-            r = e["reference"]
-            print(f"family {e['family']}: extended-precision reference "
-                  f"{'certified' if r['certified'] else 'NOT certified'} (support "
-                  f"{r['support_size']}, min alpha {r['min_alpha']:.3g}, min constraint value "
-                  f"{r['min_constraint_value']:.1e}); max rel. error: ours OSQP "
-                  f"{r.get('ours_osqp_rel', float('nan')):.1e}, ours active set "
-                  f"{r.get('ours_active_set_rel', float('nan')):.1e}, peer {r['peer_rel']:.1e}"
-                  + (f", the peer's own float64 QP solved exactly "
-                     f"{r['peer_formulation_solved_exactly_rel']:.1e}"
-                     if "peer_formulation_solved_exactly_rel" in r else ""))
+            print(reference_line(f"family {e['family']}", e["reference"]))
         if "dual_objective" in e:
             d = e["dual_objective"]
             print(f"family {e['family']}: agreement {e['agreement_rel_osqp']:.1e}; dual "
                   f"objective (Eq. 16, lower is better) ours {d['ours']:.10g}, peer "
                   f"{d['peer']:.10g} (its alpha fitted to {d['peer_alpha_fit_residual']:.1e})")
-    for h in (25, 50):
+    for h in ((25, 50) if "episode25" in res else ()):
         e = res[f"episode{h}"]
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
               f"{e['active_fraction']:.0%} of {e['problem']['steps_per_episode'] * e['problem']['episodes']} "
