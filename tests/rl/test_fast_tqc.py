@@ -89,7 +89,9 @@ def test_stacked_critics_equal_the_critic_modules():
     (PAPER_KWARGS, 1, {}),
     (SMALL_KWARGS, 3, {"target_update_interval": 2}),
     (SMALL_KWARGS, 2, {"ent_coef": 0.05}),
-], ids=["paper-nets-one-update", "three-updates-target-interval-2", "fixed-ent-coef"])
+    (SMALL_KWARGS, 2, {"n_steps": 5}),  # n-step targets: the batch's own discounts
+], ids=["paper-nets-one-update", "three-updates-target-interval-2", "fixed-ent-coef",
+        "n-step-returns"])
 def test_an_update_gives_stock_tqcs_losses_and_parameters(kwargs, steps, extra):
     stock, fast = update(TQC, kwargs, steps, **extra), update(FastTQC, kwargs, steps, **extra)
     assert max_param_diff(stock, fast) <= 1e-5
