@@ -316,7 +316,7 @@ def _collect(ray, ref, trial: Trial, out: Path) -> TrialResult:
     done = _episodes_done(run_dir)
     if value["code"] != 0:
         error = f"kgrl train exited with {value['code']}: {value['log_tail'][-500:]}"
-    elif done != trial.episodes:
+    elif done < trial.episodes:  # more is a run trained further before: kgrl train's no-op
         error = f"episodes.csv has {done} rows, expected {trial.episodes}"
     else:
         error = None

@@ -58,6 +58,14 @@ def test_two_trials_then_a_rerun_that_extends_them_without_duplicates(local_ray,
         assert episodes_of(tmp_path / name) == [0, 1]
     assert [r.attempts for r in summary.results] == [1, 1]
 
+    # A sweep to fewer episodes than the runs have (a staged benchmark resumed past its
+    # first stage) leaves them as they are and succeeds: kgrl train's no-op.
+    summary = run_sweep(trials, tmp_path, log=None)
+    assert summary.ok, summary.lines()
+    assert [r.episodes_done for r in summary.results] == [2, 2]
+    for name in ("kgrl_seed0", "residual_seed0"):
+        assert episodes_of(tmp_path / name) == [0, 1]
+
 
 def test_a_trial_whose_worker_or_trainer_is_killed_is_retried_and_resumes(local_ray, tmp_path):
     """Kill the trial's Ray worker after a checkpoint, then the retry's trainer process."""
