@@ -271,11 +271,54 @@ def config_differences(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list
     return diffs
 
 
-def check_resume_config(saved: Mapping[str, Any], now: Mapping[str, Any], run_dir: Path) -> None:
-    """Raise :class:`ConfigMismatchError` (naming the fields) if the configs differ."""
+def added_scenario_fields(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """Dotted fields of ``now``'s scenario that ``saved``'s record lacks: fields the schema
+    gained after the run was saved (a new field's default keeps the old behaviour)."""
+    if not isinstance(saved.get("scenario"), dict) or not isinstance(now.get("scenario"), dict):
+        return []
+    old = _flatten(saved["scenario"])
+    return sorted(f for f in _flatten(now["scenario"]) if f not in old)
+
+
+def check_resume_config(saved: Mapping[str, Any], now: Mapping[str, Any], run_dir: Path,
+                        log=None) -> None:
+    """Raise :class:`ConfigMismatchError` (naming the fields) if the configs differ.
+
+    Scenario fields added to the schema since the run was saved are not differences: they
+    did not exist when it ran, so the run is resumed with their current values, and
+    ``log`` gets a note naming them (the scenario's hash, which covers them, is then not
+    compared). Every field the saved record has must still match.
+    """
+    added = added_scenario_fields(saved, now)
+    if added:
+        saved = {k: v for k, v in saved.items() if k != "scenario_sha256"}
+        now = {k: v for k, v in now.items() if k != "scenario_sha256"}
+        flat = _flatten(now["scenario"])
+        fields = {f: flat[f] for f in added}
+        now = {**now, "scenario": _drop_fields(now["scenario"], set(fields))}
+        if log is not None:
+            log(f"note: {run_dir} was saved before the scenario had "
+                + ", ".join(f"{f} (resumed with {v!r})" for f, v in fields.items()))
     diffs = config_differences(saved, now)
     if diffs:
         raise ConfigMismatchError(Path(run_dir), diffs)
+
+
+def _drop_fields(value: Any, fields: set[str], prefix: str = "") -> Any:
+    """``value`` (nested dicts) without the dotted ``fields``, and without the dicts that
+    only they filled."""
+    if not isinstance(value, dict):
+        return value
+    out = {}
+    for key, item in value.items():
+        name = f"{prefix}{key}"
+        if name in fields:
+            continue
+        kept = _drop_fields(item, fields, name + ".")
+        if isinstance(item, dict) and item and not kept:
+            continue
+        out[key] = kept
+    return out
 
 
 def config_document(config: Mapping[str, Any]) -> dict[str, Any]:

@@ -236,7 +236,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     config = {**config, "episode_columns": {k: list(v) for k, v in columns.items()},
               "scenario": scenario, "scenario_sha256": digest, "versions": collect_versions()}
     if saved is not None:
-        check_resume_config(saved, config, out_dir)
+        check_resume_config(saved, config, out_dir, log=log)
     resets = ResumableResets(env)
 
     ckpt_root = out_dir / "checkpoints"

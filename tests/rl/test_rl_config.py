@@ -156,6 +156,28 @@ def test_config_differences_name_fields_and_ignore_resumable_ones():
         cfg.check_resume_config(a, b, "somewhere")
 
 
+def test_scenario_fields_added_since_a_run_was_saved_resume_with_a_note():
+    base = cfg.resolve_config(TOY_TASK, "kgrl", 0, hyperparams=TOY_YAML, episodes=5)
+    scenario = {"goal": {"x": 1.0}, "constraints": {"source": "manual", "margin": 0.005}}
+    now = dict(base, scenario=scenario, scenario_sha256="new")
+    older = dict(base, scenario={"goal": {"x": 1.0}}, scenario_sha256="old")  # before `constraints`
+    notes = []
+    cfg.check_resume_config(older, now, "run", log=notes.append)
+    assert len(notes) == 1 and "constraints.margin (resumed with 0.005)" in notes[0]
+    assert "constraints.source (resumed with 'manual')" in notes[0]
+    # A field the saved record has must still match, hash or not ...
+    changed = dict(older, scenario={"goal": {"x": 2.0}})
+    with pytest.raises(cfg.ConfigMismatchError, match="scenario.goal.x: saved 2.0, now 1.0"):
+        cfg.check_resume_config(changed, now, "run")
+    # ... a field the schema lost is a difference ...
+    removed = dict(now, scenario={**scenario, "old_field": 3})
+    with pytest.raises(cfg.ConfigMismatchError, match="old_field"):
+        cfg.check_resume_config(removed, now, "run")
+    # ... and with the same fields the hash is compared as before.
+    with pytest.raises(cfg.ConfigMismatchError, match="scenario_sha256"):
+        cfg.check_resume_config(dict(now, scenario_sha256="other"), now, "run")
+
+
 def test_saved_config_is_a_zoo_file_and_round_trips(tmp_path):
     config = cfg.resolve_config("narrow-passage", "kgrl", 2, episodes=3,
                                 overrides=["train_freq=[8, step]", "tau=2e-2"])
