@@ -104,9 +104,20 @@ bnc:
   monitor:
     period: 0.002                          # update period of the wrench sensor and the monitor
     wrench_cutoff_hz: 30.0                 # F/T sensor low-pass
-    # N, the filtered F/T force on the plug: 1.4 times the largest peak of the five recorded
-    # demonstrations (9-18 N when the plug drops onto the seat; the KGRL mean peaks at 6 N).
-    force_threshold: 25.0
+    # The F/T force is low-passed again at force_cutoff_hz before force_threshold, so a
+    # *sustained* press counts, not the short seat-drop spikes (null: compared unfiltered).
+    # A landing on the jack's rim keeps pressing 14-19 N as the reference goes down, and
+    # about 1.2 s later the bayonet turn drags the plug out of the XY box; an insertion
+    # presses only briefly. 2 Hz-filtered peaks (max_low_pass_force; env at constant or
+    # uniform random actions): insertions 4.7-7.9 N (scripted bench path 5.2-6.9 N over 20
+    # seeds, the five recorded demonstrations 5.4-7.0 N whose 30 Hz F/T peaks are 9-18 N,
+    # the demo-mean replays that lock 4.8-7.6 N, the KGRL mean 4.7-5.9 N, random
+    # exploration 6.6-7.9 N); rim landings 14-19 N at their plateau. 10 N is 1.27x the
+    # highest insertion: a rim landing crosses it at policy step 61-64 (3.0-3.2 s), 19-29
+    # steps before the first XY-box violation (the excursion is still <= 2.6 mm). Landings
+    # that press 10.5-12.5 N on the rim and then slide in now count as collisions.
+    force_cutoff_hz: 2.0
+    force_threshold: 10.0
     torque_cutoff_hz: 10.0                 # external joint torque low-pass
     # N m per joint: about the torques a 30 N tool force makes at the insertion pose
     # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A

@@ -11,11 +11,18 @@ A collision, at one instant, is any of
       filtered at ``torque_cutoff_hz``, above ``joint_torque_thresholds`` on any joint;
   (c) a force on the tool above ``force_threshold``: the norm of the force part of the
       ``wrench`` input (a WrenchSensor's tared, filtered output) and/or the norm of the
-      net contact force on the ``tool_bodies``.
+      net contact force on the ``tool_bodies``; with ``force_cutoff_hz``, that norm first
+      goes through a first-order low-pass at that cutoff, so only a *sustained* force
+      counts (a tool pressing on an obstacle), not a short impact spike.
 
-The latched flag, the event count, the largest force seen and the filtered joint torques
-live in the discrete state, updated periodically, so a Simulator reset
-(``SetDefaultContext``) clears them.
+Both low-passes (joint torques, tool force) are the same first-order discrete filter,
+y_k = y_{k-1} + alpha (u_k - y_{k-1}) with alpha = 1 - exp(-2 pi f_c T) at the update
+period T (a step of height H crosses a threshold F < H after about
+-ln(1 - F / H) / (2 pi f_c) seconds).
+
+The latched flag, the event count, the largest force seen and the filters' states live
+in the discrete state, updated periodically, so a Simulator reset (``SetDefaultContext``)
+clears them.
 """
 
 from __future__ import annotations
@@ -30,7 +37,19 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 __all__ = ["CollisionMonitor", "resolve_bodies"]
 
-_LATCHED, _COUNT, _MAXF, _PREV, _TAU_RATIO, _TAU = 0, 1, 2, 3, 4, 5
+# Discrete state: [latched, count, max force, previous hit, max torque ratio,
+#   max low-passed force, then the filters' states: low-passed force (1, with
+#   force_cutoff_hz), low-passed joint torques (n, with joint_torque_thresholds)].
+_LATCHED, _COUNT, _MAXF, _PREV, _TAU_RATIO, _MAX_LPF, _FILTERS = 0, 1, 2, 3, 4, 5, 6
+
+
+def low_pass_gain(cutoff_hz, period: float, field: str) -> float:
+    """alpha of the first-order discrete low-pass y += alpha (u - y) at ``cutoff_hz``
+    sampled every ``period`` (the exact discretization of 1 / (1 + s / (2 pi f_c)))."""
+    if isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, (int, float, np.floating)) \
+            or not (cutoff_hz > 0 and math.isfinite(cutoff_hz)):
+        raise ValueError(f"{field}: must be > 0, got {cutoff_hz!r}")
+    return 1.0 - math.exp(-2.0 * math.pi * float(cutoff_hz) * period)
 
 
 def resolve_bodies(plant, spec, field: str) -> set[int]:
@@ -70,6 +89,8 @@ class CollisionMonitor(LeafSystem):
         environment_bodies: the bodies they must not touch (same forms).
         force_threshold: a tool force above this [N] counts as a collision (``inf``:
             disabled).
+        force_cutoff_hz: optional; low-pass the tool force at this cutoff [Hz] before the
+            threshold (None: the instantaneous force is compared, no filter).
         tool_bodies: optional; the net contact force on these bodies is compared with the
             threshold (besides the ``wrench`` input, if connected).
         period: update period of the latched state [s] (default: the plant's time step).
@@ -84,7 +105,11 @@ class CollisionMonitor(LeafSystem):
         collision_latched (output, 1): 1.0 once any periodic update saw a collision.
         collision_count (output, 1): number of collision events (rising edges of
             ``collision`` across updates).
-        max_force (output, 1): the largest tool force seen by the updates [N].
+        max_force (output, 1): the largest tool force seen by the updates [N] (before
+            the ``force_cutoff_hz`` low-pass).
+        low_pass_force, max_low_pass_force (outputs, 1, only with ``force_cutoff_hz``):
+            the low-passed tool force that is compared with ``force_threshold`` [N], now
+            and the largest seen so far.
         external_joint_torques (input, n, only with ``joint_torque_thresholds``): the
             arm's external joint torques [N m].
         filtered_joint_torques (output, n, only with ``joint_torque_thresholds``): their
@@ -94,7 +119,8 @@ class CollisionMonitor(LeafSystem):
 
     def __init__(self, plant, *, forbidden_bodies=None, environment_bodies=None,
                  force_threshold: float = math.inf, tool_bodies=None, period=None,
-                 joint_torque_thresholds=None, torque_cutoff_hz: float = 10.0):
+                 joint_torque_thresholds=None, torque_cutoff_hz: float = 10.0,
+                 force_cutoff_hz: float | None = None):
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("plant must be finalized before building the CollisionMonitor")
@@ -113,16 +139,22 @@ class CollisionMonitor(LeafSystem):
             raise ValueError("forbidden_bodies and environment_bodies overlap: "
                              f"{sorted(self._forbidden & self._environment)}")
         self._threshold = float(force_threshold)
+        # The low-passed signals, in the state from _FILTERS on: [force (1)?, torques (n)?],
+        # one filter with one gain per entry.
+        gains = []
+        self._lp_force = force_cutoff_hz is not None
+        if self._lp_force:
+            gains.append(low_pass_gain(force_cutoff_hz, period, "force_cutoff_hz"))
         self._tau_thr = None
         if joint_torque_thresholds is not None:
             thr = np.asarray(joint_torque_thresholds, dtype=float)
             if thr.ndim != 1 or thr.size < 1 or not np.all(thr > 0):
                 raise ValueError(f"joint_torque_thresholds: expected positive numbers, got "
                                  f"{joint_torque_thresholds!r}")
-            if not (torque_cutoff_hz > 0 and math.isfinite(torque_cutoff_hz)):
-                raise ValueError(f"torque_cutoff_hz: must be > 0, got {torque_cutoff_hz!r}")
             self._tau_thr = thr
-            self._tau_alpha = 1.0 - math.exp(-2.0 * math.pi * torque_cutoff_hz * period)
+            gains += [low_pass_gain(torque_cutoff_hz, period, "torque_cutoff_hz")] * thr.size
+        self._alpha = np.array(gains)
+        self._tau = _FILTERS + int(self._lp_force)  # first filtered joint torque
         # Hydroelastic contacts report geometry ids; map them to bodies once.
         self._geometry_body: dict = {}
         for b in range(plant.num_bodies()):
@@ -134,8 +166,7 @@ class CollisionMonitor(LeafSystem):
             "contact_results", AbstractValue.Make(ContactResults()))
         self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
         n_tau = 0 if self._tau_thr is None else self._tau_thr.size
-        # [latched, count, max force, previous hit, max torque ratio, filtered torques (n)]
-        self._state_index = self.DeclareDiscreteState(np.zeros(5 + n_tau))
+        self._state_index = self.DeclareDiscreteState(np.zeros(_FILTERS + self._alpha.size))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("collision", 1, self._calc_collision)
         self.DeclareVectorOutputPort("force", 1, self._calc_force)
@@ -143,6 +174,11 @@ class CollisionMonitor(LeafSystem):
         self.DeclareVectorOutputPort("collision_latched", 1, self._calc_latched, prerequisites_of_calc=xd)
         self.DeclareVectorOutputPort("collision_count", 1, self._calc_count, prerequisites_of_calc=xd)
         self.DeclareVectorOutputPort("max_force", 1, self._calc_max_force, prerequisites_of_calc=xd)
+        if self._lp_force:
+            self.DeclareVectorOutputPort("low_pass_force", 1, self._calc_lp_force,
+                                         prerequisites_of_calc=xd)
+            self.DeclareVectorOutputPort("max_low_pass_force", 1, self._calc_max_lp_force,
+                                         prerequisites_of_calc=xd)
         if self._tau_thr is not None:
             self._tau_port = self.DeclareVectorInputPort("external_joint_torques", n_tau)
             self.DeclareVectorOutputPort("filtered_joint_torques", n_tau, self._calc_tau,
@@ -172,6 +208,7 @@ class CollisionMonitor(LeafSystem):
             yield a, b, -np.asarray(info.F_Ac_W().translational())
 
     def _evaluate(self, context) -> tuple[bool, float]:
+        """(a forbidden contact, the tool force [N]) at this instant."""
         # The same sums as iterating ``_pairs_and_tool_force``, inlined: this runs every
         # update (once per plant step), and each pybind accessor call counts.
         results: ContactResults = self._contact_port.Eval(context)
@@ -211,15 +248,18 @@ class CollisionMonitor(LeafSystem):
         if self._wrench_port.HasValue(context):
             w = self._wrench_port.Eval(context)
             force = max(force, math.sqrt(w[3] * w[3] + w[4] * w[4] + w[5] * w[5]))
-        return forbidden_contact or force > self._threshold, force
+        return forbidden_contact, force
 
-    def _torques_over(self, context) -> bool:
-        if self._tau_thr is None:
-            return False
-        return bool(np.any(np.abs(self._state(context)[_TAU:]) > self._tau_thr))
+    def _filtered_over(self, x) -> bool:
+        """The low-passed signals in the state ``x`` over their thresholds."""
+        if self._lp_force and x[_FILTERS] > self._threshold:
+            return True
+        return self._tau_thr is not None and bool(np.any(np.abs(x[self._tau:]) > self._tau_thr))
 
     def _calc_collision(self, context, output: BasicVector):
-        hit = self._evaluate(context)[0] or self._torques_over(context)
+        forbidden, force = self._evaluate(context)
+        hit = (forbidden or (not self._lp_force and force > self._threshold)
+               or self._filtered_over(self._state(context)))
         output.SetAtIndex(0, 1.0 if hit else 0.0)
 
     def _calc_force(self, context, output: BasicVector):
@@ -237,8 +277,14 @@ class CollisionMonitor(LeafSystem):
     def _calc_max_force(self, context, output: BasicVector):
         output.SetAtIndex(0, self._state(context)[_MAXF])
 
+    def _calc_lp_force(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_FILTERS])
+
+    def _calc_max_lp_force(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._state(context)[_MAX_LPF])
+
     def _calc_tau(self, context, output: BasicVector):
-        output.SetFromVector(self._state(context)[_TAU:])
+        output.SetFromVector(self._state(context)[self._tau:])
 
     def _calc_tau_ratio(self, context, output: BasicVector):
         output.SetAtIndex(0, self._state(context)[_TAU_RATIO])
@@ -247,13 +293,20 @@ class CollisionMonitor(LeafSystem):
         # discrete_state starts as a copy of the current state: update it in place.
         x = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
         hit, force = self._evaluate(context)
-        if self._tau_thr is not None:
-            tau = x[_TAU:]
-            tau += self._tau_alpha * (self._tau_port.Eval(context) - tau)
-            ratio = float(np.max(np.abs(tau) / self._tau_thr))
-            if ratio > x[_TAU_RATIO]:
-                x[_TAU_RATIO] = ratio
-            hit = hit or ratio > 1.0
+        if self._alpha.size:
+            u = ([force] if self._lp_force else []) + (
+                [] if self._tau_thr is None else list(self._tau_port.Eval(context)))
+            y = x[_FILTERS:]
+            y += self._alpha * (np.asarray(u) - y)
+            if self._lp_force and y[0] > x[_MAX_LPF]:
+                x[_MAX_LPF] = y[0]
+            if self._tau_thr is not None:
+                ratio = float(np.max(np.abs(x[self._tau:]) / self._tau_thr))
+                if ratio > x[_TAU_RATIO]:
+                    x[_TAU_RATIO] = ratio
+            hit = hit or self._filtered_over(x)
+        if not self._lp_force:
+            hit = hit or force > self._threshold
         if hit:
             x[_LATCHED] = 1.0
             if x[_PREV] == 0.0:

@@ -161,3 +161,74 @@ def test_joint_torque_thresholds_are_validated():
         CollisionMonitor(arm.plant, joint_torque_thresholds=[1.0, -1.0])
     with pytest.raises(ValueError, match="torque_cutoff_hz"):
         CollisionMonitor(arm.plant, joint_torque_thresholds=[1.0] * 7, torque_cutoff_hz=0.0)
+
+
+def _monitor_on_a_force_profile(times, forces, **monitor_kwargs):
+    """A CollisionMonitor (period 2 ms) on an empty plant, its ``wrench`` input the force
+    ``forces[i]`` along z from ``times[i]`` on (zero-order hold). Returns (simulator,
+    monitor, its context)."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002), builder)
+    plant.Finalize()
+    cm = builder.AddSystem(CollisionMonitor(plant, period=0.002, **monitor_kwargs))
+    builder.Connect(plant.get_contact_results_output_port(), cm.get_contact_results_input_port())
+    wrench = np.zeros((6, len(times)))
+    wrench[5] = forces
+    src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, wrench)))
+    builder.Connect(src.get_output_port(), cm.get_wrench_input_port())
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.Initialize()
+    return sim, cm, cm.GetMyContextFromRoot(sim.get_context())
+
+
+def _trip_time(sim, cm, c, t_end):
+    """The first 2 ms update at which the monitor latched, or None."""
+    t = 0.0
+    while t < t_end - 1e-9:
+        t += 0.002
+        sim.AdvanceTo(t)
+        if cm.GetOutputPort("collision_latched").Eval(c)[0] > 0.5:
+            return t
+    return None
+
+
+def test_low_passed_tool_force_trips_on_a_sustained_force_not_on_a_spike():
+    # 20 N against a 10 N threshold, low-passed at 2 Hz: a step crosses half its height
+    # after ln(2) / (2 pi 2 Hz) = 55 ms (the discrete filter: 28 updates of 2 ms).
+    expected = np.log(2.0) / (2 * np.pi * 2.0)
+    sim, cm, c = _monitor_on_a_force_profile([0.0, 0.1, 5.0], [0.0, 20.0, 20.0],
+                                             force_threshold=10.0, force_cutoff_hz=2.0)
+    t = _trip_time(sim, cm, c, 0.5)
+    assert t is not None and abs((t - 0.1) - expected) <= 0.005
+    assert cm.GetOutputPort("low_pass_force").Eval(c)[0] > 10.0
+    assert cm.GetOutputPort("max_force").Eval(c)[0] == pytest.approx(20.0)
+    # A spike of the same height for 20 ms (a seat drop) reaches 4.4 N after the filter.
+    spike = ([0.0, 0.1, 0.12, 5.0], [0.0, 20.0, 0.0, 0.0])
+    sim, cm, c = _monitor_on_a_force_profile(*spike, force_threshold=10.0, force_cutoff_hz=2.0)
+    assert _trip_time(sim, cm, c, 1.0) is None
+    assert cm.GetOutputPort("max_low_pass_force").Eval(c)[0] == pytest.approx(
+        20.0 * (1 - (1 - (1 - np.exp(-2 * np.pi * 2.0 * 0.002))) ** 10), rel=1e-6)
+    assert cm.GetOutputPort("collision").Eval(c)[0] == 0.0
+    # Without a cutoff the same spike is a collision at its first update.
+    sim, cm, c = _monitor_on_a_force_profile(*spike, force_threshold=10.0)
+    assert _trip_time(sim, cm, c, 1.0) == pytest.approx(0.1)
+    assert not cm.HasOutputPort("low_pass_force")
+    # A sustained force below the threshold never trips; the filter settles on it.
+    sim, cm, c = _monitor_on_a_force_profile([0.0, 0.1, 5.0], [0.0, 9.5, 9.5],
+                                             force_threshold=10.0, force_cutoff_hz=2.0)
+    assert _trip_time(sim, cm, c, 2.0) is None
+    assert cm.GetOutputPort("low_pass_force").Eval(c)[0] == pytest.approx(9.5, rel=1e-3)
+
+
+def test_force_cutoff_is_validated():
+    arm = build_arm()
+    for bad in (0.0, -1.0, float("inf"), "2"):
+        with pytest.raises(ValueError, match="force_cutoff_hz"):
+            CollisionMonitor(arm.plant, force_threshold=10.0, force_cutoff_hz=bad)

@@ -279,8 +279,8 @@ def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) 
 
 def _add_monitors(builder, plant, scenario, plug_tip, handles):
     """The wrench sensor at the plug weld (f_t at the compliance centre P, tared, filtered)
-    and the scenario's one collision criterion (``monitor``): the filtered wrench's force
-    above ``force_threshold``; with the arm also its links touching the board or jack, and
+    and the scenario's one collision criterion (``monitor``): the filtered wrench's force,
+    low-passed again at ``force_cutoff_hz`` (a sustained force), above ``force_threshold``; with the arm also its links touching the board or jack, and
     its filtered external joint torques above ``joint_torque_thresholds``."""
     from kgrl_drake.systems.collision import CollisionMonitor
     from kgrl_drake.systems.wrench import WrenchSensor
@@ -302,7 +302,8 @@ def _add_monitors(builder, plant, scenario, plug_tip, handles):
                   joint_torque_thresholds=mon.joint_torque_thresholds,
                   torque_cutoff_hz=mon.torque_cutoff_hz)
     collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
-        plant, force_threshold=mon.force_threshold, period=mon.period, **kw))
+        plant, force_threshold=mon.force_threshold, force_cutoff_hz=mon.force_cutoff_hz,
+        period=mon.period, **kw))
     builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
     builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))
     if scenario.driver == "arm":

@@ -58,8 +58,10 @@ def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
 
     Keys: success, locked, lock_time, max_force (N, net contact force on the plug,
     unfiltered), max_penetration (m), collision (the scenario's criterion, see
-    ``CollisionMonitor``), max_filtered_force (N, the F/T sensor's), max_joint_torque_ratio (arm: the largest filtered external joint
-    torque over its threshold), sim_time, wall_time, real_time_factor,
+    ``CollisionMonitor``), max_filtered_force (N, the F/T sensor's), max_low_pass_force (N,
+    the F/T force after the monitor's ``force_cutoff_hz`` low-pass, what its threshold
+    judges; None without one), max_joint_torque_ratio (arm: the largest filtered external
+    joint torque over its threshold), sim_time, wall_time, real_time_factor,
     contact_real_time_factor (over the chunks with plug contact), cpu_time,
     contact_cpu_real_time_factor (simulated time per CPU second in contact: independent of
     the machine's load), jack_error, final_pose, final_lock_status.
@@ -151,6 +153,9 @@ def run_episode(scenario=None, *, policy="scripted", seed: int = 0,
         "collision": collision,
         "max_filtered_force": float(bnc.collision_monitor.GetOutputPort("max_force").Eval(
             bnc.collision_monitor.GetMyContextFromRoot(root))[0]),
+        "max_low_pass_force": (float(bnc.collision_monitor.GetOutputPort(
+            "max_low_pass_force").Eval(bnc.collision_monitor.GetMyContextFromRoot(root))[0])
+            if bnc.collision_monitor.HasOutputPort("max_low_pass_force") else None),
         "max_joint_torque_ratio": (float(bnc.collision_monitor.GetOutputPort(
             "max_joint_torque_ratio").Eval(bnc.collision_monitor.GetMyContextFromRoot(root))[0])
             if bnc.collision_monitor.HasOutputPort("max_joint_torque_ratio") else None),

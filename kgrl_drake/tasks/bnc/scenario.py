@@ -185,17 +185,21 @@ class Lock:
 @dataclass
 class Monitor:
     """The one collision criterion (``kgrl_drake.systems.CollisionMonitor``) and the F/T
-    sensor's filter."""
+    sensor's filter. ``force_cutoff_hz``: the F/T force is low-passed at this cutoff before
+    ``force_threshold`` (None: compared unfiltered)."""
 
     period: float = 0.002
     wrench_cutoff_hz: float = 30.0
-    force_threshold: float = 25.0
+    force_threshold: float = 10.0
+    force_cutoff_hz: float | None = 2.0
     torque_cutoff_hz: float = 10.0
     joint_torque_thresholds: np.ndarray = _vector(15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0)
 
     def __post_init__(self):
         for name in ("period", "wrench_cutoff_hz", "force_threshold", "torque_cutoff_hz"):
             check_number(name, getattr(self, name), gt=0)
+        if self.force_cutoff_hz is not None:
+            check_number("force_cutoff_hz", self.force_cutoff_hz, gt=0)
         self.joint_torque_thresholds = _positive("joint_torque_thresholds",
                                                  self.joint_torque_thresholds, 7)
 
