@@ -102,8 +102,8 @@ builder.Connect(to_twist.GetOutputPort("desired_twist"), controller.GetInputPort
   plug frame, tared, through a 30 Hz first-order filter kept in the discrete state.
 - `CollisionMonitor`: the scenario's one collision criterion (`monitor`): an arm link
   touching the board or the jack, the arm's filtered external joint torques above their
-  per-joint thresholds, or the filtered F/T force above the threshold; latched in the
-  Context.
+  per-joint thresholds, or a sustained F/T force (low-passed again at `force_cutoff_hz`)
+  above the threshold; latched in the Context.
 - `LockMonitor`: the lugs seated at the slot ends and the plug turned through the lock
   angle, judged in the true T; latched.
 - `PlugPoseSensor` (the pose p in T_nom, what the policy observes) and `PlugContactStats`
@@ -124,7 +124,7 @@ builder.Connect(plant.get_reaction_forces_output_port(), wrench.get_input_port(0
 collision = builder.AddNamedSystem("collision_monitor", CollisionMonitor(
     plant, forbidden_bodies=[iiwa],
     environment_bodies=[plant.GetModelInstanceByName(n) for n in ("task_board", "bnc_jack")],
-    force_threshold=mon.force_threshold, period=mon.period,
+    force_threshold=mon.force_threshold, force_cutoff_hz=mon.force_cutoff_hz, period=mon.period,
     joint_torque_thresholds=mon.joint_torque_thresholds, torque_cutoff_hz=mon.torque_cutoff_hz))
 builder.Connect(plant.get_contact_results_output_port(), collision.get_input_port(0))
 builder.Connect(wrench.GetOutputPort("wrench"), collision.GetInputPort("wrench"))

@@ -23,8 +23,10 @@ from kgrl_drake.commands.paths import load_demonstrations, writable_file
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
 TASKS = ("bnc",)
-JSON_KEYS = ("success", "locked", "max_force", "collision", "sim_time", "wall_time",
-             "real_time_factor")
+# max_low_pass_force, max_joint_torque_ratio: what the collision criterion's thresholds
+# judge (the sustained F/T force, N; the filtered joint torques over their thresholds).
+JSON_KEYS = ("success", "locked", "max_force", "collision", "max_low_pass_force",
+             "max_joint_torque_ratio", "sim_time", "wall_time", "real_time_factor")
 
 
 def add_arguments(parser) -> None:

@@ -278,10 +278,53 @@ def test_collision_terminates_with_minus_50(demos):
     assert last["collisions"] == 1 and last["r_T"] == -50.0
     assert ro["reward"][-1] == pytest.approx(-50.0 + last["r_f"])
     assert all(i["r_T"] == 0.0 for i in ro["info"][:-1])
-    # The filtered F/T force, the scenario's criterion, went above the 2 N set here (the
+    # The low-passed F/T force, the scenario's criterion, went above the 2 N set here (the
     # step's last sample may already be below it: the collision is latched).
     cm = env.bnc.collision_monitor
-    assert cm.GetOutputPort("max_force").Eval(cm.GetMyContextFromRoot(env.context))[0] > 2.0
+    c = cm.GetMyContextFromRoot(env.context)
+    assert cm.GetOutputPort("max_low_pass_force").Eval(c)[0] > 2.0
+    assert cm.GetOutputPort("max_force").Eval(c)[0] > 2.0
+
+
+def _low_pass_force(env):
+    cm = env.bnc.collision_monitor
+    c = cm.GetMyContextFromRoot(env.context)
+    return (cm.GetOutputPort("low_pass_force").Eval(c)[0],
+            cm.GetOutputPort("max_joint_torque_ratio").Eval(c)[0])
+
+
+def test_a_missed_landing_ends_as_a_collision_before_the_plug_leaves_the_box():
+    """With the recorded demonstrations, jack error 1000 makes the KGRL mean land on the
+    jack's rim. Pressing there, the sustained (low-passed) F/T force crosses the scenario's
+    threshold about 1 s before the bayonet turn would drag the plug out of the XY box: the
+    episode ends as a collision with no physical violation. With the previous criterion
+    (the F/T force unfiltered against 25 N) the same episode ran on and left the box."""
+    env = make_bnc_env("kgrl", seed=0, fixed_error_seed=1000)
+    ro = rollout(env, lambda k, obs: np.zeros(6))
+    last = ro["info"][-1]
+    assert ro["terminated"] and not last["is_success"]
+    assert last["collisions"] == 1 and last["r_T"] == -50.0
+    assert all(i["constraint_violations"] == 0 for i in ro["info"])
+    assert last["max_xy_excursion_mm"] < 3.0
+    force, torque_ratio = _low_pass_force(env)
+    assert force > env.scenario.monitor.force_threshold and torque_ratio < 1.0  # the force
+    assert len(ro["info"]) < 0.7 * env.max_episode_steps  # stopped on the rim, early
+    before = make_bnc_env("kgrl", seed=0, fixed_error_seed=1000,
+                          monitor={"force_cutoff_hz": None, "force_threshold": 25.0})
+    ro = rollout(before, lambda k, obs: np.zeros(6))
+    assert ro["info"][-1]["constraint_violations"] > 0
+    assert ro["info"][-1]["max_xy_excursion_mm"] > 3.0
+
+
+def test_the_recorded_kgrl_mean_at_nominal_locks_under_the_force_threshold():
+    env = make_bnc_env("kgrl", seed=0, nominal=True)
+    ro = rollout(env, lambda k, obs: np.zeros(6))
+    last = ro["info"][-1]
+    assert ro["terminated"] and last["is_success"] and last["collisions"] == 0
+    assert last["constraint_violations"] == 0
+    cm = env.bnc.collision_monitor
+    peak = cm.GetOutputPort("max_low_pass_force").Eval(cm.GetMyContextFromRoot(env.context))[0]
+    assert 0.0 < peak < 0.7 * env.scenario.monitor.force_threshold  # 5.0 N against 10 N
 
 
 @pytest.mark.parametrize("kwargs, match", [

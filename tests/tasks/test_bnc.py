@@ -24,7 +24,9 @@ def test_scripted_insertion_with_nominal_pose_locks(scenario):
     assert result["driver"] == "arm"
     assert result["locked"], f"scripted insertion did not lock: {result['final_lock_status']}"
     assert result["success"] and not result["collision"]
-    assert 0.5 < result["max_force"] < scenario.monitor.force_threshold
+    # The threshold judges the low-passed F/T force; the seat drop's raw spike is above it.
+    assert result["max_force"] > 0.5
+    assert 0.5 < result["max_low_pass_force"] < scenario.monitor.force_threshold
     assert result["max_penetration"] <= 0.5e-3
 
 
@@ -53,6 +55,9 @@ def test_hold_does_not_lock(scenario):
     ("arm.stiffness=[1.0, 2.0]", r"^bnc\.arm\.stiffness: expected 6 numbers"),
     ("gantry.damping=[1, 1, 1, 1, 1, -1]", r"^bnc\.gantry\.damping: every entry must be >= 0"),
     ("lock.angle_tol_deg=0", r"^bnc\.lock\.angle_tol_deg: must be > 0"),
+    ("monitor.force_cutoff_hz=0", r"^bnc\.monitor\.force_cutoff_hz: must be > 0"),
+    ("monitor.force_cutoff_hz=-2", r"^bnc\.monitor\.force_cutoff_hz: must be > 0"),
+    ("monitor.force_cutoff_hz=fast", r"^bnc\.monitor\.force_cutoff_hz: "),
     ("jack.parent_frame=board_top", r"^bnc\.jack\.parent_frame: expected 'model::frame'"),
     ("jack.nmae=1", r"^bnc\.jack\.nmae: unknown field"),
     ("directives=[]", r"^bnc\.directives: expected a non-empty list"),
@@ -65,6 +70,14 @@ def test_hold_does_not_lock(scenario):
 def test_scenario_errors_name_the_field_path(override, match):
     with pytest.raises(ScenarioError, match=match):
         load_scenario(overrides=[override])
+
+
+def test_force_cutoff_null_compares_the_force_unfiltered():
+    scenario = load_scenario(overrides=["monitor.force_cutoff_hz=null"])
+    assert scenario.monitor.force_cutoff_hz is None
+    bnc = build_bnc_diagram(scenario)
+    assert not bnc.collision_monitor.HasOutputPort("low_pass_force")
+    assert build_bnc_diagram(load_scenario()).collision_monitor.HasOutputPort("low_pass_force")
 
 
 def test_default_scenario_matches_the_yaml():

@@ -280,8 +280,9 @@ def _add_gantry(plant, parser, scenario, parent_frame, X_parent_Tnom, plug_tip) 
 def _add_monitors(builder, plant, scenario, plug_tip, handles):
     """The wrench sensor at the plug weld (f_t at the compliance centre P, tared, filtered)
     and the scenario's one collision criterion (``monitor``): the filtered wrench's force,
-    low-passed again at ``force_cutoff_hz`` (a sustained force), above ``force_threshold``; with the arm also its links touching the board or jack, and
-    its filtered external joint torques above ``joint_torque_thresholds``."""
+    low-passed again at ``force_cutoff_hz`` (a sustained force), above ``force_threshold``;
+    with the arm also its links touching the board or jack, and its filtered external
+    joint torques above ``joint_torque_thresholds``."""
     from kgrl_drake.systems.collision import CollisionMonitor
     from kgrl_drake.systems.wrench import WrenchSensor
 
