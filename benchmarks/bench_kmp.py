@@ -1089,33 +1089,28 @@ def main(argv=None) -> int:
             print(f"ERROR {key}/{what}: {msg}")
         for f in res[key].get("oneshot_failures", [])[:3]:
             print(f"ERROR {key}/one-shot at n={f['n']}: {f['error'][:160]}")
-    for e in res.get("vector", []):
+    def diagnostics(label, e):
+        """An entry's errors, its reference line and, where the libraries disagree, both
+        dual objectives."""
         for what, msg in e["errors"].items():
-            print(f"ERROR vector [0,{e['problem']['span']:g}]^2/{what}: {msg[:200]}")
+            print(f"ERROR {label}/{what}: {msg[:200]}")
         if "reference" in e:
-            print(reference_line(f"vector [0,{e['problem']['span']:g}]^2", e["reference"]))
+            print(reference_line(label, e["reference"]))
         if "conventions" in e:
             v = e["conventions"]
-            print(f"vector [0,{e['problem']['span']:g}]^2: conventions without the QP "
-                  f"(lambda={v['lam']:g}, beta={v['beta']:g}): vanilla KMP ours vs peer "
-                  f"{v['kmp_rel']:.1e}, null space with inactive rows "
-                  f"{v['null_space_inactive_rows_rel']:.1e}")
+            print(f"{label}: conventions without the QP (lambda={v['lam']:g}, "
+                  f"beta={v['beta']:g}): vanilla KMP ours vs peer {v['kmp_rel']:.1e}, null "
+                  f"space with inactive rows {v['null_space_inactive_rows_rel']:.1e}")
         if "dual_objective" in e:
             d = e["dual_objective"]
-            print(f"vector [0,{e['problem']['span']:g}]^2: agreement "
-                  f"{e['agreement_rel_osqp']:.1e}; dual objective (Eq. 16, lower is better) "
-                  f"ours {d['ours']:.10g}, peer {d['peer']:.10g} (its alpha fitted to "
-                  f"{d['peer_alpha_fit_residual']:.1e})")
+            print(f"{label}: agreement {e['agreement_rel_osqp']:.1e}; dual objective (Eq. 16, "
+                  f"lower is better) ours {d['ours']:.10g}, peer {d['peer']:.10g} (its alpha "
+                  f"fitted to {d['peer_alpha_fit_residual']:.1e})")
+
+    for e in res.get("vector", []):
+        diagnostics(f"vector [0,{e['problem']['span']:g}]^2", e)
     for e in res.get("families", []):
-        for what, msg in e["errors"].items():
-            print(f"ERROR family {e['family']}/{what}: {msg[:200]}")
-        if "reference" in e:
-            print(reference_line(f"family {e['family']}", e["reference"]))
-        if "dual_objective" in e:
-            d = e["dual_objective"]
-            print(f"family {e['family']}: agreement {e['agreement_rel_osqp']:.1e}; dual "
-                  f"objective (Eq. 16, lower is better) ours {d['ours']:.10g}, peer "
-                  f"{d['peer']:.10g} (its alpha fitted to {d['peer_alpha_fit_residual']:.1e})")
+        diagnostics(f"family {e['family']}", e)
     for h in ((25, 50) if "episode25" in res else ()):
         e = res[f"episode{h}"]
         print(f"episode h={h}: sigma_xi={e['problem']['sigma_xi']:.3g}, active in "
