@@ -79,7 +79,13 @@ bnc:
     q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
     # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
     stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
-    damping: [2.0, 2.0, 2.0, 60.0, 60.0, 60.0]
+    # Translational damping 120 N s/m: about 0.7 of critical at 2000 N/m with the arm's
+    # apparent mass at the plug. Measured (make_bnc_env("kgrl"), the command flipping
+    # between the box's edges every 5 steps, or random corners): at 60 N s/m the plug
+    # overshot the +-2 mm box by up to 1.33 mm in free space (a physical box violation
+    # beyond the 1 mm tracking tolerance, in episodes that then locked); at 120 it stays
+    # within 0.76 mm, and the KGRL mean still locks on the same errors.
+    damping: [2.0, 2.0, 2.0, 120.0, 120.0, 120.0]
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
     # Bound of the impedance's spring wrench |K e| per axis, same order (N m, N): the
