@@ -165,8 +165,9 @@ bnc:
     max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
-    # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (the impedance's
-    # free-space overshoot at the speed limit is below 0.6 mm).
+    # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (with the arm's
+    # damping above, the free-space overshoot of commands flipping between the box's edges
+    # at the speed limit is at most 0.76 mm).
     tracking_tolerance: 0.001
     demonstrations: {n: 5, seed: 0, samples: 400}
     constraints:               # the LC-NS-KMP constraints g^T p >= c at every point

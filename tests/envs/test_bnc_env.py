@@ -294,12 +294,13 @@ def _low_pass_force(env):
 
 
 def test_a_missed_landing_ends_as_a_collision_before_the_plug_leaves_the_box():
-    """With the recorded demonstrations, jack error 1000 makes the KGRL mean land on the
-    jack's rim. Pressing there, the sustained (low-passed) F/T force crosses the scenario's
-    threshold about 1 s before the bayonet turn would drag the plug out of the XY box: the
-    episode ends as a collision with no physical violation. With the previous criterion
-    (the F/T force unfiltered against 25 N) the same episode ran on and left the box."""
-    env = make_bnc_env("kgrl", seed=0, fixed_error_seed=1000)
+    """With the recorded demonstrations, jack error 1003 (-1.55 mm in x) makes the KGRL mean
+    land on the jack's rim. Pressing there, the sustained (low-passed) F/T force crosses the
+    scenario's threshold about 1 s before the bayonet turn would drag the plug out of the XY
+    box: the episode ends as a collision with no physical violation. With the previous
+    criterion (the F/T force unfiltered against 25 N) the same episode ran on and left the
+    box (16 policy steps beyond it, 5.6 mm)."""
+    env = make_bnc_env("kgrl", seed=0, fixed_error_seed=1003)
     ro = rollout(env, lambda k, obs: np.zeros(6))
     last = ro["info"][-1]
     assert ro["terminated"] and not last["is_success"]
@@ -309,7 +310,7 @@ def test_a_missed_landing_ends_as_a_collision_before_the_plug_leaves_the_box():
     force, torque_ratio = _low_pass_force(env)
     assert force > env.scenario.monitor.force_threshold and torque_ratio < 1.0  # the force
     assert len(ro["info"]) < 0.7 * env.max_episode_steps  # stopped on the rim, early
-    before = make_bnc_env("kgrl", seed=0, fixed_error_seed=1000,
+    before = make_bnc_env("kgrl", seed=0, fixed_error_seed=1003,
                           monitor={"force_cutoff_hz": None, "force_threshold": 25.0})
     ro = rollout(before, lambda k, obs: np.zeros(6))
     assert ro["info"][-1]["constraint_violations"] > 0
