@@ -156,6 +156,13 @@ class EpisodeBoundaries(BaseCallback):
         }
         state = {"rows": self.rows, "step": step, "rngs": capture_rngs(self.model, self.resets),
                  "wall_time_s": self.wall_time(), "episodes": len(self.rows)}
+        # The earlier episodes' TensorBoard events go to disk before the checkpoint that
+        # counts them: the writer queues events for up to 2 minutes, and a run killed after
+        # the checkpoint would lose them (a resume re-records only this episode's).
+        for output in self.logger.output_formats:
+            writer = getattr(output, "writer", None)
+            if writer is not None:
+                writer.flush()
         ckpt.save_checkpoint(self.checkpoint_root, len(self.rows), self.model, state, keep=self.keep)
 
 
