@@ -156,17 +156,19 @@ def kgrl_constraints(sc: NarrowPassageScenario, demos, ref) -> tuple[np.ndarray,
             np.full((n, 1), sc.methods.kgrl.c))
 
 
-def kgrl_speed_limit(sc: NarrowPassageScenario, demos) -> tuple[np.ndarray | None,
-                                                                  np.ndarray | None]:
-    """KGRL's derivative rows (G_v (4, 2), c_v (4,)), |d eta_j/dt| <= v_j with v_j =
+def kgrl_speed_limit(sc: NarrowPassageScenario, demos):
+    """KGRL's speed limit: ``(limit (2,), G_v (4, 2), c_v (4,))``, the per-axis limit v_j =
     ``constraints.speed_limit`` times the demonstrations' peak speed along axis j
-    (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`), or (None, None) when the
-    limit is off."""
-    from kgrl_drake.kmp.constraints import speed_limit_rows
+    (:func:`kgrl_drake.kmp.constraints.peak_speed`) and its derivative rows |d eta_j/dt| <=
+    v_j (:func:`kgrl_drake.kmp.constraints.speed_limit_rows`); ``(None, None, None)`` when
+    the limit is off."""
+    from kgrl_drake.kmp.constraints import peak_speed, speed_limit_rows
 
-    if sc.constraints.speed_limit is None:
-        return None, None
-    return speed_limit_rows(demos, sc.constraints.speed_limit)
+    fraction = sc.constraints.speed_limit
+    if fraction is None:
+        return None, None, None
+    G_v, c_v = speed_limit_rows(demos, fraction)
+    return fraction * peak_speed(demos), G_v, c_v
 
 
 def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageModels:
@@ -200,9 +202,9 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
                                                   seed=settings.seed)
     p_kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=kmp.l, lam=kmp.lam)
     G, c = kgrl_constraints(sc, demos, ref)
-    settings = dict(horizon=kmp.horizon, l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
-                    solver=kmp.solver)
-    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, **settings)
+    stepper_kw = dict(horizon=kmp.horizon, l=kmp.l, lam=kmp.lam, beta=kmp.beta, G=G, c=c,
+                      solver=kmp.solver)
+    stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, **stepper_kw)
     n = ref.n_points
     mk = sc.methods.kgrl
     gain = np.zeros((n, 2))
@@ -217,17 +219,15 @@ def fit_models(scenario: NarrowPassageScenario | None = None) -> NarrowPassageMo
         xi_scale = mk.xi_scale
     else:
         xi_scale = float(sc.methods.residual.scale / max(gain.max(), cross))
-    G_v, c_v = kgrl_speed_limit(sc, demos)
-    limit = None
-    if G_v is not None:
+    limit, G_v, c_v = kgrl_speed_limit(sc, demos)
+    if limit is not None:
         from threadpoolctl import threadpool_limits
 
         # The derivative windows' maps are 100 wide: BLAS threads only oversubscribe the
         # cores (30x slower on a busy 2-core machine).
-        limit = -c_v[0::2]
         with threadpool_limits(1):
             stepper = RecedingHorizonStepper(ref.s, ref.mu, ref.sigma, G_v=G_v, c_v=c_v,
-                                             max_step=limit * sc.policy_period, **settings)
+                                             max_step=limit * sc.policy_period, **stepper_kw)
     models = NarrowPassageModels(demos, ref, p_kmp, stepper, gain, xi_scale, limit)
     _MODEL_CACHE[key] = models
     return models
