@@ -127,7 +127,8 @@ bnc:
     torque_cutoff_hz: 10.0                 # external joint torque low-pass
     # N m per joint: about the torques a 30 N tool force makes at the insertion pose
     # ([16.5, 15.1, 14.0, 14.0, 2.4, 3.7, 0] N m, J^T f), with a 5 N m floor on the wrist. A
-    # scripted insertion peaks at 0.1 of these (kgrl sim --json: max_joint_torque_ratio).
+    # scripted insertion peaks at 0.24 of these (kgrl sim --task bnc --policy scripted --nominal --json:
+    # max_joint_torque_ratio, with the damped arm).
     joint_torque_thresholds: [15.0, 15.0, 12.0, 12.0, 5.0, 5.0, 5.0]
 
   episode:
