@@ -170,6 +170,20 @@ bnc:
     # damping above, the free-space overshoot of commands flipping between the box's edges
     # at the speed limit is at most 0.76 mm).
     tracking_tolerance: 0.001
+    # Eq. 22's weights, r_a = -action_cost a^T a (on the normalised action, see
+    # kgrl_drake.tasks.bnc.reward) and r_f = -force_cost f^T f (the paper's 0.01).
+    # action_cost 0.3, not 0.01: with 0.01 the policy's mean swung between episodes (per-episode
+    # mean actions up to +-0.9 on every axis while the untrained critic's gradients steered
+    # it: Adam moves the actor at its own pace whatever the gradient's size), and exploration
+    # broke errors the vanilla KMP locks (kgrl bench bnc-kgrl: error1002 locked 0 of episodes
+    # 7-14). 0.3 anchors the mean at the demonstrations' unless an offset pays: a typical fix
+    # (|a| ~ 0.4 on two axes) costs ~0.1 per step, a fifth of the lock's +60 over an episode.
+    # Measured on 8 held-out errors (25-episode probes, one seed each): at 0.3 the two
+    # vanilla-locking errors that 0.01 and 0.1 broke locked 25/25, and the four failing
+    # errors were first locked at episodes 5, 5, 8 and 14; at 0.6 an error of 1.2 mm was
+    # never learned in 25 episodes.
+    action_cost: 0.3
+    force_cost: 0.01
     demonstrations: {n: 5, seed: 0, samples: 400}
     constraints:               # the LC-NS-KMP constraints g^T p >= c at every point
       source: manual           # manual: the Eq. 21 box above; learned: from the
