@@ -152,13 +152,17 @@ bnc:
     # turn varies by ~8 deg between demonstrations; 1 rad for the tilts.
     output_unit: [0.001, 0.001, 0.001, 0.1, 1.0, 1.0]
     # xi_n = mu_n + diag(xi_scale) a, one fixed scale per output in m / rad. The command's
-    # reach at |a_j| = 1 then follows the demonstrations' spread: x, y 1.1-1.9 mm from the
-    # approach to the landing (the box caps it at the start), 0.02-0.3 mm once the sleeve is
-    # on the jack; the twist 4-5 deg during the turn, ~0 while inserting (figures/fig4_bnc).
-    # Measured with kgrl bench bnc-kgrl (the same errors and seeds): at twice these scales
-    # exploration broke the insertion where the vanilla KMP works (KGRL success 0.36-0.60
-    # over 45 episodes); at these, 0.92-0.96 over the first 25 episodes of two such runs.
-    xi_scale: [0.01, 0.01, 0.002, 0.25, 0.025, 0.025]
+    # reach at |a_j| = 1 then follows the demonstrations' spread (figures/fig4_bnc): x, y
+    # 1.56-1.65 mm from the approach's end to the landing (t = 1.6-2.8 s; 2 mm, the box, before),
+    # 0.03-0.4 mm once the sleeve is on the jack (t >= 3.6 s); the twist 4-5 deg during the
+    # turn, ~0 while inserting. x, y: 15 mm per unit so that the landing's reach covers the
+    # jack's pose uncertainty to 2.3 sigma (0.7 mm per axis). Measured (kgrl bench bnc-kgrl,
+    # 45 episodes, action_cost 0.3): at 10 mm per unit the reach there was 1.04-1.10 mm and
+    # error1003 (-1.55 mm in x) was never locked (0 of 45); at 15 mm it locked from episode 3
+    # (30-episode probe), and held-out probes were first locked at episodes 7 (a 1.2 mm
+    # error) while the errors the vanilla KMP locks kept 26-30 of 30. At 20 mm per unit with
+    # action_cost 0.01, exploration broke the errors the vanilla KMP locks (0.36-0.60).
+    xi_scale: [0.015, 0.015, 0.002, 0.25, 0.025, 0.025]
     # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
     # above every demonstrated speed (lateral <= 8 mm/s, z <= 20 mm/s, the turn 50 deg/s),
     # so it shapes only exploration: a full-reach jump across the box in one period would
@@ -178,7 +182,7 @@ bnc:
     # broke errors the vanilla KMP locks (kgrl bench bnc-kgrl: error1002 locked 0 of episodes
     # 7-14). 0.3 anchors the mean at the demonstrations' unless an offset pays: a typical fix
     # (|a| ~ 0.4 on two axes) costs ~0.1 per step, a fifth of the lock's +60 over an episode.
-    # Measured on 8 held-out errors (25-episode probes, one seed each): at 0.3 the two
+    # Measured on 8 held-out errors (25-episode probes, one seed each, x/y xi_scale 10 mm): at 0.3 the two
     # vanilla-locking errors that 0.01 and 0.1 broke locked 25/25, and the four failing
     # errors were first locked at episodes 5, 5, 8 and 14; at 0.6 an error of 1.2 mm was
     # never learned in 25 episodes.

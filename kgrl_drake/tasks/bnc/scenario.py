@@ -247,7 +247,7 @@ class KgrlSettings:
     n_components: int = 8
     xy_limit: float = 0.002  # Eq. 21 box
     output_unit: np.ndarray = _vector(0.001, 0.001, 0.001, 0.1, 1.0, 1.0)
-    xi_scale: np.ndarray = _vector(0.01, 0.01, 0.002, 0.25, 0.025, 0.025)
+    xi_scale: np.ndarray = _vector(0.015, 0.015, 0.002, 0.25, 0.025, 0.025)
     max_speed: np.ndarray = _vector(0.02, 0.02, 0.04, 2.0, 2.0, 2.0)
     solver: str = "osqp"
     settle_time: float = 1.0
