@@ -159,8 +159,8 @@ bnc:
     # jack's pose uncertainty to 2.3 sigma (0.7 mm per axis). Measured (kgrl bench bnc-kgrl,
     # 45 episodes, action_cost 0.3): at 10 mm per unit the reach there was 1.04-1.10 mm and
     # error1003 (-1.55 mm in x) was never locked (0 of 45); at 15 mm it locked from episode 3
-    # (30-episode probe), and held-out probes were first locked at episodes 7 (a 1.2 mm
-    # error) while the errors the vanilla KMP locks kept 26-30 of 30. At 20 mm per unit with
+    # (30-episode probe); a held-out 1.2 mm error was first locked at episode 7, and two
+    # errors the vanilla KMP locks kept 26 and 28 of 30. At 20 mm per unit with
     # action_cost 0.01, exploration broke the errors the vanilla KMP locks (0.36-0.60).
     xi_scale: [0.015, 0.015, 0.002, 0.25, 0.025, 0.025]
     # Speed limit of the reference sent to the impedance controller (m/s, rad/s per axis):
@@ -182,10 +182,10 @@ bnc:
     # broke errors the vanilla KMP locks (kgrl bench bnc-kgrl: error1002 locked 0 of episodes
     # 7-14). 0.3 anchors the mean at the demonstrations' unless an offset pays: a typical fix
     # (|a| ~ 0.4 on two axes) costs ~0.1 per step, a fifth of the lock's +60 over an episode.
-    # Measured on 8 held-out errors (25-episode probes, one seed each, x/y xi_scale 10 mm): at 0.3 the two
-    # vanilla-locking errors that 0.01 and 0.1 broke locked 25/25, and the four failing
-    # errors were first locked at episodes 5, 5, 8 and 14; at 0.6 an error of 1.2 mm was
-    # never learned in 25 episodes.
+    # Measured on 8 held-out errors (25-episode probes, one seed each, x/y xi_scale 10 mm):
+    # at 0.3 the two vanilla-locking errors that 0.01 and 0.1 broke locked 25/25, and the
+    # four failing errors were first locked at episodes 5, 5, 8 and 14; at 0.6 an error of
+    # 1.2 mm was never learned in 25 episodes.
     action_cost: 0.3
     force_cost: 0.01
     demonstrations: {n: 5, seed: 0, samples: 400}

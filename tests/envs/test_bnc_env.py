@@ -219,8 +219,10 @@ def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     f = w.GetOutputPort("wrench").Eval(wctx)
     p = w.GetOutputPort("plug_pose").Eval(wctx)
     assert np.linalg.norm(f) > 0.05
-    assert info["r_a"] == pytest.approx(-env.scenario.kgrl.action_cost * float(a.astype(float) @ a.astype(float)))
-    assert info["r_f"] == pytest.approx(-env.scenario.kgrl.force_cost * float(f @ f))
+    weights = env.scenario.kgrl
+    assert (weights.action_cost, weights.force_cost) == (0.3, 0.01)  # the shipped YAML's
+    assert info["r_a"] == pytest.approx(-0.3 * float(a.astype(float) @ a.astype(float)))
+    assert info["r_f"] == pytest.approx(-0.01 * float(f @ f))
     assert info["force"] == pytest.approx(float(np.linalg.norm(f[3:])))
     assert info["r_T"] == 0.0 and not term
     assert r == pytest.approx(info["r_a"] + info["r_f"])
