@@ -8,7 +8,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from kgrl_drake.tasks.bnc.reward import W_ACTION, W_FORCE, step_reward
+from kgrl_drake.tasks.bnc.reward import step_reward
 
 #: Observation q_t = [t, p_t, f_t] (paper §IV-B), each divided by its scale and clipped.
 OBSERVATION_FIELDS = ("t", "x", "y", "z", "a_z", "a_y", "a_x",
@@ -103,8 +103,7 @@ class BncKgrlMonitor(LeafSystem):
     """
 
     def __init__(self, period: float, horizon_time: float, xy_limit: float,
-                 tracking_tolerance: float, action_cost: float = W_ACTION,
-                 force_cost: float = W_FORCE):
+                 tracking_tolerance: float, action_cost: float, force_cost: float):
         super().__init__()
         self._weights = {"w_action": float(action_cost), "w_force": float(force_cost)}
         self._horizon = float(horizon_time)
