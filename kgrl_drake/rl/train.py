@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -165,6 +166,21 @@ def _finish_from_checkpoint(out_dir: Path, done: int) -> None:
             shutil.copyfile(out_dir / "checkpoints" / ckpt.checkpoint_name(done) / "model.zip", tmp)
 
 
+def _wait_past_newest_event_file(folder: Path) -> None:
+    """Sleep (under a second) until a new event file's name sorts after every old one.
+
+    TensorBoard reads a folder's event files in name order, and a purge only hides
+    events read before it. The name starts with the creation second, then host and
+    pid, so a rerun in the same second as the killed run could sort first (a smaller
+    pid) and the killed run's events after the checkpoint would show again.
+    """
+    seconds = [int(p.name.split(".")[3]) for p in folder.glob("events.out.tfevents.*")
+               if p.name.split(".")[3].isdigit()]
+    if seconds:
+        while time.time() < max(seconds) + 1:
+            time.sleep(0.05)
+
+
 def _tensorboard_logger(folder: Path, purge_step: int | None):
     """SB3's Logger with a TensorBoard writer that hides events from ``purge_step`` on.
 
@@ -173,6 +189,9 @@ def _tensorboard_logger(folder: Path, purge_step: int | None):
     """
     from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
     from torch.utils.tensorboard import SummaryWriter
+
+    if purge_step is not None:
+        _wait_past_newest_event_file(folder)
 
     class ResumedTensorBoard(TensorBoardOutputFormat):
         def __init__(self) -> None:  # SB3's __init__ opens a writer without purge_step

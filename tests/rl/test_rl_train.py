@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import json
 import signal
+import socket
 import subprocess
 import time
 
@@ -124,6 +125,21 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     steps = [e.step for e in _tb_scalars(out).Scalars("episode/success")]
     assert steps == [e.step for e in _tb_scalars(ref).Scalars("episode/success")]
     assert len(steps) == episodes
+
+
+def test_a_resumed_writer_sorts_after_a_killed_one_from_the_same_second(tmp_path):
+    """TensorBoard applies a purge only to event files that sort before it; a killed
+    run's file from this very second with a larger pid must still come first."""
+    import torch.utils.tensorboard  # noqa: F401  (imported first: the import takes seconds)
+
+    from kgrl_drake.rl.train import _tensorboard_logger
+
+    second = f"{int(time.time()):010d}"
+    killed = tmp_path / f"events.out.tfevents.{second}.{socket.gethostname()}.9999999999.0"
+    killed.write_bytes(b"")
+    logger = _tensorboard_logger(tmp_path, purge_step=0)
+    logger.close()
+    assert sorted(p.name for p in tmp_path.glob("events.out.tfevents.*"))[0] == killed.name
 
 
 @pytest.fixture(scope="module")
