@@ -154,12 +154,38 @@ def quantile_huber_loss(current: th.Tensor, target: th.Tensor) -> th.Tensor:
 class StackedCritics:
     """The critics' ``q_networks`` (n identical Linear/activation MLPs) as batched matmuls.
 
-    Each layer of the n critics is one ``baddbmm`` over (critics, batch, units). Weights
-    are stacked at each call, so gradients flow back to the modules' own
-    parameters (which the optimizers and save files keep owning).
+    Each layer of the n critics is one ``baddbmm`` over (critics, batch, units). At
+    construction the n modules' weights (and biases) of a layer move into one stacked
+    tensor, and each module's parameter becomes a slice of it (``param.data``), so the
+    optimizers and save files keep owning the same parameters while a forward reads the
+    stack without copying it. A forward that needs weight gradients runs on a leaf that
+    shares the stack's memory; :meth:`share_grads` hands its gradient's slices to the
+    modules' parameters. Same operations on the same values as stacking per call: the
+    update is bitwise the same, minus two copies of every weight per forward.
     """
 
     def __init__(self, q_networks):
+        self.check(q_networks)
+        nets = [list(net) for net in q_networks]
+        self.n = len(nets)
+        # Per position: (weight stack (n, out, in), bias stack (n, 1, out), the n Linear
+        # modules), or the activation module (stateless).
+        self.layers = []
+        for k, module in enumerate(nets[0]):
+            if not isinstance(module, nn.Linear):
+                self.layers.append(module)
+                continue
+            linears = [net[k] for net in nets]
+            weights = th.stack([m.weight.detach() for m in linears])
+            biases = th.stack([m.bias.detach() for m in linears]).unsqueeze(1)
+            for i, m in enumerate(linears):
+                m.weight.data, m.bias.data = weights[i], biases[i, 0]
+            self.layers.append((weights, biases, linears))
+        self._leaves: list[tuple[th.Tensor, th.Tensor, list]] = []
+
+    @staticmethod
+    def check(q_networks) -> None:
+        """Raise TypeError unless the critics can run batched."""
         nets = [list(net) for net in q_networks]
         first = nets[0]
         if not first or not isinstance(first[-1], nn.Linear):
@@ -173,24 +199,33 @@ class StackedCritics:
                     raise TypeError(f"unsupported critic layer {type(m).__name__}")
                 if isinstance(m, nn.Linear) and m.bias is None:
                     raise TypeError("critic Linear layers must have a bias")
-        self.n = len(nets)
-        # Per position: the n Linear modules, or the activation module (stateless).
-        self.layers = [[net[k] for net in nets] if isinstance(first[k], nn.Linear) else first[k]
-                       for k in range(len(first))]
 
     def __call__(self, x: th.Tensor, detach_weights: bool = False) -> th.Tensor:
         """(B, in) → (B, n, out), as ``th.stack([qf(x) for qf in q_networks], dim=1)``."""
+        if not detach_weights:
+            self._leaves = []
         h = None
         for layer in self.layers:
-            if not isinstance(layer, list):
-                h = layer(h)
+            if not isinstance(layer, tuple):
+                # ReLU in place: the matmul's fresh output is still in cache, and a new
+                # buffer would not be (the matmul's backward does not need its output).
+                h = h.relu_() if type(layer) is nn.ReLU else layer(h)
                 continue
-            weights = [m.weight.detach() if detach_weights else m.weight for m in layer]
-            biases = [m.bias.detach() if detach_weights else m.bias for m in layer]
+            weights, biases, linears = layer
+            if not detach_weights:
+                weights, biases = weights.detach().requires_grad_(), biases.detach().requires_grad_()
+                self._leaves.append((weights, biases, linears))
             # The first layer sees the same input in every critic (an expanded view, no copy).
             inputs = x.expand(self.n, *x.shape) if h is None else h
-            h = th.baddbmm(th.stack(biases).unsqueeze(1), inputs, th.stack(weights).transpose(1, 2))
+            h = th.baddbmm(biases, inputs, weights.transpose(1, 2))
         return h.transpose(0, 1)
+
+    def share_grads(self) -> None:
+        """After ``backward``: each module parameter's gradient is its slice of the stack's."""
+        for weights, biases, linears in self._leaves:
+            for i, m in enumerate(linears):
+                m.weight.grad, m.bias.grad = weights.grad[i], biases.grad[i, 0]
+        self._leaves = []
 
 
 def _squashed_gaussian_sample(actor, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -229,7 +264,7 @@ class FastTQC(TQC):
             if not isinstance(module, FlattenExtractor) or any(True for _ in module.parameters()):
                 return "a features extractor with parameters"
         try:
-            StackedCritics(self.critic.q_networks)
+            StackedCritics.check(self.critic.q_networks)
         except TypeError as err:
             return str(err)
         return None
@@ -283,6 +318,7 @@ class FastTQC(TQC):
             critic_loss = quantile_huber_loss(current_quantiles, target_quantiles)
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
+            critics.share_grads()
             self.critic.optimizer.step()
 
             # The actor's loss differentiates the critics in the action only.

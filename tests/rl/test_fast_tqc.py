@@ -85,6 +85,24 @@ def test_stacked_critics_equal_the_critic_modules():
     torch.testing.assert_close(StackedCritics(model.critic.q_networks)(x), stock, rtol=1e-5, atol=1e-6)
 
 
+def test_stacked_critics_hand_each_module_its_gradient():
+    """The modules' parameters become slices of the stacks (same values); a backward
+    through the stacks gives each parameter the gradient stock autograd gives it."""
+    model = filled(FastTQC, PAPER_KWARGS, n=10)
+    params = [p for qf in model.critic.q_networks for p in qf.parameters()]
+    x = torch.randn(32, 5)
+    torch.stack([qf(x) for qf in model.critic.q_networks], dim=1).square().sum().backward()
+    values, stock_grads = [p.detach().clone() for p in params], [p.grad.clone() for p in params]
+    model.critic.zero_grad(set_to_none=True)
+    stacked = StackedCritics(model.critic.q_networks)
+    assert all(torch.equal(p, v) for p, v in zip(params, values))
+    stacked(x).square().sum().backward()
+    assert all(p.grad is None for p in params)  # the stacks' leaves hold it until shared
+    stacked.share_grads()
+    for p, g in zip(params, stock_grads):
+        torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-6)
+
+
 @pytest.mark.parametrize("kwargs,steps,extra", [
     (PAPER_KWARGS, 1, {}),
     (SMALL_KWARGS, 3, {"target_update_interval": 2}),
