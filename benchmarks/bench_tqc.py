@@ -90,9 +90,12 @@ def task_spaces(task, method, env_kwargs):
 def build(cls, hp, spaces, transitions, seed=0):
     from stable_baselines3.common.logger import configure
 
+    from kgrl_drake.rl.algos import build_model, check_kwargs
     from kgrl_drake.rl.config import algo_kwargs
 
-    model = cls(hp["policy"], SpacesEnv(*spaces), seed=seed, **algo_kwargs(hp))
+    kwargs = algo_kwargs(hp)
+    check_kwargs(cls, kwargs, "hyperparams")
+    model = build_model(cls, hp["policy"], SpacesEnv(*spaces), seed, kwargs, "hyperparams")
     model.set_logger(configure(None, []))
     obs, next_obs, actions, rewards, dones = transitions
     for i in range(len(obs)):

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from typing import Any, Mapping
+from numbers import Real
+from typing import Any, Callable, Mapping
 
 #: name -> "module:Class" of an SB3 ``OffPolicyAlgorithm``.
 ALGOS: dict[str, str] = {
@@ -23,6 +24,39 @@ RUN_ARGUMENTS = frozenset({"env", "seed", "tensorboard_log", "verbose", "_init_s
 
 class AlgoError(ValueError):
     """An unknown algorithm name, or hyperparameters its constructor does not take."""
+
+
+def _integer(value: Any, least: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= least
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, Real) and not isinstance(value, bool)
+
+
+def _train_freq(value: Any) -> bool:
+    if isinstance(value, (list, tuple)):
+        return len(value) == 2 and _integer(value[0], 1) and str(value[1]) in ("step", "episode")
+    return _integer(value, 1)
+
+
+#: Values SB3's off-policy constructors take unchecked and then fail on many steps later,
+#: or silently run with (tau 1.5, gamma -0.1): key -> (test, what the value must be).
+VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "batch_size": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "buffer_size": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "learning_starts": (lambda v: _integer(v, 0), "an integer >= 0"),
+    "gradient_steps": (lambda v: _integer(v, 1) or v == -1,
+                       "an integer >= 1, or -1 (as many as the steps collected)"),
+    "train_freq": (_train_freq, "an integer >= 1 or [n >= 1, step | episode]"),
+    "target_update_interval": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "n_steps": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "top_quantiles_to_drop_per_net": (lambda v: _integer(v, 0), "an integer >= 0"),
+    "tau": (lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]"),
+    "gamma": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+    # 'auto' and 'auto_<initial value>' the algorithm checks itself.
+    "ent_coef": (lambda v: isinstance(v, str) or (_number(v) and v >= 0), "'auto', 'auto_<x>' or a number >= 0"),
+}
 
 
 def algo_class(name: str) -> type:
@@ -47,13 +81,41 @@ def _init_parameters(cls: type) -> set[str]:
 
 
 def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
-    """Raise :class:`AlgoError` naming a keyword ``cls.__init__`` does not accept.
-
-    Values are left to the algorithm itself, which checks them when it is built.
+    """Raise :class:`AlgoError` naming a keyword ``cls.__init__`` does not accept, or a
+    value in :data:`VALUE_RULES` that it would take and fail on later. Other values are
+    left to the algorithm, which checks them when it is built (:func:`build_model`).
     """
     params = _init_parameters(cls)
-    for key in kwargs:
+    for key, value in kwargs.items():
         if key in RUN_ARGUMENTS or key not in params:
             allowed = sorted(params - RUN_ARGUMENTS)
             raise AlgoError(f"{source}: {key}: not a {cls.__name__} argument "
                             f"(allowed: {', '.join(allowed)})")
+        test, expected = VALUE_RULES.get(key, (lambda v: True, ""))
+        if not test(value):
+            raise AlgoError(f"{source}: {key}: must be {expected}, got {value!r}")
+    dropped = kwargs.get("top_quantiles_to_drop_per_net")
+    quantiles = (kwargs.get("policy_kwargs") or {}).get("n_quantiles", 25)
+    if dropped is not None and _integer(quantiles, 1) and dropped >= quantiles:
+        raise AlgoError(f"{source}: top_quantiles_to_drop_per_net: must be less than "
+                        f"n_quantiles ({quantiles}), got {dropped!r}")
+
+
+def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], source: str):
+    """The algorithm, built by its own constructor, which checks the values; when it
+    refuses them, the key whose removal lets it build is named."""
+    rejected = (TypeError, ValueError, AssertionError, KeyError)
+    try:
+        return cls(policy, env, seed=seed, verbose=0, **kwargs)
+    except rejected as err:
+        culprit = "policy"
+        for key in kwargs:
+            try:
+                cls(policy, env, seed=seed, verbose=0,
+                    **{k: v for k, v in kwargs.items() if k != key})
+            except rejected:
+                continue
+            culprit = key
+            break
+        value = kwargs.get(culprit, policy)
+        raise AlgoError(f"{source}: {culprit}: {cls.__name__} rejects {value!r} ({err})") from None

@@ -30,8 +30,8 @@ from typing import Any, Callable, Mapping
 
 from kgrl_drake.fileio import atomic_path, atomic_write_text
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.algos import DEFAULT_ALGO, algo_class, check_kwargs
-from kgrl_drake.rl.config import (ConfigError, algo_kwargs, check_resume_config, collect_versions,
+from kgrl_drake.rl.algos import DEFAULT_ALGO, algo_class, build_model, check_kwargs
+from kgrl_drake.rl.config import (algo_kwargs, check_resume_config, collect_versions,
                                   load_config, resolve_config, save_config,
                                   scenario_record)
 from kgrl_drake.rl.envs import ResumableResets, make_task_env
@@ -201,26 +201,6 @@ def _tensorboard_logger(folder: Path, purge_step: int | None):
     return Logger(str(folder), [ResumedTensorBoard()])
 
 
-def _build_model(cls, policy: str, venv, seed: int, kwargs: dict[str, Any], source: str):
-    """The algorithm, built by its own constructor, which checks the values; when it
-    refuses them, the key whose removal lets it build is named."""
-    rejected = (TypeError, ValueError, AssertionError, KeyError)
-    try:
-        return cls(policy, venv, seed=seed, verbose=0, **kwargs)
-    except rejected as err:
-        culprit = "policy"
-        for key in kwargs:
-            try:
-                cls(policy, venv, seed=seed, verbose=0,
-                    **{k: v for k, v in kwargs.items() if k != key})
-            except rejected:
-                continue
-            culprit = key
-            break
-        value = kwargs.get(culprit, policy)
-        raise ConfigError(f"{source}: {culprit}: {cls.__name__} rejects {value!r} ({err})") from None
-
-
 def _monitor_keys(columns: Mapping[str, tuple[str, str]]) -> tuple[str, ...]:
     """Monitor records the last step's info: ``is_success`` and the counted columns."""
     keys = ["is_success"] + [key for key, reduction in columns.values() if reduction == "last"]
@@ -282,7 +262,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
                                         override_existing=found is None)])
     step = None
     if found is None:
-        model = _build_model(cls, hp["policy"], venv, seed, kwargs,
+        model = build_model(cls, hp["policy"], venv, seed, kwargs,
                              f"hyperparams [{config['env_id'] or config['task']}]")
         model.set_logger(_tensorboard_logger(tb_dir, None))
         wall_before = 0.0

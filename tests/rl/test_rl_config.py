@@ -81,6 +81,25 @@ def test_algorithms_come_from_the_algos_table():
         check_kwargs(FasterTQC, {"tua": 0.02}, "x")
 
 
+@pytest.mark.parametrize("key, value", [
+    ("batch_size", 0), ("batch_size", 2.5), ("buffer_size", 0), ("learning_starts", -1),
+    ("gradient_steps", 0), ("gradient_steps", -2), ("train_freq", 0), ("train_freq", (8, "hour")),
+    ("n_steps", 0), ("tau", 0.0), ("tau", 1.5), ("gamma", -0.1), ("gamma", True),
+    ("ent_coef", -0.1), ("top_quantiles_to_drop_per_net", -1), ("top_quantiles_to_drop_per_net", 25),
+])
+def test_values_sb3_would_take_and_fail_on_later_are_named(key, value):
+    """TQC's constructor takes these (and then fails many steps in, or runs nonsense)."""
+    with pytest.raises(AlgoError, match=rf"^x: {key}: must be "):
+        check_kwargs(algo_class("tqc"), {key: value}, "x")
+
+
+def test_values_in_range_pass():
+    check_kwargs(algo_class("tqc"), {"batch_size": 1, "learning_starts": 0, "gradient_steps": -1,
+                                      "train_freq": (1, "episode"), "tau": 1.0, "gamma": 0.0,
+                                      "ent_coef": "auto_0.1", "top_quantiles_to_drop_per_net": 4,
+                                      "policy_kwargs": {"n_quantiles": 5}}, "x")
+
+
 def test_overrides_parse_nest_and_merge():
     parsed = parse_overrides(["batch_size=64", "policy_kwargs.net_arch=[8, 8]",
                               "learning_rate=5e-4", "ent_coef=auto_0.5", "env_kwargs.max_steps=12"])

@@ -13,7 +13,8 @@ import yaml
 
 from kgrl_drake import cli
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.config import ConfigError, ConfigMismatchError
+from kgrl_drake.rl.algos import AlgoError
+from kgrl_drake.rl.config import ConfigMismatchError
 from kgrl_drake.rl.episodes import read_episodes
 from kgrl_drake.rl.train import RunDirError, train
 from rl_helpers import REPO, TOY_TASK, TOY_YAML, kgrl_cmd, subprocess_env
@@ -222,7 +223,7 @@ def test_fewer_episodes_than_done_is_a_said_no_op(tmp_path):
 
 def test_a_refused_first_run_leaves_no_config(tmp_path, capsys):
     out = tmp_path / "run"
-    with pytest.raises(ConfigError, match=r"ent_coef: TQC rejects 'sometimes'"):
+    with pytest.raises(AlgoError, match=r"ent_coef: TQC rejects 'sometimes'"):
         _run(out, episodes=1, overrides=["ent_coef=sometimes"])
     assert not out.exists()
     with pytest.raises(ValueError, match="method must be kgrl, residual or safe-residual"):
