@@ -95,7 +95,8 @@ def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
         if not test(value):
             raise AlgoError(f"{source}: {key}: must be {expected}, got {value!r}")
     dropped = kwargs.get("top_quantiles_to_drop_per_net")
-    quantiles = (kwargs.get("policy_kwargs") or {}).get("n_quantiles", 25)
+    policy_kwargs = kwargs.get("policy_kwargs")
+    quantiles = policy_kwargs.get("n_quantiles", 25) if isinstance(policy_kwargs, dict) else 25  # TQC's default
     if dropped is not None and _integer(quantiles, 1) and dropped >= quantiles:
         raise AlgoError(f"{source}: top_quantiles_to_drop_per_net: must be less than "
                         f"n_quantiles ({quantiles}), got {dropped!r}")
