@@ -230,6 +230,22 @@ def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     assert np.allclose(obs, np.clip(q, -10, 10), atol=1e-6)
 
 
+def test_reward_weights_come_from_the_scenario(demos):
+    """kgrl.action_cost and kgrl.force_cost reach the reward (nothing else defaults them)."""
+    env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
+                       kgrl={"action_cost": 0.7, "force_cost": 0.05})
+    env.reset()
+    for _ in range(50):  # into the landing, where the wrench is not zero
+        env.step(np.zeros(6, dtype=np.float32))
+    a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
+    info = env.step(a)[4]
+    w, wctx = world(env)
+    f = w.GetOutputPort("wrench").Eval(wctx)
+    assert np.linalg.norm(f) > 0.05
+    assert info["r_a"] == pytest.approx(-0.7 * float(a.astype(float) @ a.astype(float)))
+    assert info["r_f"] == pytest.approx(-0.05 * float(f @ f))
+
+
 def test_seeded_reset_is_reproducible_and_moves_the_jack(env):
     from pydrake.math import RigidTransform, RotationMatrix
 
