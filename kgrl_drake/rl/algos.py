@@ -94,12 +94,6 @@ def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
         test, expected = VALUE_RULES.get(key, (lambda v: True, ""))
         if not test(value):
             raise AlgoError(f"{source}: {key}: must be {expected}, got {value!r}")
-    dropped = kwargs.get("top_quantiles_to_drop_per_net")
-    policy_kwargs = kwargs.get("policy_kwargs")
-    quantiles = policy_kwargs.get("n_quantiles", 25) if isinstance(policy_kwargs, dict) else 25  # TQC's default
-    if dropped is not None and _integer(quantiles, 1) and dropped >= quantiles:
-        raise AlgoError(f"{source}: top_quantiles_to_drop_per_net: must be less than "
-                        f"n_quantiles ({quantiles}), got {dropped!r}")
 
 
 def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], source: str):
@@ -107,7 +101,7 @@ def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], 
     refuses them, the key whose removal lets it build is named."""
     rejected = (TypeError, ValueError, AssertionError, KeyError)
     try:
-        return cls(policy, env, seed=seed, verbose=0, **kwargs)
+        model = cls(policy, env, seed=seed, verbose=0, **kwargs)
     except rejected as err:
         culprit = "policy"
         for key in kwargs:
@@ -120,3 +114,9 @@ def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], 
             break
         value = kwargs.get(culprit, policy)
         raise AlgoError(f"{source}: {culprit}: {cls.__name__} rejects {value!r} ({err})") from None
+    # TQC takes any number of dropped quantiles; dropping all of them leaves no target.
+    dropped, critic = getattr(model, "top_quantiles_to_drop_per_net", None), getattr(model, "critic", None)
+    if dropped is not None and dropped * critic.n_critics >= critic.quantiles_total:
+        raise AlgoError(f"{source}: top_quantiles_to_drop_per_net: must be less than n_quantiles "
+                        f"({critic.quantiles_total // critic.n_critics}), got {dropped!r}")
+    return model

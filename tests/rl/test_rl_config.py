@@ -8,9 +8,10 @@ import yaml
 
 from kgrl_drake.envs import ENV_IDS, UnknownTaskError
 from kgrl_drake.rl import config as cfg
-from kgrl_drake.rl.algos import ALGOS, AlgoError, algo_class, check_kwargs
+from kgrl_drake.rl.algos import ALGOS, AlgoError, algo_class, build_model, check_kwargs
 from kgrl_drake.rl.overrides import OverrideError, parse_overrides
 from rl_helpers import TOY_TASK, TOY_YAML
+from toy_env import ToyPassageEnv
 
 NP_IDS = [i for (task, _), i in ENV_IDS.items() if task == "narrow-passage"]
 
@@ -85,7 +86,7 @@ def test_algorithms_come_from_the_algos_table():
     ("batch_size", 0), ("batch_size", 2.5), ("buffer_size", 0), ("learning_starts", -1),
     ("gradient_steps", 0), ("gradient_steps", -2), ("train_freq", 0), ("train_freq", (8, "hour")),
     ("n_steps", 0), ("tau", 0.0), ("tau", 1.5), ("gamma", -0.1), ("gamma", True),
-    ("ent_coef", -0.1), ("top_quantiles_to_drop_per_net", -1), ("top_quantiles_to_drop_per_net", 25),
+    ("ent_coef", -0.1), ("top_quantiles_to_drop_per_net", -1),
 ])
 def test_values_sb3_would_take_and_fail_on_later_are_named(key, value):
     """TQC's constructor takes these (and then fails many steps in, or runs nonsense)."""
@@ -98,6 +99,19 @@ def test_values_in_range_pass():
                                       "train_freq": (1, "episode"), "tau": 1.0, "gamma": 0.0,
                                       "ent_coef": "auto_0.1", "top_quantiles_to_drop_per_net": 4,
                                       "policy_kwargs": {"n_quantiles": 5}}, "x")
+
+
+@pytest.mark.parametrize("quantiles, dropped", [(None, 25), (5, 5)])
+def test_dropping_every_quantile_is_named_when_built(quantiles, dropped):
+    """The built model's own quantile count decides (TQC's default when not given)."""
+    kwargs = {"top_quantiles_to_drop_per_net": dropped, "learning_starts": 0}
+    if quantiles:
+        kwargs["policy_kwargs"] = {"n_quantiles": quantiles, "net_arch": [8]}
+    with pytest.raises(AlgoError, match=r"^x: top_quantiles_to_drop_per_net: must be less than n_quantiles"):
+        build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0, kwargs, "x")
+    kwargs["top_quantiles_to_drop_per_net"] = dropped - 1
+    model = build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0, kwargs, "x")
+    assert model.top_quantiles_to_drop_per_net == dropped - 1
 
 
 def test_overrides_parse_nest_and_merge():
