@@ -174,11 +174,10 @@ def _wait_past_newest_event_file(folder: Path) -> None:
     pid, so a rerun in the same second as the killed run could sort first (a smaller
     pid) and the killed run's events after the checkpoint would show again.
     """
-    seconds = [int(p.name.split(".")[3]) for p in folder.glob("events.out.tfevents.*")
-               if p.name.split(".")[3].isdigit()]
-    if seconds:
-        while time.time() < max(seconds) + 1:
-            time.sleep(0.05)
+    fields = (p.name.split(".") for p in folder.glob("events.out.tfevents.*"))
+    newest = max((int(f[3]) for f in fields if f[3].isdigit()), default=None)
+    if newest is not None:
+        time.sleep(max(0.0, newest + 1 - time.time()))
 
 
 def _tensorboard_logger(folder: Path, purge_step: int | None):
