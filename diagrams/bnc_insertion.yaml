@@ -168,6 +168,11 @@ bnc:
     # so it shapes only exploration: a full-reach jump across the box in one period would
     # reach 80 mm/s, overshoot the box by 1.7 mm and strike the jack at 20-36 N.
     max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
+    # The policy's observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale]
+    # (paper §IV-B), clipped to +-10: pose [x y z a_z a_y a_x] in m / rad, the F/T wrench
+    # [tau_x tau_y tau_z f_x f_y f_z] in N m / N.
+    pose_scale: [0.01, 0.01, 0.01, 1.5707963, 1.5707963, 1.5707963]
+    wrench_scale: [1.0, 1.0, 1.0, 10.0, 10.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
     # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (with the arm's

@@ -13,7 +13,7 @@ import pytest
 from kgrl_drake.envs.bnc import BncKgrlEnv, make_bnc_env
 from kgrl_drake.tasks.bnc.demonstrations import kinematic_demonstrations
 from kgrl_drake.tasks.bnc.kgrl import box_constraints, exploration_envelope
-from kgrl_drake.tasks.bnc.kgrl_systems import EPISODE_COLUMNS, INFO_TYPES, OBS_SCALE
+from kgrl_drake.tasks.bnc.kgrl_systems import EPISODE_COLUMNS, INFO_TYPES
 
 
 @pytest.fixture(scope="module")
@@ -172,8 +172,8 @@ def test_physical_violations_count_a_forced_excursion(env):
         e.bnc.set_initial_pose(e.context, pose)
 
     ro = rollout(env, lambda k, obs: np.zeros(6), seed=0, max_steps=10, after_reset=shove)
-    xs = np.array([o[1] * OBS_SCALE[1] for o in ro["obs"][1:]])
-    ys = np.array([o[2] * OBS_SCALE[2] for o in ro["obs"][1:]])
+    xs = np.array([o[1] * st.pose_scale[0] for o in ro["obs"][1:]])
+    ys = np.array([o[2] * st.pose_scale[1] for o in ro["obs"][1:]])
     outside = np.maximum(np.abs(xs), np.abs(ys)) > st.xy_limit + st.tracking_tolerance
     last = ro["info"][-1]
     assert last["constraint_violations"] >= 1
@@ -196,7 +196,8 @@ def test_the_baseline_is_the_vanilla_kmp(demos):
     m = env.models
     ref = m.reference
     kmp = lcns_kmp_predict(ref.s, ref.mu, ref.sigma, ref.s, l=m.settings.l, lam=m.settings.lam)
-    assert np.allclose(m.kmp_mean, kmp * m.unit, atol=1e-12)
+    # 1e-9 (m, rad): with BLAS on 2 threads the solve's last digits move by up to 1.3e-10
+    assert np.allclose(m.kmp_mean, kmp * m.unit, rtol=0, atol=1e-9)
     assert np.max(np.abs(m.kmp_mean - m.mean_command)) > 1e-4  # not the KGRL mean
     rng = np.random.default_rng(1)
     ro = rollout(env, lambda k, obs: rng.uniform(-1, 1, 6), seed=0, max_steps=30)
@@ -226,24 +227,32 @@ def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     assert info["force"] == pytest.approx(float(np.linalg.norm(f[3:])))
     assert info["r_T"] == 0.0 and not term
     assert r == pytest.approx(info["r_a"] + info["r_f"])
-    q = np.concatenate([[env.context.get_time() / env.kgrl.horizon_time], p, f]) / OBS_SCALE
+    st = env.models.settings
+    q = np.concatenate([[env.context.get_time() / env.kgrl.horizon_time], p / st.pose_scale,
+                        f / st.wrench_scale])
     assert np.allclose(obs, np.clip(q, -10, 10), atol=1e-6)
 
 
-def test_reward_weights_come_from_the_scenario(demos):
-    """kgrl.action_cost and kgrl.force_cost reach the reward (nothing else defaults them)."""
+def test_reward_weights_and_observation_scales_come_from_the_scenario(demos):
+    """kgrl.action_cost, force_cost, pose_scale and wrench_scale reach the reward and the
+    observation (nothing else defaults them)."""
+    pose_scale, wrench_scale = [0.003, 0.004, 0.02, 1.0, 2.0, 3.0], [0.2, 0.3, 0.4, 3.0, 4.0, 7.0]
     env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
-                       kgrl={"action_cost": 0.7, "force_cost": 0.05})
+                       kgrl={"action_cost": 0.7, "force_cost": 0.05,
+                             "pose_scale": pose_scale, "wrench_scale": wrench_scale})
     env.reset()
     for _ in range(50):  # into the landing, where the wrench is not zero
         env.step(np.zeros(6, dtype=np.float32))
     a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
-    info = env.step(a)[4]
+    obs, _, _, _, info = env.step(a)
     w, wctx = world(env)
     f = w.GetOutputPort("wrench").Eval(wctx)
+    p = w.GetOutputPort("plug_pose").Eval(wctx)
     assert np.linalg.norm(f) > 0.05
     assert info["r_a"] == pytest.approx(-0.7 * float(a.astype(float) @ a.astype(float)))
     assert info["r_f"] == pytest.approx(-0.05 * float(f @ f))
+    q = np.concatenate([p / pose_scale, f / wrench_scale])
+    assert np.allclose(obs[1:], np.clip(q, -10, 10), atol=1e-6)
 
 
 def test_seeded_reset_is_reproducible_and_moves_the_jack(env):

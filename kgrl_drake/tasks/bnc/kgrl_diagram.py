@@ -64,7 +64,8 @@ def build_kgrl_diagram(scenario, models: BncKgrlModels, *,
     interp = builder.AddNamedSystem("command_interpolator", CommandInterpolator(
         start, period, offset=scenario.plant_config.time_step, max_speed=st.max_speed))
     monitor = builder.AddNamedSystem("bnc_kgrl_monitor", BncKgrlMonitor(
-        period, horizon_time, st.xy_limit, st.tracking_tolerance, st.action_cost, st.force_cost))
+        period, horizon_time, st.xy_limit, st.tracking_tolerance, st.action_cost, st.force_cost,
+        st.pose_scale, st.wrench_scale))
     if command_source == "lc-ns-kmp":
         to_xi = builder.AddNamedSystem("action_to_xi", Gain(models.xi_scale / models.unit))
         kmp = builder.AddNamedSystem("lcns_kmp", LcNsKmpSystem(

@@ -3,18 +3,16 @@ the world's signals into the observation, the reward (Eq. 22-23) and the info ve
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from kgrl_drake.tasks.bnc.reward import step_reward
 
-#: Observation q_t = [t, p_t, f_t] (paper §IV-B), each divided by its scale and clipped.
+#: Observation q_t = [t, p_t, f_t] (paper §IV-B), each divided by its scale (the
+#: scenario's ``kgrl.pose_scale`` and ``wrench_scale``) and clipped.
 OBSERVATION_FIELDS = ("t", "x", "y", "z", "a_z", "a_y", "a_x",
                       "tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
-OBS_SCALE = np.array([1.0, 0.01, 0.01, 0.01, math.pi / 2, math.pi / 2, math.pi / 2,
-                      1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
 OBS_CLIP = 10.0
 #: The info vector's entries and types (``DrakeEnv``'s ``info_types``).
 INFO_TYPES = {"terminated": bool, "is_success": bool, "collisions": int,
@@ -103,10 +101,13 @@ class BncKgrlMonitor(LeafSystem):
     """
 
     def __init__(self, period: float, horizon_time: float, xy_limit: float,
-                 tracking_tolerance: float, action_cost: float, force_cost: float):
+                 tracking_tolerance: float, action_cost: float, force_cost: float,
+                 pose_scale, wrench_scale):
         super().__init__()
         self._weights = {"w_action": float(action_cost), "w_force": float(force_cost)}
         self._horizon = float(horizon_time)
+        self._obs_scale = np.concatenate([[1.0], pose_scale, wrench_scale]).astype(float)
+        assert self._obs_scale.shape == (len(OBSERVATION_FIELDS),)
         self._xy = float(xy_limit)
         self._tol = float(tracking_tolerance)
         self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (
@@ -147,7 +148,7 @@ class BncKgrlMonitor(LeafSystem):
 
     def _calc_obs(self, context, output: BasicVector) -> None:
         q = np.concatenate([[context.get_time() / self._horizon], self._u(context, "plug_pose"),
-                            self._u(context, "wrench")]) / OBS_SCALE
+                            self._u(context, "wrench")]) / self._obs_scale
         output.SetFromVector(np.clip(q, -OBS_CLIP, OBS_CLIP))
 
     def _calc_reward(self, context, output: BasicVector) -> None:

@@ -14,6 +14,7 @@ one-line :class:`ScenarioError` that starts with the field's path, e.g.
 ``bnc.uncertainty.xy_sigma: must be >= 0, got -1.0``.
 """
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -249,6 +250,10 @@ class KgrlSettings:
     output_unit: np.ndarray = _vector(0.001, 0.001, 0.001, 0.1, 1.0, 1.0)
     xi_scale: np.ndarray = _vector(0.015, 0.015, 0.002, 0.25, 0.025, 0.025)
     max_speed: np.ndarray = _vector(0.02, 0.02, 0.04, 2.0, 2.0, 2.0)
+    # The observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale] (paper §IV-B),
+    # pose [x y z a_z a_y a_x] in m / rad, wrench [tau_x tau_y tau_z f_x f_y f_z] in N m / N.
+    pose_scale: np.ndarray = _vector(0.01, 0.01, 0.01, math.pi / 2, math.pi / 2, math.pi / 2)
+    wrench_scale: np.ndarray = _vector(1.0, 1.0, 1.0, 10.0, 10.0, 10.0)
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
@@ -271,7 +276,7 @@ class KgrlSettings:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise ScenarioError(f"{name}: expected an integer, got {value!r}")
             check_number(name, int(value), ge=1)
-        for name in ("output_unit", "xi_scale", "max_speed"):  # [x y z a_z a_y a_x], m / rad
+        for name in ("output_unit", "xi_scale", "max_speed", "pose_scale", "wrench_scale"):
             setattr(self, name, _positive(name, getattr(self, name), 6))
         check_choice("solver", self.solver, SOLVERS)
 
