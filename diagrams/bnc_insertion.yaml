@@ -171,7 +171,7 @@ bnc:
     # The policy's observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale]
     # (paper §IV-B), clipped to +-10: pose [x y z a_z a_y a_x] in m / rad, the F/T wrench
     # [tau_x tau_y tau_z f_x f_y f_z] in N m / N.
-    pose_scale: [0.01, 0.01, 0.01, 1.5707963, 1.5707963, 1.5707963]
+    pose_scale: [0.01, 0.01, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
     wrench_scale: [1.0, 1.0, 1.0, 10.0, 10.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
