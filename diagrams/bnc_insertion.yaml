@@ -170,9 +170,16 @@ bnc:
     max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
     # The policy's observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale]
     # (paper §IV-B), clipped to +-10: pose [x y z a_z a_y a_x] in m / rad, the F/T wrench
-    # [tau_x tau_y tau_z f_x f_y f_z] in N m / N.
-    pose_scale: [0.01, 0.01, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
-    wrench_scale: [1.0, 1.0, 1.0, 10.0, 10.0, 10.0]
+    # [tau_x tau_y tau_z f_x f_y f_z] in N m / N. Each scale is its signal's working range:
+    # x, y the 2 mm box; the contact torques 0.1 N m and the lateral forces 2 N (a rim
+    # landing's 0.02-0.09 N m and 0.2-1 N, which say on which side the jack is); the
+    # axial force 10 N (the collision threshold). Measured (kgrl bench bnc-kgrl --fresh-errors,
+    # 3 seeds x 100 episodes): with x, y / 10 mm, torques / 1 N m and forces / 10 N the
+    # side signals sat at 0.01-0.1 and the policy did not learn to correct from them
+    # (episodes 81-100: 0.65 / 0.60 / 0.50); with these it locks 0.88-1.00 of the 0.5-1 mm
+    # errors (0.54-0.78 before). Fixed errors (--runs 8): the same 11-20 / 36-45 success.
+    pose_scale: [0.002, 0.002, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
+    wrench_scale: [0.1, 0.1, 0.1, 2.0, 2.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
     # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (with the arm's

@@ -4,7 +4,7 @@ task's diagram (``kgrl_drake.tasks.bnc.kgrl_diagram``), as in Drake's cart-pole 
 - Action a ∈ Box(−1, 1)⁶ ([x y z a_z a_y a_x]): ξ_n = μ_n + diag(xi_scale) a (Eq. 17);
   a = 0 is the KGRL mean. ``xi_scale`` and the other KMP settings are the scenario's
   ``kgrl`` section (``diagrams/bnc_insertion.yaml``).
-- Observation q_t = [t/T, p/0.01 m, angles/(π/2), torque/1 N m, force/10 N], clipped ±10
+- Observation q_t = [t/T, pose / kgrl.pose_scale, wrench / kgrl.wrench_scale], clipped ±10
   (``kgrl_drake.tasks.bnc.kgrl_systems``).
 - Reward Eq. 22-23 (``kgrl_drake.tasks.bnc.reward``); episode end: locked (success,
   terminated), a collision (the world's one criterion, terminated), or the time limit

@@ -252,8 +252,8 @@ class KgrlSettings:
     max_speed: np.ndarray = _vector(0.02, 0.02, 0.04, 2.0, 2.0, 2.0)
     # The observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale] (paper §IV-B),
     # pose [x y z a_z a_y a_x] in m / rad, wrench [tau_x tau_y tau_z f_x f_y f_z] in N m / N.
-    pose_scale: np.ndarray = _vector(0.01, 0.01, 0.01, math.pi / 2, math.pi / 2, math.pi / 2)
-    wrench_scale: np.ndarray = _vector(1.0, 1.0, 1.0, 10.0, 10.0, 10.0)
+    pose_scale: np.ndarray = _vector(0.002, 0.002, 0.01, math.pi / 2, math.pi / 2, math.pi / 2)
+    wrench_scale: np.ndarray = _vector(0.1, 0.1, 0.1, 2.0, 2.0, 10.0)
     solver: str = "osqp"
     settle_time: float = 1.0
     tracking_tolerance: float = 0.001
