@@ -173,11 +173,12 @@ bnc:
     # [tau_x tau_y tau_z f_x f_y f_z] in N m / N. Each scale is its signal's working range:
     # x, y the 2 mm box; the contact torques 0.1 N m and the lateral forces 2 N (a rim
     # landing's 0.02-0.09 N m and 0.2-1 N, which say on which side the jack is); the
-    # axial force 10 N (the collision threshold). Measured (kgrl bench bnc-kgrl --fresh-errors,
-    # 3 seeds x 100 episodes): with x, y / 10 mm, torques / 1 N m and forces / 10 N the
-    # side signals sat at 0.01-0.1 and the policy did not learn to correct from them
-    # (episodes 81-100: 0.65 / 0.60 / 0.50); with these it locks 0.88-1.00 of the 0.5-1 mm
-    # errors (0.54-0.78 before). Fixed errors (--runs 8): the same 11-20 / 36-45 success.
+    # axial force 10 N (the collision threshold). Measured (kgrl bench bnc-kgrl --fresh-errors
+    # --runs 3 --episodes 100): with x, y / 10 mm, torques / 1 N m and forces / 10 N the side
+    # signals sat at 0.01-0.1 and episodes 81-100 locked 0.65 / 0.60 / 0.50; with these,
+    # 0.75 / 0.80 / 0.65. Over episodes 41-100, errors up to 0.5 mm lock 0.89-1.00 (were
+    # 0.79-0.93) and 0.5-1 mm 0.66-0.86 (0.52-0.79); above 1 mm still 0.25-0.36. Fixed
+    # errors (--runs 8, README): 11-20 and 36-45 as before or better.
     pose_scale: [0.002, 0.002, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
     wrench_scale: [0.1, 0.1, 0.1, 2.0, 2.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
