@@ -3,7 +3,6 @@ the world's signals into the observation, the reward (Eq. 22-23) and the info ve
 """
 from __future__ import annotations
 
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
