@@ -206,20 +206,25 @@ def test_the_baseline_is_the_vanilla_kmp(demos):
     assert np.allclose(cmds, m.kmp_mean[n], atol=1e-12)
 
 
+def _step_at_the_landing(env):
+    """Reset, 50 zero steps into the landing (the plug touches the jack), then one step
+    of a fixed action: (action, step's result, the world's wrench, plug pose)."""
+    env.reset()
+    for _ in range(50):
+        env.step(np.zeros(6, dtype=np.float32))
+    a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
+    out = env.step(a)
+    w, wctx = world(env)
+    f = w.GetOutputPort("wrench").Eval(wctx)
+    assert np.linalg.norm(f) > 0.05
+    return a, out, f, w.GetOutputPort("plug_pose").Eval(wctx)
+
+
 def test_reward_terms_on_a_hand_checked_step(nominal_zero):
     env, ro = nominal_zero
     for i, r in zip(ro["info"], ro["reward"]):
         assert r == pytest.approx(i["r_a"] + i["r_f"] + i["r_T"], abs=1e-12)
-    env.reset()
-    zero = np.zeros(6, dtype=np.float32)
-    for _ in range(50):  # into the landing: the plug touches the jack
-        env.step(zero)
-    a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
-    obs, r, term, trunc, info = env.step(a)
-    w, wctx = world(env)
-    f = w.GetOutputPort("wrench").Eval(wctx)
-    p = w.GetOutputPort("plug_pose").Eval(wctx)
-    assert np.linalg.norm(f) > 0.05
+    a, (obs, r, term, trunc, info), f, p = _step_at_the_landing(env)
     weights = env.scenario.kgrl
     assert (weights.action_cost, weights.force_cost) == (0.3, 0.01)  # the shipped YAML's
     assert info["r_a"] == pytest.approx(-0.3 * float(a.astype(float) @ a.astype(float)))
@@ -240,15 +245,7 @@ def test_reward_weights_and_observation_scales_come_from_the_scenario(demos):
     env = make_bnc_env("kgrl", seed=0, demonstrations=demos, nominal=True,
                        kgrl={"action_cost": 0.7, "force_cost": 0.05,
                              "pose_scale": pose_scale, "wrench_scale": wrench_scale})
-    env.reset()
-    for _ in range(50):  # into the landing, where the wrench is not zero
-        env.step(np.zeros(6, dtype=np.float32))
-    a = np.array([0.5, -0.25, 1.0, 0.0, -1.0, 0.2], dtype=np.float32)
-    obs, _, _, _, info = env.step(a)
-    w, wctx = world(env)
-    f = w.GetOutputPort("wrench").Eval(wctx)
-    p = w.GetOutputPort("plug_pose").Eval(wctx)
-    assert np.linalg.norm(f) > 0.05
+    a, (obs, _, _, _, info), f, p = _step_at_the_landing(env)
     assert info["r_a"] == pytest.approx(-0.7 * float(a.astype(float) @ a.astype(float)))
     assert info["r_f"] == pytest.approx(-0.05 * float(f @ f))
     q = np.concatenate([p / pose_scale, f / wrench_scale])
