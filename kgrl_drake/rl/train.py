@@ -227,7 +227,8 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     hp, seed, episodes = config["hyperparams"], config["seed"], config["episodes"]
     cls = algo_class(config["algo"])
     kwargs = algo_kwargs(hp)
-    check_kwargs(cls, kwargs, f"hyperparams [{config['env_id'] or config['task']}]")
+    source = f"hyperparams [{config['env_id'] or config['task']}]"  # what errors name
+    check_kwargs(cls, kwargs, source)
     env = make_task_env(config["task"], config["method"], seed=seed, env_kwargs=hp["env_kwargs"])
     columns = episode_columns(env)
     scenario, digest = scenario_record(env)
@@ -261,8 +262,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
                                         override_existing=found is None)])
     step = None
     if found is None:
-        model = build_model(cls, hp["policy"], venv, seed, kwargs,
-                             f"hyperparams [{config['env_id'] or config['task']}]")
+        model = build_model(cls, hp["policy"], venv, seed, kwargs, source)
         model.set_logger(_tensorboard_logger(tb_dir, None))
         wall_before = 0.0
     else:
