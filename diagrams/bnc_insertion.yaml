@@ -178,7 +178,8 @@ bnc:
     # signals sat at 0.01-0.1 and episodes 81-100 locked 0.65 / 0.60 / 0.50; with these,
     # 0.75 / 0.80 / 0.65. Over episodes 41-100, errors up to 0.5 mm lock 0.89-1.00 (were
     # 0.79-0.93) and 0.5-1 mm 0.66-0.86 (0.52-0.79); above 1 mm still 0.25-0.36. Fixed
-    # errors (--runs 8, README): 11-20 and 36-45 as before or better.
+    # errors (--runs 8, the README's three sets, 24 runs): success over episodes 11-20
+    # >= 0.9 in 23 runs (21 before; error1003 fell from 1.0 to 0.8), 36-45 1.0 in 24 (23).
     pose_scale: [0.002, 0.002, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
     wrench_scale: [0.1, 0.1, 0.1, 2.0, 2.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
