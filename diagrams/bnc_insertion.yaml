@@ -79,13 +79,15 @@ bnc:
     q_nominal: [0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0]
     # Drake's spatial order here: [rot_x rot_y rot_z (N m/rad), trans_x trans_y trans_z (N/m)]
     stiffness: [60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0]
-    # Translational damping 120 N s/m: about 0.7 of critical at 2000 N/m with the arm's
-    # apparent mass at the plug. Measured (make_bnc_env("kgrl"), the command flipping
-    # between the box's edges every 5 steps, or random corners): at 60 N s/m the plug
-    # overshot the +-2 mm box by up to 1.33 mm in free space (a physical box violation
-    # beyond the 1 mm tracking tolerance, in episodes that then locked); at 120 it stays
-    # within 0.76 mm, and the KGRL mean still locks on the same errors.
-    damping: [2.0, 2.0, 2.0, 120.0, 120.0, 120.0]
+    # Translational damping 200 N s/m: about 0.85 of critical at 2000 N/m with the arm's
+    # 5-11 kg apparent masses at the plug. Measured (make_bnc_env("kgrl"), uniform random
+    # actions every step, which is SB3's warm-up episode; 16 episodes each on two errors):
+    # at 120 the plug's measured XY left the box by up to 1.01 mm in free space (a physical
+    # violation beyond the 1 mm tracking tolerance, in an episode that then locked): moving
+    # across the box while descending, the arm's coupled inertia drags the plug 0.5-1 mm
+    # sideways. At 200 the largest excursion was 2.57 mm (0.57 mm past the box). At 60 it
+    # had been 1.33 mm with the command flipping between the box's edges every 5 steps.
+    damping: [2.0, 2.0, 2.0, 200.0, 200.0, 200.0]
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
     # Bound of the impedance's spring wrench |K e| per axis, same order (N m, N): the
@@ -185,8 +187,8 @@ bnc:
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
     # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (with the arm's
-    # damping above, the free-space overshoot of commands flipping between the box's edges
-    # at the speed limit is at most 0.76 mm).
+    # damping above, the free-space tracking error of uniform random actions, the worst
+    # command exploration sends, was at most 0.57 mm past the box).
     tracking_tolerance: 0.001
     # Eq. 22's weights, r_a = -action_cost a^T a (on the normalised action, see
     # kgrl_drake.tasks.bnc.reward) and r_f = -force_cost f^T f (the paper's 0.01).

@@ -153,7 +153,7 @@ class Arm:
     directives: list[ModelDirective] = field(default_factory=_arm_directives)
     q_nominal: np.ndarray = _vector(0.0, 0.5, 0.0, -1.6, 0.0, 1.04, 0.0)
     stiffness: np.ndarray = _vector(60.0, 60.0, 60.0, 2000.0, 2000.0, 2000.0)
-    damping: np.ndarray = _vector(2.0, 2.0, 2.0, 120.0, 120.0, 120.0)
+    damping: np.ndarray = _vector(2.0, 2.0, 2.0, 200.0, 200.0, 200.0)
     nullspace_stiffness: float = 10.0
     torque_limits: np.ndarray = _vector(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
     # The impedance's spring wrench bound, same order as stiffness (N m, N).
