@@ -87,6 +87,9 @@ bnc:
     # across the box while descending, the arm's coupled inertia drags the plug 0.5-1 mm
     # sideways. At 200 the largest excursion was 2.57 mm (0.57 mm past the box). At 60 it
     # had been 1.33 mm with the command flipping between the box's edges every 5 steps.
+    # kgrl bench bnc-kgrl (the README's three 8-run sets): largest excursion 2.72 mm (2.97
+    # at 120), 0 violations; 1-45 >= 0.9 where the vanilla KMP locks in 12 of 12 runs (11),
+    # 11-20 >= 0.9 in 22 of 24 (23); fresh errors 0.85 / 0.80 / 0.65 (0.75 / 0.80 / 0.65).
     damping: [2.0, 2.0, 2.0, 200.0, 200.0, 200.0]
     nullspace_stiffness: 10.0
     torque_limits: [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
@@ -172,16 +175,17 @@ bnc:
     max_speed: [0.02, 0.02, 0.04, 2.0, 2.0, 2.0]
     # The policy's observation q_t = [t / T, pose / pose_scale, wrench / wrench_scale]
     # (paper §IV-B), clipped to +-10: pose [x y z a_z a_y a_x] in m / rad, the F/T wrench
-    # [tau_x tau_y tau_z f_x f_y f_z] in N m / N. Each scale is its signal's working range:
-    # x, y the 2 mm box; the contact torques 0.1 N m and the lateral forces 2 N (a rim
-    # landing's 0.02-0.09 N m and 0.2-1 N, which say on which side the jack is); the
-    # axial force 10 N (the collision threshold). Measured (kgrl bench bnc-kgrl --fresh-errors
-    # --runs 3 --episodes 100): with x, y / 10 mm, torques / 1 N m and forces / 10 N the side
-    # signals sat at 0.01-0.1 and episodes 81-100 locked 0.65 / 0.60 / 0.50; with these,
-    # 0.75 / 0.80 / 0.65. Over episodes 41-100, errors up to 0.5 mm lock 0.89-1.00 (were
-    # 0.79-0.93) and 0.5-1 mm 0.66-0.86 (0.52-0.79); above 1 mm still 0.25-0.36. Fixed
-    # errors (--runs 8, the README's three sets, 24 runs): success over episodes 11-20
-    # >= 0.9 in 23 runs (21 before; error1003 fell from 1.0 to 0.8), 36-45 1.0 in 24 (23).
+    # [tau_x tau_y tau_z f_x f_y f_z] in N m / N. Each scale is its signal's working
+    # range: x, y the 2 mm box; the contact torques 0.1 N m and the lateral forces 2 N (a
+    # rim landing's 0.02-0.09 N m and 0.2-1 N, which say on which side the jack is); the
+    # axial force 10 N (the collision threshold). Measured with the arm's damping at 120
+    # N s/m (kgrl bench bnc-kgrl --fresh-errors --runs 3 --episodes 100): with x, y / 10
+    # mm, torques / 1 N m and forces / 10 N the side signals sat at 0.01-0.1 and episodes
+    # 81-100 locked 0.65 / 0.60 / 0.50; with these, 0.75 / 0.80 / 0.65. Over episodes
+    # 41-100, errors up to 0.5 mm lock 0.89-1.00 (were 0.79-0.93) and 0.5-1 mm 0.66-0.86
+    # (0.52-0.79); above 1 mm still 0.25-0.36. Fixed errors (--runs 8, the README's three
+    # sets, 24 runs): success over episodes 11-20 >= 0.9 in 23 runs (21 before; error1003
+    # fell from 1.0 to 0.8), 36-45 1.0 in 24 (23).
     pose_scale: [0.002, 0.002, 0.01, 1.5707963267948966, 1.5707963267948966, 1.5707963267948966]
     wrench_scale: [0.1, 0.1, 0.1, 2.0, 2.0, 10.0]
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
