@@ -191,8 +191,8 @@ bnc:
     solver: osqp               # Drake MathematicalProgram + OSQP; or active-set, clarabel
     settle_time: 1.0           # s after the reference's end before the time limit
     # m: a measured plug XY beyond xy_limit + 1 mm is a physical violation (with the arm's
-    # damping above, the free-space tracking error of uniform random actions, the worst
-    # command exploration sends, was at most 0.57 mm past the box).
+    # damping above, uniform random actions, the worst command exploration sends, took the
+    # plug at most 0.57 mm past the box in 32 episodes, and training 0.72 mm in 24 runs).
     tracking_tolerance: 0.001
     # Eq. 22's weights, r_a = -action_cost a^T a (on the normalised action, see
     # kgrl_drake.tasks.bnc.reward) and r_f = -force_cost f^T f (the paper's 0.01).
