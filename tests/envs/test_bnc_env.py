@@ -185,6 +185,23 @@ def test_physical_violations_count_a_forced_excursion(env):
     assert clean["info"][-1]["constraint_violations"] == 0
 
 
+def test_warm_up_random_actions_keep_the_plug_inside_the_box():
+    """SB3's warm-up episode sends uniform random actions, the worst command exploration
+    makes. The shipped env (recorded demonstrations, the arm's 200 N s/m damping) keeps the
+    measured plug within the box + tracking tolerance for these 30 uniform draws (error
+    1002), which with 120 N s/m took it to 3.01 mm: a physical violation in free space,
+    the arm's coupled inertia dragging the plug sideways as it crosses the box."""
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, (1136, 6))[1106:]
+    env = make_bnc_env("kgrl", seed=0, fixed_error_seed=1002)
+    limit_mm = 1e3 * (env.models.settings.xy_limit + env.models.settings.tracking_tolerance)
+    ro = rollout(env, lambda k, obs: actions[k], max_steps=len(actions))
+    last = ro["info"][-1]
+    assert not (ro["terminated"] or ro["truncated"])  # still in free space after 30 steps
+    assert last["command_violations"] == 0
+    assert last["constraint_violations"] == 0
+    assert last["max_xy_excursion_mm"] < limit_mm - 0.1
+
+
 def test_the_baseline_is_the_vanilla_kmp(demos):
     """command_source='vanilla-kmp' plays the paper's vanilla KMP learned from the same
     demonstrations ((K + lam Sigma)^-1, no constraints, no null space), whatever the
