@@ -190,8 +190,16 @@ def test_warm_up_random_actions_keep_the_plug_inside_the_box():
     makes. The shipped env (recorded demonstrations, the arm's 200 N s/m damping) keeps the
     measured plug within the box + tracking tolerance for these 30 uniform draws (error
     1002), which with 120 N s/m took it to 3.01 mm: a physical violation in free space,
-    the arm's coupled inertia dragging the plug sideways as it crosses the box."""
-    actions = np.random.default_rng(1).uniform(-1.0, 1.0, (1136, 6))[1106:]
+    the arm's coupled inertia dragging the plug sideways as it crosses the box.
+
+    The draws are the first 30 steps of the 11th of 16 uniform-random episodes played back
+    to back from ``default_rng(1)`` (10 episodes of 1106 steps before it): the one of the
+    16 that left the box at 120 N s/m. It runs on the recorded demonstrations, the
+    benchmark's: with the module's kinematic ones the same actions stay at 2.65 mm even at
+    120 N s/m, and the test could not tell the two dampings apart. The 0.1 mm margin is
+    below the 0.25 mm measured at 200 N s/m (2.75 mm)."""
+    first, steps = 1106, 30
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, (first + steps, 6))[first:]
     env = make_bnc_env("kgrl", seed=0, fixed_error_seed=1002)
     limit_mm = 1e3 * (env.models.settings.xy_limit + env.models.settings.tracking_tolerance)
     ro = rollout(env, lambda k, obs: actions[k], max_steps=len(actions))
