@@ -13,8 +13,9 @@ batch 256, 25 quantiles, 2 critics, one thread; ``kgrl bench tqc`` measures both
   gradient come in closed form from the sorted targets' prefix sums: with t sorted,
   the pairs of one quantile x fall into four runs (t < x−1, x−1 ≤ t < x, x ≤ t ≤ x+1,
   t > x+1) whose Huber sums are polynomials in x of the run's count, Σt and Σt².
-  Three ``searchsorted`` replace the pairwise tensor: O(B·C·Q·log T), in float64 so
-  that Σt² does not cancel.
+  On the CPU one compiled (Numba) pass per row merges the row's sorted quantiles with
+  its sorted targets: O(B·(C·Q + T)), in float64 so that Σt² does not cancel; the same
+  formulas as tensor ops (three ``searchsorted``) serve other devices.
 - **The critics**: the n critics' MLPs run as batched matmuls, one ``baddbmm`` per layer
   (the first layer's shared input as an expanded view), so a forward is three matmuls
   instead of 3n. The actor loss needs the critics' gradient with respect
@@ -38,9 +39,11 @@ MLPs, a features extractor with parameters, batch norm) fall back to stock ``tra
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 
+import numba
 import numpy as np
 import torch as th
 from sb3_contrib import TQC
@@ -91,7 +94,83 @@ def quantile_huber_loss_and_grad(current: th.Tensor, target: th.Tensor) -> tuple
     (B, T) the truncated target quantiles (any order). Returns the mean over (B, C, Q, T)
     of |τ_i − 1(δ < 0)|·huber(δ), δ = t_j − x_i, huber(δ) = ½δ² if |δ| ≤ 1 else |δ| − ½
     (``sb3_contrib.common.utils.quantile_huber_loss(..., sum_over_quantiles=False)``),
-    and d loss / d current, both in ``current``'s dtype.
+    and d loss / d current, both in ``current``'s dtype. On the CPU the per-quantile
+    sums run in one compiled pass (:func:`_quantile_huber_rows`); elsewhere as tensor ops
+    (:func:`quantile_huber_loss_and_grad_tensors`). Both give the same gradient bit for bit.
+    """
+    if current.device.type != "cpu":
+        return quantile_huber_loss_and_grad_tensors(current, target)
+    B, C, Q = current.shape
+    x = current.detach().reshape(B, C * Q).contiguous().numpy()
+    t = np.sort(target.detach().reshape(B, -1).numpy().astype(np.float64), axis=-1)
+    grad = np.empty_like(x)
+    loss = _quantile_huber_rows(x, np.argsort(x, axis=-1), t, _quantile_levels(C, Q), grad)
+    return th.tensor(loss, dtype=th.float64).to(current.dtype), th.from_numpy(grad).reshape(B, C, Q)
+
+
+@functools.lru_cache(maxsize=8)
+def _quantile_levels(n_critics: int, n_quantiles: int) -> np.ndarray:
+    """τ_i = (i + ½)/Q per critic, computed in float32 as sb3-contrib does, as float64."""
+    tau = (th.arange(n_quantiles, dtype=th.float32) + 0.5) / n_quantiles
+    return tau.double().repeat(n_critics).numpy()
+
+
+# By hand in Numba because no library offers this loss: sorted targets' prefix sums and
+# one merge with each row's sorted quantiles (O(C·Q + T) per row) replace the 40-odd
+# (B, C·Q) tensor passes of the tensor version, which cost more than the critics'
+# forward on the CPU. The expressions and their evaluation order are those of
+# quantile_huber_loss_and_grad_tensors, so the float64 values, and the gradient rounded
+# to float32, are the same (tests check it bit for bit).
+@numba.njit(cache=True, nogil=True)
+def _quantile_huber_rows(x, order, t, tau, grad):  # pragma: no cover - compiled
+    B, M = x.shape
+    T = t.shape[1]
+    n = B * M * T
+    p1 = np.empty(T + 1)
+    p2 = np.empty(T + 1)
+    loss = 0.0
+    for b in range(B):
+        p1[0] = 0.0
+        p2[0] = 0.0
+        for k in range(T):  # sequential, as torch's cumsum
+            p1[k + 1] = p1[k] + t[b, k]
+            p2[k + 1] = p2[k] + t[b, k] * t[b, k]
+        total = p1[T]
+        ilo = 0
+        imid = 0
+        ihi = 0
+        for j in range(M):  # the row's quantiles in ascending order: the run ends only advance
+            m = order[b, j]
+            xv = np.float64(x[b, m])
+            while ilo < T and t[b, ilo] < xv - 1.0:
+                ilo += 1
+            while imid < T and t[b, imid] < xv:
+                imid += 1
+            while ihi < T and t[b, ihi] <= xv + 1.0:
+                ihi += 1
+            lo = np.float64(ilo)
+            mid = np.float64(imid)
+            hi = np.float64(ihi)
+            s1_lo, s1_mid, s1_hi = p1[ilo], p1[imid], p1[ihi]
+            s2_lo, s2_mid, s2_hi = p2[ilo], p2[imid], p2[ihi]
+            neg = lo * (xv - 0.5) - s1_lo + 0.5 * ((s2_mid - s2_lo) - 2 * xv * (s1_mid - s1_lo) + xv * xv * (mid - lo))
+            pos = (0.5 * ((s2_hi - s2_mid) - 2 * xv * (s1_hi - s1_mid) + xv * xv * (hi - mid))
+                   + (total - s1_hi) - (T - hi) * (xv + 0.5))
+            slope_neg = -lo + (s1_mid - s1_lo) - xv * (mid - lo)
+            slope_pos = (s1_hi - s1_mid) - xv * (hi - mid) + (T - hi)
+            w = tau[m]
+            loss += (1 - w) * neg + w * pos
+            grad[b, m] = ((1 - w) * slope_neg + w * slope_pos) * (-1.0 / n)
+    return loss / n
+
+
+def quantile_huber_loss_and_grad_tensors(current: th.Tensor, target: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """:func:`quantile_huber_loss_and_grad` as tensor ops, on any device.
+
+    With t sorted, the pairs of one quantile x fall into four runs (t < x−1,
+    x−1 ≤ t < x, x ≤ t ≤ x+1, t > x+1) whose Huber sums are polynomials in x of the
+    run's count, Σt and Σt² (prefix sums of the sorted targets), in float64 so that Σt²
+    does not cancel.
     """
     B, C, Q = current.shape
     T = target.shape[-1]

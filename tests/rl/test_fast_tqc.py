@@ -9,7 +9,8 @@ from sb3_contrib.common.utils import quantile_huber_loss as stock_quantile_huber
 from stable_baselines3.common.logger import configure
 
 from kgrl_drake.rl.fast_tqc import (FastTQC, StackedCritics, quantile_huber_loss,
-                                    quantile_huber_loss_and_grad, threads_per_trial)
+                                    quantile_huber_loss_and_grad, quantile_huber_loss_and_grad_tensors,
+                                    threads_per_trial)
 from toy_env import ToyPassageEnv
 
 # The narrow passage's network and batch (hyperparams/narrow_passage.yml).
@@ -76,6 +77,24 @@ def test_closed_form_loss_and_gradient_equal_sb3s_pairwise_loss(scale):
     x = current.detach().clone().requires_grad_(True)
     (2.0 * quantile_huber_loss(x, target)).backward()
     torch.testing.assert_close(x.grad, 2.0 * grad)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_loss_equals_the_tensor_version_bit_for_bit(seed):
+    """The CPU kernel and the tensor formulas (other devices) round to the same gradient:
+    a FastTQC run's updates do not depend on which one computed them."""
+    gen = torch.Generator().manual_seed(100 + seed)
+    scale = [0.05, 0.5, 2.0, 40.0][seed % 4]
+    B, C, Q, T = [(256, 2, 25, 46), (64, 3, 5, 13), (7, 1, 1, 1)][seed % 3]
+    current = torch.randn(B, C, Q, generator=gen) * scale
+    target = torch.randn(B, T, generator=gen) * scale + seed
+    if seed % 2:  # ties at δ = 0 and |δ| = 1, and repeated values
+        current, target = torch.round(current * 2) / 2, torch.round(target)
+    loss, grad = quantile_huber_loss_and_grad(current, target)
+    loss_t, grad_t = quantile_huber_loss_and_grad_tensors(current, target)
+    assert grad.dtype == grad_t.dtype == torch.float32
+    assert torch.equal(grad, grad_t)
+    assert abs(float(loss) - float(loss_t)) <= 1e-6 * max(1.0, abs(float(loss_t)))
 
 
 def test_stacked_critics_equal_the_critic_modules():
