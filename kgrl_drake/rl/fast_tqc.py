@@ -121,7 +121,16 @@ def _quantile_levels(n_critics: int, n_quantiles: int) -> np.ndarray:
 # forward on the CPU. The expressions and their evaluation order are those of
 # quantile_huber_loss_and_grad_tensors, so the float64 values, and the gradient rounded
 # to float32, are the same (tests check it bit for bit).
-@numba.njit(cache=True, nogil=True)
+def _compiled(func):
+    """``numba.njit``, cached on disk where numba finds a writable place (the package's
+    folder, else the user's cache folder); compiled once per process where it finds none."""
+    try:
+        return numba.njit(cache=True, nogil=True)(func)
+    except RuntimeError:  # numba's "no locator available": a read-only install, no home
+        return numba.njit(nogil=True)(func)
+
+
+@_compiled
 def _quantile_huber_rows(x, order, t, tau, grad):  # pragma: no cover - compiled
     B, M = x.shape
     T = t.shape[1]
