@@ -115,12 +115,6 @@ def _quantile_levels(n_critics: int, n_quantiles: int) -> np.ndarray:
     return tau.double().repeat(n_critics).numpy()
 
 
-# By hand in Numba because no library offers this loss: sorted targets' prefix sums and
-# one merge with each row's sorted quantiles (O(C·Q + T) per row) replace the 40-odd
-# (B, C·Q) tensor passes of the tensor version, which cost more than the critics'
-# forward on the CPU. The expressions and their evaluation order are those of
-# quantile_huber_loss_and_grad_tensors, so the float64 values, and the gradient rounded
-# to float32, are the same (tests check it bit for bit).
 def _compiled(func):
     """``numba.njit``, cached on disk where numba finds a writable place (the package's
     folder, else the user's cache folder); compiled once per process where it finds none."""
@@ -130,6 +124,12 @@ def _compiled(func):
         return numba.njit(nogil=True)(func)
 
 
+# By hand in Numba because no library offers this loss: sorted targets' prefix sums and
+# one merge with each row's sorted quantiles (O(C·Q + T) per row) replace the 40-odd
+# (B, C·Q) tensor passes of the tensor version, which cost more than the critics'
+# forward on the CPU. The expressions and their evaluation order are those of
+# quantile_huber_loss_and_grad_tensors, so the float64 values, and the gradient rounded
+# to float32, are the same (tests check it bit for bit).
 @_compiled
 def _quantile_huber_rows(x, order, t, tau, grad):  # pragma: no cover - compiled
     B, M = x.shape
@@ -162,7 +162,8 @@ def _quantile_huber_rows(x, order, t, tau, grad):  # pragma: no cover - compiled
             hi = np.float64(ihi)
             s1_lo, s1_mid, s1_hi = p1[ilo], p1[imid], p1[ihi]
             s2_lo, s2_mid, s2_hi = p2[ilo], p2[imid], p2[ihi]
-            neg = lo * (xv - 0.5) - s1_lo + 0.5 * ((s2_mid - s2_lo) - 2 * xv * (s1_mid - s1_lo) + xv * xv * (mid - lo))
+            neg = (lo * (xv - 0.5) - s1_lo
+                   + 0.5 * ((s2_mid - s2_lo) - 2 * xv * (s1_mid - s1_lo) + xv * xv * (mid - lo)))
             pos = (0.5 * ((s2_hi - s2_mid) - 2 * xv * (s1_hi - s1_mid) + xv * xv * (hi - mid))
                    + (total - s1_hi) - (T - hi) * (xv + 0.5))
             slope_neg = -lo + (s1_mid - s1_lo) - xv * (mid - lo)
