@@ -10,7 +10,8 @@ calls alternate, ``--repeats`` times ``--steps`` gradient steps each, so load ch
 both alike; the figures are medians over the repeats, wall clock and process CPU time.
 In the same run:
 
-- a 256×256 float32 matmul's rate on the same threads, and from it the compute limit of
+- a 256×256 float32 matmul's rate on the same threads (the best of a probe before the
+  repeats and one after each), and from it the compute limit of
   a step: its FLOPs (every Linear layer's forward and backward matmuls, counted from the
   networks; stock also computes the critics' weight gradients in the actor loss) over
   that rate;
@@ -210,22 +211,29 @@ def main(argv=None) -> int:
         for model in models.values():  # warm-up: allocator, Adam state, first-call paths
             model.train(gradient_steps=4, batch_size=batch)
         samples = {name: [] for name in models}
+        rates = [rate]
         for _ in range(args.repeats):
             for name, model in models.items():
                 samples[name].append(timed(model, args.steps, batch))
+            # The machine's rate is its best: a probe that a busy moment slowed would
+            # lower the limit and flatter the ratio, so probe between repeats too.
+            rates.append(matmul_gflops(threads))
+        rate = max(rates)
         fig = {name: {"wall_ms_per_step": statistics.median(s[0] for s in runs),
                       "cpu_ms_per_step": statistics.median(s[1] for s in runs),
                       "wall_ms_min": min(s[0] for s in runs)} for name, runs in samples.items()}
         limit_ms = flops["stock"] / (rate * 1e9) * 1e3
         per_threads[threads] = {
-            **fig, "matmul_256_gflops": rate, "step_gflop_stock": flops["stock"] / 1e9,
+            **fig, "matmul_256_gflops": rate, "matmul_256_gflops_probes": rates,
+            "step_gflop_stock": flops["stock"] / 1e9,
             "step_gflop_fast": flops["fast"] / 1e9, "compute_limit_ms": limit_ms,
             "speedup_wall": fig["stock"]["wall_ms_per_step"] / fig["fast"]["wall_ms_per_step"],
             "speedup_cpu": fig["stock"]["cpu_ms_per_step"] / fig["fast"]["cpu_ms_per_step"],
             "fast_over_limit": fig["fast"]["wall_ms_per_step"] / limit_ms,
             "load_average": os.getloadavg()}
         row = per_threads[threads]
-        print(f"\n{threads} thread(s): 256x256 matmul {rate:.0f} GFLOP/s; a step is "
+        print(f"\n{threads} thread(s): 256x256 matmul {rate:.0f} GFLOP/s (best of {len(rates)} probes, "
+              f"lowest {min(rates):.0f}); a step is "
               f"{row['step_gflop_stock']:.3f} GFLOP (stock), {row['step_gflop_fast']:.3f} (fast) "
               f"-> compute limit {limit_ms:.1f} ms")
         print("| | stock TQC.train | FastTQC.train | stock / fast |")
