@@ -14,13 +14,14 @@ the friction factor):
 """
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import statistics
 import sys
 import time
 from pathlib import Path
+
+from kgrl_drake.commands.args import ArgumentParser
 
 
 def _scripted_true_pose(seed):
@@ -54,12 +55,14 @@ def _summary(rows):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="kgrl bench bnc", description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20)
+    parser = ArgumentParser(prog="kgrl bench bnc", description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 (default 20)")
     parser.add_argument("--json", default="out/bench/bnc.json")
     parser.add_argument("--driver", choices=("arm", "gantry"))
     parser.add_argument("--demos", help="demonstrations file (default: generate 5, seed 0)")
     args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be >= 1, got {args.seeds}")
 
     from kgrl_drake.kmp import Demonstrations
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode

@@ -43,7 +43,6 @@ this process, without Ray.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -52,6 +51,7 @@ import sys
 import time
 from pathlib import Path
 
+from kgrl_drake.commands.args import ArgumentParser
 from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
@@ -417,7 +417,7 @@ def report(out: Path, fresh: bool) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="kgrl bench bnc-kgrl", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="kgrl bench bnc-kgrl", description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=45)
     parser.add_argument("--vanilla-episodes", type=int, default=5, metavar="V",
                         help="episodes of the vanilla KMP per fixed error (deterministic, so its "

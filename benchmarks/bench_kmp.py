@@ -67,7 +67,6 @@ made both libraries up to 100x slower. The load average is recorded before and a
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -77,6 +76,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from kgrl_drake.commands.args import ArgumentParser
 
 T_XI = 3.2
 L_KERNEL = 2.0
@@ -100,7 +101,7 @@ PROBLEMS = ("full", "families", "windows", "vector", "state")   # --problems, ru
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="kgrl bench kmp", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="kgrl bench kmp", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true",
                    help="fewer repeats and episodes (a smoke run, about a minute)")
     p.add_argument("--json", type=Path, default=Path("out/bench/kmp.json"),

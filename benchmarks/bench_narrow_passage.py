@@ -25,7 +25,6 @@ with the episodes they have).
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -36,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kgrl_drake.commands.args import ArgumentParser
 from kgrl_drake.envs import methods
 from kgrl_drake.rl.algos import ALGOS
 
@@ -43,7 +43,7 @@ METHODS = methods("narrow-passage")
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="kgrl bench narrow-passage", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="kgrl bench narrow-passage", description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=5, help="seeds per method: 0..N-1 (default 5)")
     p.add_argument("--episodes", type=int, default=100, help="training episodes per run (default 100)")
     p.add_argument("--jobs", type=int, default=2,

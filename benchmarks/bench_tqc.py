@@ -24,7 +24,6 @@ figures, and ``load_average`` before and after.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -35,9 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from kgrl_drake.commands.args import ArgumentParser
+
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="kgrl bench tqc", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="kgrl bench tqc", description=__doc__.splitlines()[0])
     p.add_argument("--task", default="narrow-passage", help="task name or module:factory (its spaces)")
     p.add_argument("--method", default="kgrl", help="hyperparameter section (default kgrl)")
     p.add_argument("--hyperparams", type=Path, default=None, help="YAML (default hyperparams/<task>.yml)")

@@ -36,7 +36,9 @@ def _module(name: str):
 def build_parser() -> argparse.ArgumentParser:
     from kgrl_drake.commands import bench
 
-    parser = argparse.ArgumentParser(prog="kgrl", description=__doc__.splitlines()[0])
+    from kgrl_drake.commands.args import ArgumentParser
+
+    parser = ArgumentParser(prog="kgrl", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of an error (also: KGRL_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

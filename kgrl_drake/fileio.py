@@ -40,8 +40,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     ``path``'s suffix. On an exception the temporary is removed and ``path`` is untouched.
     """
     path = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
-                                    dir=path.parent)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+                                        dir=path.parent)
+    except OSError as err:  # name the file asked for, not the temporary's random name
+        raise type(err)(err.errno, f"{err.strerror} (cannot create a file in {path.parent})",
+                        str(path)) from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -55,3 +55,11 @@ def test_saved_demonstrations_honour_the_umask(tmp_path, umask_027):
     for name in ("d.npz", "d.csv"):
         demos.save(tmp_path / name)
         assert mode(tmp_path / name) == 0o640, name
+
+
+def test_a_file_that_cannot_be_created_is_named_not_its_temporary(tmp_path):
+    missing = tmp_path / "no" / "such" / "folder" / "run.csv"
+    with pytest.raises(FileNotFoundError) as info:
+        fileio.atomic_write_text(missing, "x")
+    assert info.value.filename == str(missing)
+    assert "cannot create a file in" in info.value.strerror and str(missing.parent) in info.value.strerror

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from kgrl_drake.commands.args import seed_arg
 from kgrl_drake.commands.paths import writable_dir
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
@@ -29,7 +30,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=Path("out"), help="output folder")
     parser.add_argument("--episodes", type=int, default=5,
                         help="KGRL training episodes for the narrow-passage stage")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--only", choices=STAGES, action="append",
                         help="run only these stages (repeatable)")
     add_quiet_argument(parser)

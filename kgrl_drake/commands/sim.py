@@ -19,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+from kgrl_drake.commands.args import seed_arg
 from kgrl_drake.commands.paths import load_demonstrations, writable_file
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
@@ -32,7 +33,7 @@ JSON_KEYS = ("success", "locked", "max_force", "collision", "max_low_pass_force"
 def add_arguments(parser) -> None:
     parser.add_argument("--task", choices=TASKS, default="bnc", help="the world (default: bnc)")
     parser.add_argument("--policy", choices=("scripted", "replay", "hold"), default="scripted")
-    parser.add_argument("--seed", type=int, default=0, help="draws the jack pose error")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="draws the jack pose error")
     parser.add_argument("--demos", help="demonstrations file (.npz/.csv) for --policy replay")
     parser.add_argument("--nominal", action="store_true", help="no jack pose error")
     parser.add_argument("--record", metavar="FILE.html", help="save a meshcat HTML recording")

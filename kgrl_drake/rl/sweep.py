@@ -240,8 +240,11 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         os.environ[niceness] = "0"
     try:
         ray.init(address=address, **kwargs)
-    except ConnectionError as err:
-        raise SweepError(f"address {address!r}: cannot connect to a Ray cluster ({err})") from None
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        if address is None and not isinstance(err, ConnectionError):
+            raise
+        raise SweepError(f"address {address!r}: cannot connect to a Ray cluster "
+                         f"({' '.join(str(err).split())})") from None
     finally:
         if own is None:
             os.environ.pop(niceness, None)

@@ -153,3 +153,21 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
     a_file.write_text("not a folder")
     status, err = _in_process(capsys, "run", "--only", "fig2", "--out", str(a_file))
     assert (status, err) == (2, f"kgrl run: error: --out: {a_file} is a file, expected a folder")
+
+
+@pytest.mark.parametrize("argv, fragments", [
+    (["sim", "--task", "bnc", "--seed", "-5"], ["argument --seed: must be a non-negative integer, got -5"]),
+    (["demos", "--task", "bnc", "--seed", "x", "--out", "d.npz"], ["argument --seed:", "'x'"]),
+    (["run", "--seed", "-1"], ["argument --seed:", "-1"]),
+    (["sim", "--policy", "nonsense"], ["argument --policy: invalid choice: 'nonsense'"]),
+    (["train", "--episodes", "many", "--out", "r"], ["argument --episodes: invalid int value: 'many'"]),
+    (["bench", "bnc", "--seeds", "0"], ["--seeds must be >= 1, got 0"]),
+    (["bench", "tqc", "--threads", "two"], ["--threads must be comma-separated integers"]),
+    (["bench", "kmp", "--families", "bogus"], ["argument --families: invalid choice: 'bogus'"]),
+    (["bench", "bnc-kgrl", "--episodes", "abc"], ["argument --episodes: invalid int value: 'abc'"]),
+])
+def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
+    """argparse's own errors too (it prints the usage above them by default)."""
+    command = " ".join(argv[:2]) if argv[0] == "bench" else argv[0]
+    line = assert_one_line_error(run_kgrl(*argv), command, *fragments)
+    assert line.endswith(f"(see kgrl {command} --help)")

@@ -150,13 +150,15 @@ def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
     assert json.loads((out / "sweep.json").read_text())["ok"]
 
 
-def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("failure", [ConnectionError, RuntimeError])
+def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypatch, failure):
     # "auto" joins any Ray running on this machine (this module's own included), so the
-    # connection failure is Ray's answer, stood in for here.
+    # connection failure is Ray's answer, stood in for here: ConnectionError where nothing
+    # listens, RuntimeError for an address Ray cannot parse ("Module: bogus does not exist").
     import ray
 
     def refuse(address=None, **kwargs):
-        raise ConnectionError(f"Could not find any running Ray instance at {address}")
+        raise failure(f"Could not find any running Ray instance at {address}")
 
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
     monkeypatch.setattr(ray, "init", refuse)
