@@ -51,7 +51,7 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import ArgumentParser
+from kgrl_drake.commands.args import ArgumentParser, seed_arg
 from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
@@ -422,13 +422,13 @@ def main(argv=None) -> int:
     parser.add_argument("--vanilla-episodes", type=int, default=5, metavar="V",
                         help="episodes of the vanilla KMP per fixed error (deterministic, so its "
                              "episodes repeat; default 5); with --fresh-errors, --episodes")
-    parser.add_argument("--seed", type=int, default=0, help="training seed (the first, with --runs)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="training seed (the first, with --runs)")
     parser.add_argument("--runs", type=int, help="pick this many runs and run them")
-    parser.add_argument("--fixed-error-seed", type=int, metavar="K",
+    parser.add_argument("--fixed-error-seed", type=seed_arg, metavar="K",
                         help="one run with the systematic error draw_jack_error(scenario, K)")
     parser.add_argument("--fresh-errors", action="store_true",
                         help="a fresh jack error every episode instead of a fixed one")
-    parser.add_argument("--error-seed-base", type=int, default=1000,
+    parser.add_argument("--error-seed-base", type=seed_arg, default=1000,
                         help="first candidate error seed for --runs (default 1000)")
     parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1)),
                         help="CPUs of the local Ray for --runs: runs in parallel at one CPU each "
@@ -456,8 +456,6 @@ def main(argv=None) -> int:
     for name in ("episodes", "jobs", "vanilla_episodes") + (("runs",) if args.runs is not None else ()):
         if getattr(args, name) < 1:
             _fail(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(args, name)}")
-    if args.fixed_error_seed is not None and args.fixed_error_seed < 0:
-        _fail(f"--fixed-error-seed: must be >= 0, got {args.fixed_error_seed}")
     if not args.cpus_per_trial > 0:
         _fail(f"--cpus-per-trial: must be > 0, got {args.cpus_per_trial}")
     if args.max_retries < 0:

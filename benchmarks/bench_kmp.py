@@ -77,7 +77,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser
+from kgrl_drake.commands.args import ArgumentParser, seed_arg
 
 T_XI = 3.2
 L_KERNEL = 2.0
@@ -112,7 +112,7 @@ def parse_args(argv=None):
                    help="timed stepper episodes per horizon (default 5, quick 1)")
     p.add_argument("--peer-steps", type=int, default=None,
                    help="peer calls per episode horizon (default 40, quick 8)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg, default=0)
     p.add_argument("--families", choices=("all", "none"), default="all",
                    help="time the N = 500 problem families (default all; quick: a subset)")
     p.add_argument("--problems", default="all",

@@ -165,6 +165,10 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
     (["bench", "tqc", "--threads", "two"], ["--threads must be comma-separated integers"]),
     (["bench", "kmp", "--families", "bogus"], ["argument --families: invalid choice: 'bogus'"]),
     (["bench", "bnc-kgrl", "--episodes", "abc"], ["argument --episodes: invalid int value: 'abc'"]),
+    (["bench", "bnc-kgrl", "--runs", "1", "--seed", "-1"], ["argument --seed: must be a non-negative integer"]),
+    (["bench", "bnc-kgrl", "--runs", "1", "--error-seed-base", "-3"], ["argument --error-seed-base:", "-3"]),
+    (["bench", "bnc-kgrl", "--fixed-error-seed", "-4"], ["argument --fixed-error-seed:", "-4"]),
+    (["bench", "kmp", "--seed", "-1"], ["argument --seed:", "-1"]),
 ])
 def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
     """argparse's own errors too (it prints the usage above them by default)."""
