@@ -24,6 +24,8 @@ def _int_list(text: str, field: str) -> list[int]:
         raise ValueError(f"--{field} must not be empty")
     if len(set(values)) != len(values):
         raise ValueError(f"--{field} has duplicates: {text!r}")
+    if min(values) < 0:
+        raise ValueError(f"--{field} must be non-negative, got {min(values)}")
     return values
 
 

@@ -169,6 +169,8 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
     (["bench", "bnc-kgrl", "--runs", "1", "--error-seed-base", "-3"], ["argument --error-seed-base:", "-3"]),
     (["bench", "bnc-kgrl", "--fixed-error-seed", "-4"], ["argument --fixed-error-seed:", "-4"]),
     (["bench", "kmp", "--seed", "-1"], ["argument --seed:", "-1"]),
+    (["sweep", "--task", "narrow-passage", "--methods", "kgrl", "--seeds", "0,-1", "--episodes", "1",
+      "--out", "sw"], ["--seeds must be non-negative, got -1"]),
 ])
 def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
     """argparse's own errors too (it prints the usage above them by default)."""
