@@ -169,11 +169,17 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
     (["bench", "bnc-kgrl", "--runs", "1", "--error-seed-base", "-3"], ["argument --error-seed-base:", "-3"]),
     (["bench", "bnc-kgrl", "--fixed-error-seed", "-4"], ["argument --fixed-error-seed:", "-4"]),
     (["bench", "kmp", "--seed", "-1"], ["argument --seed:", "-1"]),
-    (["sweep", "--task", "narrow-passage", "--methods", "kgrl", "--seeds", "0,-1", "--episodes", "1",
-      "--out", "sw"], ["--seeds must be non-negative, got -1"]),
 ])
 def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
     """argparse's own errors too (it prints the usage above them by default)."""
     command = " ".join(argv[:2]) if argv[0] == "bench" else argv[0]
     line = assert_one_line_error(run_kgrl(*argv), command, *fragments)
     assert line.endswith(f"(see kgrl {command} --help)")
+
+
+def test_negative_sweep_seeds_are_refused_before_ray_starts(tmp_path):
+    out = tmp_path / "sweep"
+    proc = run_kgrl("sweep", "--task", "narrow-passage", "--methods", "kgrl", "--seeds", "0,-1",
+                    "--episodes", "1", "--out", out)
+    assert_one_line_error(proc, "sweep", "--seeds must be non-negative, got -1")
+    assert not out.exists()
