@@ -40,6 +40,8 @@ def _methods(text: str) -> list[str]:
 
 
 def add_arguments(parser) -> None:
+    from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO
+
     parser.add_argument("--task", default="narrow-passage",
                         help="narrow-passage, bnc, or module:factory (default: narrow-passage)")
     parser.add_argument("--methods", required=True, help="comma-separated, e.g. kgrl,residual,safe-residual")
@@ -54,6 +56,9 @@ def add_arguments(parser) -> None:
                         help="CPUs of the local Ray (default: this machine's)")
     parser.add_argument("--max-retries", type=int, default=3,
                         help="retries of a trial whose worker or trainer is killed (default 3)")
+    parser.add_argument("--algo", default=DEFAULT_ALGO, choices=sorted(ALGOS),
+                        help=f"algorithm of every kgrl train (default {DEFAULT_ALGO}; fast_tqc: the "
+                             "same update, faster)")
     parser.add_argument("--hyperparams", type=Path, default=None, help="YAML passed to every kgrl train")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override passed to every kgrl train")
@@ -72,7 +77,7 @@ def trials_from_args(args) -> list:
         raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
     if args.num_cpus is not None and args.num_cpus < 1:
         raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
-    extra: list[str] = []
+    extra: list[str] = ["--algo", args.algo]
     if args.hyperparams is not None:
         extra += ["--hyperparams", str(args.hyperparams.resolve())]
     for override in args.overrides:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -168,3 +169,16 @@ def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypa
                      "--address", "auto", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "address 'auto'" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv, algo", [([], "tqc"), (["--algo", "fast_tqc"], "fast_tqc")])
+def test_the_sweep_command_passes_its_algorithm_to_every_run(argv, algo):
+    from kgrl_drake.commands.sweep import trials_from_args
+
+    args = cli.build_parser().parse_args(["sweep", "--task", TOY_TASK, "--methods", "kgrl,residual",
+                                          "--seeds", "0,1", "--episodes", "1", "--out", "sw", *argv])
+    trials = trials_from_args(args)
+    assert len(trials) == 4
+    for trial in trials:
+        i = trial.args.index("--algo")
+        assert trial.args[i + 1] == algo and trial.command(Path("sw"))[-len(trial.args):] == list(trial.args)
