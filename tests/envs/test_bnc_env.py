@@ -193,7 +193,7 @@ def test_warm_up_random_actions_keep_the_plug_inside_the_box():
     the arm's coupled inertia dragging the plug sideways as it crosses the box.
 
     The draws are the first 30 steps of the 11th of 16 uniform-random episodes played back
-    to back from ``default_rng(1)`` (10 episodes of 1106 steps before it): the one of the
+    to back from ``default_rng(1)`` (the 10 episodes before it took 1106 steps in all): the one of the
     16 that left the box at 120 N s/m. It runs on the recorded demonstrations, the
     benchmark's: with the module's kinematic ones the same actions stay at 2.65 mm even at
     120 N s/m, and the test could not tell the two dampings apart. The 0.1 mm margin is
