@@ -129,11 +129,12 @@ def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsy
 
 
 def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
-    """SIGKILL `kgrl sweep` (its local Ray goes with it) after a checkpoint; rerun the command."""
+    """SIGKILL `kgrl sweep` (its local Ray goes with it) after a checkpoint; rerun the command.
+    The run trains with the sweep's ``--algo`` before and after the kill."""
     out = tmp_path / "sweep"
     argv = kgrl_cmd("sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods", "kgrl",
                     "--seeds", "4", "--episodes", "24", "--checkpoint-every", "2", "--num-cpus", "1",
-                    "--out", str(out))
+                    "--algo", "fast_tqc", "--out", str(out))
     driver = subprocess.Popen(argv, env=subprocess_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
     run_dir = out / "kgrl_seed4"
@@ -149,6 +150,7 @@ def test_killing_the_driver_and_rerunning_resumes_every_trial(tmp_path):
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     assert episodes_of(run_dir) == list(range(24))  # none lost, none twice
     assert json.loads((out / "sweep.json").read_text())["ok"]
+    assert "algo: fast_tqc" in (run_dir / "config.yaml").read_text()
 
 
 @pytest.mark.parametrize("failure", [ConnectionError, RuntimeError])
