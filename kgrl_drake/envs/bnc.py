@@ -47,7 +47,7 @@ class BncKgrlEnv(DrakeEnv):
         overrides: scenario fields on top, as a nested mapping of its top-level fields,
             e.g. ``kgrl={"beta": 2.0}, monitor={"force_threshold": 2.0}`` — what
             ``env_kwargs.kgrl.beta=2.0`` parses to
-            (``kgrl_drake.tasks.scenarios.parse_overrides``).
+            (``kgrl_drake.overrides.parse_overrides``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}

@@ -50,7 +50,7 @@ class NarrowPassageEnv(DrakeEnv):
     (the default ``diagrams/narrow_passage.yaml``). ``overrides`` are applied on top as a
     nested mapping of its top-level fields, e.g. ``init_noise=0.0`` or
     ``methods={"residual": {"scale": 0.05}}`` — what ``env_kwargs.methods.residual.scale=0.05``
-    parses to (``kgrl_drake.tasks.scenarios.parse_overrides``).
+    parses to (``kgrl_drake.overrides.parse_overrides``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}

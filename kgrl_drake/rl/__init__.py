@@ -4,7 +4,6 @@ Modules (import the one you need; this package imports nothing heavy by itself):
 
 - :mod:`kgrl_drake.rl.config`: hyperparameters in rl-baselines3-zoo's format (keyed by
   gym id, with ``n_timesteps``), the resolved run config and ``config.yaml``.
-- :mod:`kgrl_drake.rl.overrides`: ``--set key.sub=value`` parsing and deep merges.
 - :mod:`kgrl_drake.rl.algos`: the ``ALGOS`` table (name → algorithm class).
 - :mod:`kgrl_drake.rl.envs`: gym id / task / custom task → env, and the wrapper that
   makes resets resumable.

@@ -8,9 +8,9 @@ are. :func:`load_scenario` builds an instance in three layers:
 2. the task's YAML file, read by ``pydrake.common.yaml.yaml_load_typed`` (optionally the
    mapping under ``child_name``);
 3. overrides: a nested mapping, or dotted ``key.sub=value`` strings (values parsed as YAML)
-   turned into one by :func:`parse_overrides` — the syntax ``kgrl train --set`` uses for
-   hyperparameters too. Drake's YAML merge rules apply: mappings and structs merge key
-   by key, lists and scalars replace.
+   turned into one by :func:`kgrl_drake.overrides.parse_overrides`, the syntax ``kgrl
+   train --set`` uses for hyperparameters too. Drake's YAML merge rules apply: mappings
+   and structs merge key by key, lists and scalars replace.
 
 Types and unknown keys are the loader's business. Range checks live in each dataclass's
 ``__post_init__`` (so the defaults must pass them: the loader default-constructs every
@@ -35,6 +35,7 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from kgrl_drake.kmp.constraints import KINDS as CONSTRAINT_KINDS
 from kgrl_drake.kmp.constraints import from_demonstrations
+from kgrl_drake.overrides import parse_overrides
 
 T = TypeVar("T")
 
@@ -46,44 +47,6 @@ _LOADER_ERRORS = (RuntimeError, AssertionError, TypeError, ValueError, KeyError)
 class ScenarioError(ValueError):
     """A scenario field is unknown, of the wrong type or out of range; the message starts
     with the field's dotted path."""
-
-
-class OverrideError(ValueError):
-    """An override string is not ``key.sub=value`` with a YAML value."""
-
-
-# ---- overrides ---------------------------------------------------------------------------
-def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
-    """``["goal.tolerance=0.05", "walls=[]", "kmp.n_components=null"]`` →
-    ``{"goal": {"tolerance": 0.05}, "walls": [], "kmp": {"n_components": None}}``.
-
-    Each value is parsed as YAML (``1.0e-3``, ``[0.1, 0.2]``, ``{a: 1}``, ``null``).
-    Setting a key both to a value and to a mapping of sub-keys is an error.
-    """
-    if isinstance(items, (str, bytes)):
-        raise OverrideError(f"overrides: expected a list of key=value strings, got {items!r}")
-    nested: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = str(item).partition("=")
-        key = key.strip()
-        parts = key.split(".")
-        if not sep or not all(parts):
-            raise OverrideError(f"override {item!r}: expected key.sub=value, e.g. goal.tolerance=0.05")
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError as err:
-            problem = str(getattr(err, "problem", None) or err).splitlines()[0]
-            raise OverrideError(f"override {key}: value {raw!r} is not YAML ({problem})") from None
-        node = nested
-        for depth, part in enumerate(parts[:-1]):
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise OverrideError(f"override {key}: {'.'.join(parts[:depth + 1])} is "
-                                    "already set to a value")
-        if isinstance(node.get(parts[-1]), dict):
-            raise OverrideError(f"override {key}: already set through its sub-keys")
-        node[parts[-1]] = value
-    return nested
 
 
 # ---- loading -------------------------------------------------------------------------------
@@ -114,7 +77,7 @@ def load_scenario(schema: type[T], *, filename: str | Path | None = None,
             node = document[child_name] if child_name is not None else document
             raise ScenarioError(_locate(schema, result, node, root)) from None
     if overrides:
-        tree = overrides if isinstance(overrides, Mapping) else parse_overrides(overrides)
+        tree = parse_overrides(overrides)
         tree = _plain(tree)
         try:
             result = yaml_load_typed(schema=schema, data=yaml.safe_dump(tree), defaults=result)

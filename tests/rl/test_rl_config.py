@@ -9,7 +9,6 @@ import yaml
 from kgrl_drake.envs import ENV_IDS, UnknownTaskError
 from kgrl_drake.rl import config as cfg
 from kgrl_drake.rl.algos import ALGOS, AlgoError, algo_class, build_model, check_kwargs
-from kgrl_drake.rl.overrides import OverrideError, parse_overrides
 from rl_helpers import TOY_TASK, TOY_YAML
 from toy_env import ToyPassageEnv
 
@@ -114,28 +113,13 @@ def test_dropping_every_quantile_is_named_when_built(quantiles, dropped):
     assert model.top_quantiles_to_drop_per_net == dropped - 1
 
 
-def test_overrides_parse_nest_and_merge():
-    parsed = parse_overrides(["batch_size=64", "policy_kwargs.net_arch=[8, 8]",
-                              "learning_rate=5e-4", "ent_coef=auto_0.5", "env_kwargs.max_steps=12"])
-    assert parsed == {"batch_size": 64, "policy_kwargs": {"net_arch": [8, 8]},
-                      "learning_rate": 5e-4, "ent_coef": "auto_0.5", "env_kwargs": {"max_steps": 12}}
+def test_overrides_merge_into_the_hyperparameters():
     config = cfg.resolve_config(TOY_TASK, "kgrl", 3, hyperparams=TOY_YAML,
                                 overrides=["policy_kwargs.net_arch=[8,8]", "batch_size=16"])
     hp = config["hyperparams"]
     assert hp["policy_kwargs"] == {"net_arch": [8, 8], "n_quantiles": 5}  # merged, not replaced
     assert hp["batch_size"] == 16 and hp["gamma"] == 0.99
     assert (config["task"], config["method"], config["seed"], config["env_id"]) == (TOY_TASK, "kgrl", 3, None)
-
-
-@pytest.mark.parametrize("items, match", [
-    (["batch_size"], "override 'batch_size': must look like key.sub=value"),
-    (["a..b=1"], "must look like key.sub=value"),
-    (["a=[1,"], "override a: value '\\[1,' is not YAML"),
-    (["a=1", "a.b=2"], "override a.b: 'a' is given both a value and fields"),
-])
-def test_bad_overrides_name_the_key(items, match):
-    with pytest.raises(OverrideError, match=match):
-        parse_overrides(items)
 
 
 def test_ids_tasks_and_methods_resolve_from_the_registry():

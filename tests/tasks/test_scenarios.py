@@ -6,8 +6,7 @@ import pytest
 from pydrake.multibody.parsing import ModelDirective
 from pydrake.multibody.plant import MultibodyPlantConfig
 
-from kgrl_drake.tasks.scenarios import (OverrideError, ScenarioError, check_number,
-                                        load_scenario, parse_overrides)
+from kgrl_drake.tasks.scenarios import ScenarioError, check_number, load_scenario
 
 
 @dataclass
@@ -43,28 +42,6 @@ world:
   arm:
     gain: 3.0
 """
-
-
-def test_parse_overrides_nests_dotted_keys_and_parses_yaml_values():
-    assert parse_overrides(["a.b=1", "a.c=[1, 2]", "d=null", "e=1.0e-3", "f=text",
-                            "g={x: 1}", "h="]) == {
-        "a": {"b": 1, "c": [1, 2]}, "d": None, "e": 1e-3, "f": "text", "g": {"x": 1}, "h": None}
-    assert parse_overrides([]) == {}
-
-
-@pytest.mark.parametrize("items, message", [
-    (["a"], "override 'a': expected key.sub=value"),
-    (["=1"], "override '=1': expected key.sub=value"),
-    (["a..b=1"], "override 'a..b=1': expected key.sub=value"),
-    (["a=1", "a.b=2"], "override a.b: a is already set to a value"),
-    (["a.b=2", "a=1"], "override a: already set through its sub-keys"),
-    (["a=[1,"], "override a: value '[1,' is not YAML"),
-    ("a=1", "overrides: expected a list of key=value strings"),
-])
-def test_bad_override_strings(items, message):
-    with pytest.raises(OverrideError) as err:
-        parse_overrides(items)
-    assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
 def test_defaults_then_file_then_overrides(tmp_path):
