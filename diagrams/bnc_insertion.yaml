@@ -213,7 +213,7 @@ bnc:
       source: manual           # manual: the Eq. 21 box above; learned: from the
                                # demonstrations (kgrl_drake.kmp.constraints)
       kind: envelope           # envelope: their min/max at each t; covariance: mu +- k sigma
-      margin: 1.0e-4           # m (rad) added to each bound; the GMR mean leaves the raw
-                               # XY envelope by up to 0.07 mm
+      margin: 2.5e-4           # m (rad) added to each bound; the GMR mean leaves the raw
+                               # XY envelope by up to 0.21 mm (learned_xy_box: mean_margin_mm)
       outputs: [x, y]          # the bounded pose outputs
       k: 2.0                   # standard deviations, kind: covariance only

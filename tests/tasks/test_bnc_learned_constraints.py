@@ -83,3 +83,15 @@ def test_the_constraints_section_is_checked_and_defaults_to_the_paper_box():
 def test_unknown_constraint_output_is_named():
     with pytest.raises(ScenarioError, match=r"^bnc\.kgrl\.constraints\.outputs: unknown outputs \['q'\]"):
         load_scenario(overrides={"kgrl": {"constraints": {"outputs": ["q"]}}})
+
+
+def test_the_shipped_learned_margin_fits_the_recorded_demonstrations():
+    # The shipped scenario with source: learned, on the recorded demonstrations: the fit
+    # raises a ScenarioError if the margin no longer covers the GMR mean.
+    from kgrl_drake.tasks.bnc.kgrl import fit_from_scenario
+
+    scenario = load_scenario(overrides=["kgrl.constraints.source=learned"])
+    models = fit_from_scenario(scenario)
+    assert learned_xy_box(models)["mean_margin_mm"] * 1e-3 <= scenario.kgrl.constraints.margin
+    a = np.r_[1.0, 1.0, 0, 0, 0, 0]
+    assert all(np.all(np.isfinite(models.command(n, a))) for n in range(models.n_steps))

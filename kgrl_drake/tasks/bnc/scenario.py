@@ -230,9 +230,9 @@ class DemoSettings:
 
 
 def _constraints() -> ConstraintSettings:
-    # Learned: the demonstrations' XY envelope at every reference point, 0.1 mm wider (the
-    # GMR mean leaves the raw envelope by up to 0.07 mm).
-    return ConstraintSettings(source="manual", kind="envelope", margin=1.0e-4,
+    # Learned: the demonstrations' XY envelope at every reference point, 0.25 mm wider (the
+    # GMR mean leaves the raw envelope by up to 0.21 mm).
+    return ConstraintSettings(source="manual", kind="envelope", margin=2.5e-4,
                               outputs=["x", "y"], k=2.0)
 
 
