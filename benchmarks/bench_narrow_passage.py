@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser
+from kgrl_drake.commands.args import ArgumentParser, comma_subset
 from kgrl_drake.envs import methods
 from kgrl_drake.rl.algos import ALGOS
 
@@ -54,7 +54,8 @@ def parse_args(argv=None):
     p.add_argument("--max-retries", type=int, default=3,
                    help="retries of a run whose worker is killed (default 3)")
     p.add_argument("--out", type=Path, default=Path("out/bench/narrow_passage"))
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument("--methods", type=comma_subset(METHODS), default=list(METHODS),
+                   help=f"comma-separated (default {','.join(METHODS)})")
     p.add_argument("--task", default="narrow-passage",
                    help="task name or module:factory (default narrow-passage)")
     p.add_argument("--hyperparams", type=Path, default=None,

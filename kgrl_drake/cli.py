@@ -17,7 +17,8 @@ import os
 import sys
 
 COMMANDS = {
-    "run": "the `make run` pipeline: Fig. 2, a short KGRL training, a recorded BNC insertion",
+    "run": "the `make run` pipeline: Fig. 2, a short KGRL training, Fig. 4, a recorded BNC "
+           "insertion, vanilla KMP vs KGRL on one BNC jack error",
     "sim": "simulate a task's diagram with a given policy (optionally recording meshcat HTML)",
     "demos": "generate demonstrations for a task",
     "record-demos": "demonstrate a task by hand in the browser (meshcat sliders) and save them",

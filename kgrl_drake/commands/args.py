@@ -22,3 +22,20 @@ def seed_arg(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
     return value
+
+
+def comma_subset(choices):
+    """argparse type of a comma-separated, duplicate-free subset of ``choices``
+    (``--methods kgrl,residual``), as a list in the order given."""
+    choices = tuple(choices)
+
+    def parse(text: str) -> list[str]:
+        values = [v.strip() for v in text.split(",") if v.strip()]
+        if not values or any(v not in choices for v in values):
+            raise argparse.ArgumentTypeError(
+                f"must be a comma-separated subset of {','.join(choices)}, got {text!r}")
+        if len(set(values)) != len(values):
+            raise argparse.ArgumentTypeError(f"has duplicates: {text!r}")
+        return values
+
+    return parse

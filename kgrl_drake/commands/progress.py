@@ -20,9 +20,14 @@ def progress_bar(total: float, desc: str, *, quiet: bool = False, unit: str = "i
     from tqdm import tqdm
 
     stream = sys.stderr if stream is None else stream
-    enabled = not quiet and hasattr(stream, "isatty") and stream.isatty()
-    return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not enabled,
-                leave=False, **_size(stream))
+    return tqdm(total=total, desc=desc, unit=unit, file=stream,
+                disable=not wants_progress(quiet, stream), leave=False, **_size(stream))
+
+
+def wants_progress(quiet: bool, stream=None) -> bool:
+    """Whether to draw a bar: not ``--quiet`` and ``stream`` (stderr) is a terminal."""
+    stream = sys.stderr if stream is None else stream
+    return not quiet and hasattr(stream, "isatty") and stream.isatty()
 
 
 def _size(stream) -> dict:

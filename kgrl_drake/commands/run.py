@@ -65,8 +65,9 @@ def main(args) -> int:
     if stage("train", f"Narrow passage: KGRL, TQC, {args.episodes} episodes"):
         run_dir = out / "narrow_passage" / f"kgrl_seed{args.seed}"
         status |= kgrl(["train", "--task", "narrow-passage", "--method", "kgrl",
+                        "--algo", "fast_tqc",  # TQC's update, about 2.5x faster
                         "--episodes", str(args.episodes), "--seed", str(args.seed),
-                        "--out", str(run_dir), *(["--no-progress"] if args.quiet else [])])
+                        "--out", str(run_dir), *(["--quiet"] if args.quiet else [])])
         status |= kgrl(["plot", str(run_dir), "--out", str(out / "narrow_passage" / "plots")])
     if stage("fig4", "Fig. 4: exploration follows the demonstrations' variance"):
         from kgrl_drake.figures.exploration import make_fig4

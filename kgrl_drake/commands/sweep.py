@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from kgrl_drake.commands.args import comma_subset
+
 METHODS = ("kgrl", "residual", "safe-residual")
 
 
@@ -29,22 +31,13 @@ def _int_list(text: str, field: str) -> list[int]:
     return values
 
 
-def _methods(text: str) -> list[str]:
-    methods = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ValueError(f"--methods must be a comma-separated subset of {', '.join(METHODS)}, got {text!r}")
-    if len(set(methods)) != len(methods):
-        raise ValueError(f"--methods has duplicates: {text!r}")
-    return methods
-
-
 def add_arguments(parser) -> None:
     from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO
 
     parser.add_argument("--task", default="narrow-passage",
                         help="narrow-passage, bnc, or module:factory (default: narrow-passage)")
-    parser.add_argument("--methods", required=True, help="comma-separated, e.g. kgrl,residual,safe-residual")
+    parser.add_argument("--methods", required=True, type=comma_subset(METHODS),
+                        help="comma-separated, e.g. kgrl,residual,safe-residual")
     parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
     parser.add_argument("--out", type=Path, required=True, help="sweep folder (one run folder per trial)")
@@ -85,7 +78,7 @@ def trials_from_args(args) -> list:
     if args.checkpoint_every is not None:
         extra += ["--checkpoint-every", str(args.checkpoint_every)]
     return [Trial(args.task, m, s, args.episodes, tuple(extra))
-            for s in _int_list(args.seeds, "seeds") for m in _methods(args.methods)]
+            for s in _int_list(args.seeds, "seeds") for m in args.methods]
 
 
 def main(args) -> int:

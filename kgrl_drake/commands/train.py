@@ -13,6 +13,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from kgrl_drake.commands.progress import add_quiet_argument, wants_progress
+
 
 def add_arguments(parser) -> None:
     from kgrl_drake.envs import ENV_IDS
@@ -41,7 +43,7 @@ def add_arguments(parser) -> None:
                              "--set batch_size=128 --set env_kwargs.episode_steps=25)")
     parser.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
                         help="episodes between checkpoints (default 5; the last one always)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -59,7 +61,7 @@ def main(args) -> int:
     try:
         out = train(task, args.method, args.episodes, args.seed, args.out,
                     hyperparams=args.hyperparams, overrides=args.overrides,
-                    progress=not args.no_progress, checkpoint_every=args.checkpoint_every,
+                    progress=wants_progress(args.quiet), checkpoint_every=args.checkpoint_every,
                     algo=args.algo)
         summary = run_summary(out)
     except RunDirInUseError as err:

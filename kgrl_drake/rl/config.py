@@ -84,12 +84,10 @@ class ConfigMismatchError(ValueError):
 
     def __init__(self, run_dir: Path, differences: list[tuple[str, Any, Any]]):
         self.differences = differences
-        lines = [f"  {field}: saved {saved!r}, now {now!r}" for field, saved, now in differences]
-        fields = ", ".join(field for field, _, _ in differences)
+        fields = "; ".join(f"{field}: saved {saved!r}, now {now!r}" for field, saved, now in differences)
         super().__init__(
             f"cannot resume {run_dir}: the config differs from {run_dir / 'config.yaml'} in "
-            f"{fields}\n" + "\n".join(lines)
-            + "\nUse the saved settings to resume, or a new --out for a new run.")
+            f"{fields}. Use the saved settings to resume, or a new --out for a new run.")
 
 
 def default_hyperparams_path(task: str) -> Path:

@@ -80,7 +80,7 @@ class Trial:
     def command(self, out: Path) -> list[str]:
         return [sys.executable, "-m", "kgrl_drake.cli", "train", "--task", self.task,
                 "--method", self.method, "--episodes", str(self.episodes), "--seed", str(self.seed),
-                "--out", str(out / self.name), "--no-progress", *self.args]
+                "--out", str(out / self.name), "--quiet", *self.args]
 
 
 @dataclasses.dataclass

@@ -15,7 +15,7 @@ def bench():
 
 
 def test_constraints_flag_overrides_the_scenario_of_every_run(bench):
-    args = bench["parse_args"](["--constraints", "learned", "--methods", "kgrl", "residual",
+    args = bench["parse_args"](["--constraints", "learned", "--methods", "kgrl,residual",
                                 "--seeds", "2", "--set", "batch_size=128"])
     assert args.overrides == ["batch_size=128", "env_kwargs.constraints.source=learned"]
     trials = bench["trials"](args, 10)

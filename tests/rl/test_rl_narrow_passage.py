@@ -40,7 +40,7 @@ def test_kgrl_random_exploration_is_successful_and_safe(tmp_path, capsys):
 
     out = tmp_path / "kgrl"
     assert cli.main(["train", "--env", "kgrl/NarrowPassage-KGRL-v0", "--episodes", "2",
-                     "--out", str(out), "--no-progress", "--set", "learning_starts=100000",
+                     "--out", str(out), "--quiet", "--set", "learning_starts=100000",
                      "--set", "buffer_size=2000"]) == 0
     printed = capsys.readouterr().out
     assert "kgrl on kgrl/NarrowPassage-KGRL-v0, seed 0" in printed

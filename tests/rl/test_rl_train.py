@@ -101,7 +101,7 @@ def test_resume_after_sigkill_loses_and_repeats_no_episode(tmp_path):
     out = tmp_path / "killed"
     args = ["train", "--task", TOY_TASK, "--method", "residual", "--episodes", str(episodes),
             "--seed", str(seed), "--out", str(out), "--hyperparams", str(TOY_YAML),
-            "--checkpoint-every", "3", "--no-progress"]
+            "--checkpoint-every", "3", "--quiet"]
     proc = subprocess.Popen(kgrl_cmd(*args), cwd=REPO, env=subprocess_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     first = out / "checkpoints" / "ep_000003" / "meta.json"
@@ -171,8 +171,10 @@ def test_resume_with_other_config_is_refused_naming_the_field(tmp_path, capsys):
     with pytest.raises(ConfigMismatchError, match="method: saved 'kgrl', now 'residual'"):
         _run(out, method="residual", episodes=4, seed=1)
     code = cli.main(["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "4",
-                     "--seed", "2", "--out", str(out), "--hyperparams", str(TOY_YAML), "--no-progress"])
-    assert code == 2 and "seed: saved 1, now 2" in capsys.readouterr().err
+                     "--seed", "2", "--out", str(out), "--hyperparams", str(TOY_YAML), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "in seed: saved 1, now 2. Use the saved settings" in err
     assert (out / "episodes.csv").read_text() == before  # nothing saved was touched
 
 
@@ -252,7 +254,7 @@ def test_without_episodes_the_zoo_budget_n_timesteps_is_trained(tmp_path):
 
 def test_cli_ends_with_a_table_or_json_and_names_an_unknown_task(tmp_path, capsys):
     base = ["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "2",
-            "--hyperparams", str(TOY_YAML), "--no-progress"]
+            "--hyperparams", str(TOY_YAML), "--quiet"]
     assert cli.main([*base, "--out", str(tmp_path / "a")]) == 0
     printed = capsys.readouterr().out
     assert "success rate" in printed and "wall collisions (total)" in printed
@@ -267,7 +269,7 @@ def test_cli_ends_with_a_table_or_json_and_names_an_unknown_task(tmp_path, capsy
 def test_cli_refuses_an_out_that_is_a_file_and_a_malformed_config(tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     args = ["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "1",
-            "--hyperparams", str(TOY_YAML), "--no-progress"]
+            "--hyperparams", str(TOY_YAML), "--quiet"]
     assert cli.main([*args, "--out", str(tmp_path / "file")]) == 2
     assert "out: " in capsys.readouterr().err and (tmp_path / "file").read_text() == "x"
     run = tmp_path / "run"
@@ -288,7 +290,7 @@ def test_a_write_failure_while_checkpointing_is_one_line_and_keeps_older_checkpo
     monkeypatch.setattr(module.pickle, "dump", full)
     code = cli.main(["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "4",
                      "--seed", "0", "--out", str(out), "--hyperparams", str(TOY_YAML),
-                     "--checkpoint-every", "2", "--no-progress"])
+                     "--checkpoint-every", "2", "--quiet"])
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) <= 2  # the resume note + error
@@ -306,7 +308,7 @@ def test_a_read_only_out_folder_is_one_line_error_for_a_non_root_user():
     for out in (root / "ro", root / "ro" / "run"):
         proc = as_unprivileged_user(kgrl_cmd(
             "train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "1", "--out", str(out),
-            "--hyperparams", str(TOY_YAML), "--no-progress"), home=root)
+            "--hyperparams", str(TOY_YAML), "--quiet"), home=root)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.startswith(f"kgrl train: error: out: cannot ") and "Permission denied" in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1

@@ -123,7 +123,11 @@ def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsy
         args = ["sweep", "--task", TOY_TASK, "--out", str(tmp_path / "x")]
         for key, value in base.items():
             args += [key, value]
-        assert cli.main(args) == 2
+        try:
+            code = cli.main(args)
+        except SystemExit as exit_:  # argparse's own check of --methods' type
+            code = exit_.code
+        assert code == 2
         err = capsys.readouterr().err.strip()
         assert field in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
