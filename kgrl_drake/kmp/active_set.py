@@ -309,7 +309,7 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
             L = _factor(sub(P))
             if L is None:           # rounding made the swapped set dependent: thin it
                 P, L = _independent(Q, P, alpha)
-                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                alpha[np.setdiff1d(np.arange(n), P)] = 0.0  # O(n log n), not O(n |P|)
                 if L is None:
                     raise not_converged("degenerate free set after a null-space swap")
             if t == 0.0:
@@ -346,7 +346,7 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
             L = _factor(sub(P))
             if L is None:           # rounding made the free set dependent: thin it
                 P, L = _independent(Q, P, alpha)
-                alpha[[i for i in range(n) if i not in set(P)]] = 0.0
+                alpha[np.setdiff1d(np.arange(n), P)] = 0.0  # O(n log n), not O(n |P|)
                 if L is None:
                     break
 

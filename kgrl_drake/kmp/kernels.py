@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kgrl_drake.kmp.errors import NonFiniteError, ShapeError
+
 
 @dataclass(frozen=True, eq=False)
 class SquaredExponential:
@@ -122,11 +124,19 @@ def supports_velocity(kernel) -> bool:
     return all(callable(getattr(kernel, name, None)) for name in ("d_a", "d_b", "d_ab"))
 
 
-def _scalar(kernel, fn, a, b) -> np.ndarray:
+def kernel_values(fn, a, b) -> np.ndarray:
+    """``fn(a, b)`` as a float (len(a), len(b)) array, checked: a user's kernel that returns
+    another shape, NaN or inf is refused here, naming the kernel, rather than deep in a
+    factorisation or the QP."""
     out = np.asarray(fn(a, b), dtype=float)
+    name = getattr(fn, "__name__", "kernel")
     if out.shape != (len(a), len(b)):
-        raise ValueError(f"kernel: {getattr(fn, '__name__', 'kernel')}(a, b) must return shape "
-                         f"({len(a)}, {len(b)}), got {out.shape}")
+        raise ShapeError("kernel", f"{name}(a, b) must return shape ({len(a)}, {len(b)}), "
+                                   f"got {out.shape}")
+    if not np.all(np.isfinite(out)):
+        bad = np.argwhere(~np.isfinite(out))[0]
+        raise NonFiniteError("kernel", f"{name}(a, b) returned {out[tuple(bad)]} at "
+                                       f"a[{bad[0]}], b[{bad[1]}]")
     return out
 
 
@@ -140,13 +150,13 @@ def block_kernel(kernel, a, b, n_out: int, with_velocity: bool = False) -> np.nd
     b = np.atleast_1d(np.asarray(b, float))
     eye = np.eye(n_out)
     if not with_velocity:
-        return np.kron(_scalar(kernel, kernel, a, b), eye)
+        return np.kron(kernel_values(kernel, a, b), eye)
     if not supports_velocity(kernel):
         raise ValueError("kernel: with_velocity=True needs a kernel with d_a, d_b and d_ab")
-    k00 = _scalar(kernel, kernel, a, b)
-    k01 = _scalar(kernel, kernel.d_b, a, b)
-    k10 = _scalar(kernel, kernel.d_a, a, b)
-    k11 = _scalar(kernel, kernel.d_ab, a, b)
+    k00 = kernel_values(kernel, a, b)
+    k01 = kernel_values(kernel.d_b, a, b)
+    k10 = kernel_values(kernel.d_a, a, b)
+    k11 = kernel_values(kernel.d_ab, a, b)
     pairs = np.empty((len(a), 2, len(b), 2))
     pairs[:, 0, :, 0] = k00
     pairs[:, 0, :, 1] = k01

@@ -49,7 +49,7 @@ from kgrl_drake.kmp._linalg import (Gt_apply, SpdFactor, blockdiag, blockdiag_ap
                                     pivoted_cholesky, psd_part)
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, KmpInputError, NonFiniteError,
                                    QpSolveError, ShapeError, XiSizeError)
-from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, supports_velocity
+from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, kernel_values, supports_velocity
 from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
                                solve_working_set)
 
@@ -371,7 +371,7 @@ class LcNsKmp:
         k(a, b) kron I_D, so this is k(a, b) @ x.reshape(len(b), D), without the kron."""
         if self.with_velocity:
             return self._kern(a, b) @ x
-        kab = np.asarray(self.kernel(np.atleast_1d(a), np.atleast_1d(b)), float)
+        kab = kernel_values(self.kernel, np.atleast_1d(a), np.atleast_1d(b))
         return (kab @ x.reshape(kab.shape[1], -1)).reshape(-1)
 
     # G_bar = blockdiag(G_n) with G_n = [g_n1 .. g_nF] (D x F); rows of alpha are n*F + f.

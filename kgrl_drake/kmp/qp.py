@@ -54,6 +54,8 @@ FALLBACK_CHAIN = {
 
 # Residual tolerance at which a solution is accepted (constraints must hold to 1e-6).
 ACCEPT_TOL = 1e-7
+#: Residual below -ENTER_RTOL * max|q| that brings a row into the working set.
+ENTER_RTOL = 1e-12
 # Statuses that mean "the dual is unbounded", i.e. the constraints are infeasible. A
 # QpSolution status starts with "DualInfeasible" only when ``ray`` certifies it.
 INFEASIBLE_STATUSES = ("DualInfeasible", "InfeasibleOrUnbounded", "Unbounded")
@@ -163,8 +165,13 @@ def solve_working_set(q: np.ndarray, gram, residual, subsolve, batch: int = 100,
     sol = QpSolution(np.zeros(0), True, "unconstrained", float(r.min(initial=np.inf)))
     seed = np.zeros(0, dtype=int) if initial is None else np.asarray(initial, dtype=int)
     seed_alpha = None if initial_alpha is None else np.asarray(initial_alpha, float)
+    # A row enters when it is violated beyond round-off relative to the problem's own
+    # scale (max |q|): with an absolute threshold, rows violated by less than it were left
+    # out, so the answer was the optimum of a smaller QP (3e-6 off, 3e-9 violations, on a
+    # well-conditioned problem), and on outputs of order 1e-8 no row ever entered.
+    below = -min(0.1 * ACCEPT_TOL, ENTER_RTOL * float(np.abs(q).max(initial=0.0)))
     for _ in range(n + 1):
-        cand = np.flatnonzero(r < -0.1 * ACCEPT_TOL)
+        cand = np.flatnonzero(r < below)
         cand = cand[~np.isin(cand, W)]
         if cand.size == 0:
             break

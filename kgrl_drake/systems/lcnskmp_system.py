@@ -40,7 +40,7 @@ Passing the reference means (``xi_offset=mu``) makes a zero input reproduce the 
 (the "LfD alone" policy) instead of pulling the prediction towards ξ = 0.
 
 Failure path. If the QP fails (``StepResult.solved`` False, a solver exception, a
-non-finite command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
+non-finite measured state or command, or a command that violates the point's constraints g_nᵀη ≥ c_n by more
 than ``constraint_tol``; with derivative rows also a missing or non-finite derivative,
 or one that violates g_v,nᵀη̇ ≥ c_v,n by more than ``constraint_tol``; with a step bound a
 command farther than max_step + ``constraint_tol`` from the held one), the system does
@@ -221,13 +221,15 @@ class LcNsKmpSystem(LeafSystem):
 
     def _update(self, context, discrete_state):
         stored = int(round(context.get_discrete_state(self._step_index).GetAtIndex(0)))
-        n = self._index(context, stored)
-        xi = self._xi_offset[n] + self._xi_port.Eval(context)
         solved, n_active, cmd, dot = False, 0, None, None
         previous = None
         if self._max_step is not None:  # the command executed last, held in the Context
             previous = context.get_discrete_state(self._command_index).CopyToVector()
         try:
+            # Inside the try: a non-finite measured state fails this step (hold and flag)
+            # like a failed QP does, instead of aborting the simulation.
+            n = self._index(context, stored)
+            xi = self._xi_offset[n] + self._xi_port.Eval(context)
             if previous is None:
                 result = self._stepper.step(n, xi)
             else:

@@ -142,3 +142,21 @@ def test_jointly_infeasible_through_a_rank_one_kernel(solver):
 def test_both_models_reject_a_non_callable_kernel(cls, extra):
     with pytest.raises(ShapeError, match="kernel: must be callable"):
         cls(S, MU, SIG, kernel="squared-exponential", **extra)
+
+
+def _nan_at_the_ends(a, b):
+    k = np.exp(-0.5 * np.subtract.outer(a, b) ** 2)
+    k[0, -1] = np.nan
+    return k
+
+
+@pytest.mark.parametrize("cls, extra", [(LcNsKmp, {}), (RecedingHorizonStepper, {"horizon": N}),
+                                        (RecedingHorizonStepper, {"horizon": N, "G": None})])
+def test_a_kernel_that_returns_nan_is_refused_naming_the_kernel(cls, extra):
+    kwargs = {"G": [[1.0, 0.0]], "c": [-1.0], **extra}
+    if kwargs["G"] is None:
+        kwargs.pop("G"), kwargs.pop("c")
+    with pytest.raises(NonFiniteError, match=r"^kernel: _nan_at_the_ends\(a, b\) returned nan "
+                                             r"at a\[0\], b\[7\]"):
+        model = cls(S, MU, SIG, kernel=_nan_at_the_ends, **kwargs)
+        model.predict(S, xi=MU[:1], s_xi=S[:1]) if cls is LcNsKmp else model.step(0, MU[0])

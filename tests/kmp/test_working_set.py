@@ -164,3 +164,30 @@ def test_vector_inputs_take_every_violated_row_and_no_guess(monkeypatch):
                    working_set=False)
     np.testing.assert_allclose(got, full.predict(s), atol=1e-8)
     assert np.count_nonzero(model.alpha_) >= 5
+
+
+def test_rows_violated_below_the_acceptance_tolerance_still_enter():
+    """A well-conditioned problem whose optimum the old absolute entry threshold (1e-8)
+    missed by 3e-6, leaving rows violated by 3e-9: the working set now gives the dense
+    QP's answer, and on outputs of order 1e-8 it enforces the constraint at all."""
+    N, l = 120, 10.0
+    s = np.linspace(0, 1, N)
+    rng = np.random.default_rng(7)
+    mu = np.column_stack([np.sin(5 * s + 1), 0.6 * np.cos(3 * s)])
+    R = np.linalg.qr(rng.normal(size=(2, 2)))[0]
+    sigma = np.tile(R @ np.diag([0.031, 0.28]) @ R.T, (N, 1, 1))
+    G = rng.normal(size=(3, 2))
+    G /= np.linalg.norm(G, axis=1, keepdims=True)
+    c = np.quantile(mu @ G.T, 0.5, axis=0)
+    xi, s_xi = mu[[N // 3]] + [[0.4, -0.3]], s[[N // 3]]
+    answers = []
+    for working_set in (True, False):
+        model = LcNsKmp(s, mu, sigma, l=l, lam=0.9, beta=0.2, G=G, c=c, working_set=working_set)
+        answers.append(model.predict(s, xi=xi, s_xi=s_xi))
+        assert (answers[-1] @ G.T - c).min() >= -1e-12
+    assert np.abs(answers[0] - answers[1]).max() <= 1e-9
+
+    tiny = 1e-8 * np.sin(6 * s)[:, None]       # eta <= 0 on outputs of size 1e-8
+    model = LcNsKmp(s, tiny, np.full((N, 1, 1), 1e-2), l=20.0, G=[[-1.0]], c=[0.0],
+                    working_set=True)
+    assert model.predict(s).max() <= 0.01 * 1e-8

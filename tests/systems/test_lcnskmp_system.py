@@ -221,6 +221,31 @@ def test_measured_state_drives_the_index(stepper):
         np.testing.assert_allclose(c, stepper.step(17, np.zeros(2)).command)
 
 
+def test_a_non_finite_measured_state_holds_the_command_and_flags_it(stepper):
+    # A NaN from a sensor fails that update like a failed QP: the last safe command is
+    # held and the status says so; the simulation goes on and recovers.
+    sys_ = LcNsKmpSystem(stepper, PERIOD, phase_of_state=lambda x: x[0], measured_state_size=1)
+    b = DiagramBuilder()
+    s = b.AddSystem(sys_)
+    xi = b.AddSystem(ConstantVectorSource(np.zeros(2)))
+    phase = b.AddSystem(ConstantVectorSource(np.array([stepper.s[17]])))
+    b.Connect(xi.get_output_port(), s.get_xi_input_port())
+    b.Connect(phase.get_output_port(), s.get_measured_state_input_port())
+    b.ExportOutput(s.get_command_output_port(), "command")
+    b.ExportOutput(s.get_status_output_port(), "status")
+    sim = Simulator(b.Build())
+    good, _, sim = _run(None, None, 2, simulator=sim)
+    source_context = phase.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    phase.get_mutable_source_value(source_context).SetFromVector([np.nan])
+    held, stats, sim = _run(None, None, 3, simulator=sim)
+    np.testing.assert_array_equal(held, np.repeat(good[-1:], 3, axis=0))
+    assert np.all(stats[:, 0] == 0) and np.all(stats[:, 1] == 1)
+    phase.get_mutable_source_value(source_context).SetFromVector([stepper.s[20]])
+    after, stats, _ = _run(None, None, 1, simulator=sim)
+    np.testing.assert_allclose(after[0], stepper.step(20, np.zeros(2)).command)
+    assert stats[0, 0] == 1
+
+
 def test_vector_measured_state_drives_a_state_driven_stepper():
     """s (N, 2): the index is the reference state nearest to the measured position."""
     rng = np.random.default_rng(0)
