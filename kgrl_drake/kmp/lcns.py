@@ -677,20 +677,28 @@ class LcNsKmp:
             # together.
             rows = np.flatnonzero(sol.ray > 0)
             F = self.n_constraints
+            points = sorted(set((rows // F).tolist()))
+            # Where Sigma_n = 0 the null space is empty: the output is pinned to the mean
+            # there, which is the cause to name, not the kernel.
+            pinned = [n for n in points if n < self.n_points
+                      and not np.any(self.sigma[n])]
+            cause = (f"; sigma is zero at points {pinned[:10]}, so the output cannot move "
+                     f"there" if pinned else "")
             raise InfeasibleConstraintsError(
                 "G", f"constraints are jointly infeasible through the kernel (each point is "
-                     f"feasible alone); rows n*F+f {rows[:10].tolist()} cannot hold together "
-                     f"(certificate: d >= 0 on them with Q d = 0 and q^T d < 0; points "
-                     f"{sorted(set((rows // F).tolist()))[:10]})",
+                     f"feasible alone){cause}; rows n*F+f {rows[:10].tolist()} cannot hold "
+                     f"together (certificate: d >= 0 on them with Q d = 0 and q^T d < 0; "
+                     f"points {points[:10]})",
                 points=(), rows=rows)
         size = float(np.abs(sol.alpha).max(initial=0.0))
         why = (f"; the multipliers reach {size:.2g}: the constraints push where the output "
                f"barely moves (nearly infeasible through the kernel, too close to certify)"
                if size > 1e6 else "")
+        worst = (f"worst constraint residual {sol.min_residual:.3g}"
+                 if np.isfinite(sol.min_residual) else "no answer to check")
         raise QpSolveError(f"solver: {self.solver} found no verified solution, and the "
-                           f"constraints are not certified infeasible (worst constraint "
-                           f"residual {sol.min_residual:.3g}{why}; {sol.status})",
-                           sol.min_residual, sol.status)
+                           f"constraints are not certified infeasible ({worst}{why}; "
+                           f"{sol.status})", sol.min_residual, sol.status)
 
     def _output(self, fit: _Fit, m: np.ndarray, alpha: np.ndarray):
         """The output at the references, eta = m + H G alpha (Eq. 15 at s* = s_n, written

@@ -160,3 +160,9 @@ def test_a_kernel_that_returns_nan_is_refused_naming_the_kernel(cls, extra):
                                              r"at a\[0\], b\[7\]"):
         model = cls(S, MU, SIG, kernel=_nan_at_the_ends, **kwargs)
         model.predict(S, xi=MU[:1], s_xi=S[:1]) if cls is LcNsKmp else model.step(0, MU[0])
+
+
+def test_zero_covariance_is_named_as_the_cause_of_joint_infeasibility():
+    # Sigma = 0 pins the output to the mean: the error says so, not only "the kernel".
+    with pytest.raises(InfeasibleConstraintsError, match=r"sigma is zero at points \[0"):
+        lcns_kmp_predict(S, MU, np.zeros_like(SIG), S, G=[[1.0, 0.0]], c=[0.2])
