@@ -21,7 +21,9 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import ArgumentParser
+from kgrl_drake.commands.args import ArgumentParser, path_arg
+from kgrl_drake.commands.paths import load_demonstrations, readable_file, writable_file
+from kgrl_drake.fileio import atomic_write_text
 
 
 def _scripted_true_pose(seed):
@@ -57,19 +59,23 @@ def _summary(rows):
 def main(argv=None) -> int:
     parser = ArgumentParser(prog="kgrl bench bnc", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 (default 20)")
-    parser.add_argument("--json", default="out/bench/bnc.json")
+    parser.add_argument("--json", type=path_arg, default="out/bench/bnc.json")
     parser.add_argument("--driver", choices=("arm", "gantry"))
-    parser.add_argument("--demos", help="demonstrations file (default: generate 5, seed 0)")
+    parser.add_argument("--demos", type=path_arg, help="demonstrations file (default: generate 5, seed 0)")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
+    # Checked before the minutes of simulation, not after them.
+    if args.json:
+        args.json = writable_file(args.json, "--json", (".json",))
+    if args.demos:
+        args.demos = readable_file(args.demos, "--demos")
 
-    from kgrl_drake.kmp import Demonstrations
     from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
 
     scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
     t0 = time.perf_counter()
-    demos = (Demonstrations.load(args.demos) if args.demos
+    demos = (load_demonstrations(args.demos, "--demos") if args.demos
              else generate_demonstrations(n=5, seed=0, scenario=scenario))
     demo_wall = time.perf_counter() - t0
     if args.json and not args.demos:
@@ -124,10 +130,9 @@ def main(argv=None) -> int:
                                    for r in replay]},
            "demo_record_wall_s": demo_wall, "load_average_at_end": os.getloadavg()}
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=1))
-        print(f"wrote {path}")
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.json, json.dumps(out, indent=1))
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -51,7 +51,7 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import ArgumentParser, seed_arg
+from kgrl_drake.commands.args import ArgumentParser, path_arg, positive_number, seed_arg
 from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
@@ -60,7 +60,8 @@ CHECKPOINT_EVERY = 5
 
 
 def _fail(message: str) -> None:
-    print(f"kgrl bench bnc-kgrl: {message}", file=sys.stderr)
+    # The form of ArgumentParser.error: every use names an option.
+    print(f"kgrl bench bnc-kgrl: error: {message} (see kgrl bench bnc-kgrl --help)", file=sys.stderr)
     raise SystemExit(2)
 
 
@@ -436,11 +437,11 @@ def main(argv=None) -> int:
     parser.add_argument("--address", default=None,
                         help="Ray cluster for --runs: auto, or ray://host:10001 (default: a local "
                              "Ray); --out must be a folder every node sees")
-    parser.add_argument("--cpus-per-trial", type=float, default=1.0,
+    parser.add_argument("--cpus-per-trial", type=positive_number, default=1.0,
                         help="Ray CPUs per run with --runs (default 1)")
     parser.add_argument("--max-retries", type=int, default=3,
                         help="retries of a run whose Ray worker is killed (default 3)")
-    parser.add_argument("--out", default="out/bench/bnc_kgrl")
+    parser.add_argument("--out", type=path_arg, default="out/bench/bnc_kgrl")
     parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override, as kgrl train --set")
@@ -456,8 +457,6 @@ def main(argv=None) -> int:
     for name in ("episodes", "jobs", "vanilla_episodes") + (("runs",) if args.runs is not None else ()):
         if getattr(args, name) < 1:
             _fail(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(args, name)}")
-    if not args.cpus_per_trial > 0:
-        _fail(f"--cpus-per-trial: must be > 0, got {args.cpus_per_trial}")
     if args.max_retries < 0:
         _fail(f"--max-retries: must be >= 0, got {args.max_retries}")
     if args.address is not None and args.runs is None and not args.report:

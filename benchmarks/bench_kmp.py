@@ -77,7 +77,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser, seed_arg
+from kgrl_drake.commands.args import ArgumentParser, path_arg, seed_arg
+from kgrl_drake.commands.paths import writable_file
+from kgrl_drake.fileio import atomic_write_text
 
 T_XI = 3.2
 L_KERNEL = 2.0
@@ -104,7 +106,7 @@ def parse_args(argv=None):
     p = ArgumentParser(prog="kgrl bench kmp", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true",
                    help="fewer repeats and episodes (a smoke run, about a minute)")
-    p.add_argument("--json", type=Path, default=Path("out/bench/kmp.json"),
+    p.add_argument("--json", type=path_arg, default=Path("out/bench/kmp.json"),
                    help="where to write the results (default out/bench/kmp.json)")
     p.add_argument("--repeats", type=int, default=None,
                    help="repeats of each one-shot call (default 7, quick 2)")
@@ -144,6 +146,7 @@ def parse_args(argv=None):
     args.repeats = args.repeats or (2 if args.quick else 7)
     args.episodes = args.episodes or (1 if args.quick else 5)
     args.peer_steps = args.peer_steps or (8 if args.quick else 40)
+    args.json = writable_file(args.json, "--json", (".json",))  # before the minutes of timing
     return args
 
 
@@ -1125,9 +1128,7 @@ def main(argv=None) -> int:
     print(f"load average {m['load_before'][0]:.2f} before, {m['load_after'][0]:.2f} after; "
           f"{m['wall_s']:.0f} s")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.json.with_suffix(args.json.suffix + ".tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(args.json)
+    atomic_write_text(args.json, json.dumps(res, indent=2))
     print(f"wrote {args.json}")
     return 0
 

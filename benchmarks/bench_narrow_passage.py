@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser, comma_subset
+from kgrl_drake.commands.args import ArgumentParser, comma_subset, path_arg, positive_number
 from kgrl_drake.envs import methods
 from kgrl_drake.rl.algos import ALGOS
 
@@ -50,15 +50,15 @@ def parse_args(argv=None):
                    help="CPUs of the local Ray: parallel runs at one CPU each (default 2)")
     p.add_argument("--address", default=None,
                    help="Ray cluster to run on: auto, or ray://host:10001 (default: a local Ray)")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0, help="Ray CPUs per run (default 1)")
+    p.add_argument("--cpus-per-trial", type=positive_number, default=1.0, help="Ray CPUs per run (default 1)")
     p.add_argument("--max-retries", type=int, default=3,
                    help="retries of a run whose worker is killed (default 3)")
-    p.add_argument("--out", type=Path, default=Path("out/bench/narrow_passage"))
+    p.add_argument("--out", type=path_arg, default=Path("out/bench/narrow_passage"))
     p.add_argument("--methods", type=comma_subset(METHODS), default=list(METHODS),
                    help=f"comma-separated (default {','.join(METHODS)})")
     p.add_argument("--task", default="narrow-passage",
                    help="task name or module:factory (default narrow-passage)")
-    p.add_argument("--hyperparams", type=Path, default=None,
+    p.add_argument("--hyperparams", type=path_arg, default=None,
                    help="YAML (default hyperparams/<task>.yml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override applied to every method alike")
@@ -80,8 +80,6 @@ def parse_args(argv=None):
     for name in ("seeds", "episodes", "jobs", "env_episodes", "checkpoint_every", "round_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if not args.cpus_per_trial > 0:
-        p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
     if args.max_retries < 0:
         p.error(f"--max-retries must be >= 0, got {args.max_retries}")
     if args.constraints is not None:  # a scenario override of every run (and env timing)

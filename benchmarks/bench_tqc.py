@@ -30,23 +30,23 @@ import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser
+from kgrl_drake.commands.args import ArgumentParser, path_arg
+from kgrl_drake.commands.paths import writable_file
 
 
 def parse_args(argv=None):
     p = ArgumentParser(prog="kgrl bench tqc", description=__doc__.splitlines()[0])
     p.add_argument("--task", default="narrow-passage", help="task name or module:factory (its spaces)")
     p.add_argument("--method", default="kgrl", help="hyperparameter section (default kgrl)")
-    p.add_argument("--hyperparams", type=Path, default=None, help="YAML (default hyperparams/<task>.yml)")
+    p.add_argument("--hyperparams", type=path_arg, default=None, help="YAML (default hyperparams/<task>.yml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--steps", type=int, default=32, help="gradient steps per timed call (default 32)")
     p.add_argument("--repeats", type=int, default=7, help="timed calls per model (default 7)")
     p.add_argument("--threads", default="1", help="torch thread counts, comma-separated (default 1)")
-    p.add_argument("--json", type=Path, default=None, help="write the figures here")
+    p.add_argument("--json", type=path_arg, default=None, help="write the figures here")
     args = p.parse_args(argv)
     for name in ("steps", "repeats"):
         if getattr(args, name) < 1:
@@ -57,6 +57,8 @@ def parse_args(argv=None):
         p.error(f"--threads must be comma-separated integers, got {args.threads!r}")
     if any(t < 1 for t in args.threads):
         p.error(f"--threads must be >= 1, got {args.threads}")
+    if args.json is not None:
+        args.json = writable_file(args.json, "--json", (".json",))
     return args
 
 

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -13,14 +15,19 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+#: The largest seed numpy, gymnasium and SB3 take (a 32-bit unsigned integer).
+MAX_SEED = 2**32 - 1
+
+
 def seed_arg(text: str) -> int:
-    """argparse type of a ``--seed``: a non-negative integer (numpy's and Drake's seeds)."""
+    """argparse type of a ``--seed``: an integer in [0, 2**32 - 1] (numpy's, gymnasium's
+    and SB3's seeds)."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}], got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}], got {value}")
     return value
 
 
@@ -39,3 +46,22 @@ def comma_subset(choices):
         return values
 
     return parse
+
+
+def positive_number(text: str) -> float:
+    """argparse type of a duration or a CPU count: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {value}")
+    return value
+
+
+def path_arg(text: str) -> Path:
+    """argparse type of a file or folder option: a non-empty path (``--out ""`` would be
+    the current folder, which a typo should not write into)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty")
+    return Path(text)

@@ -7,7 +7,7 @@ Defaults: 5 demonstrations for bnc (the paper's BNC experiment), 9 for narrow-pa
 """
 from __future__ import annotations
 
-from kgrl_drake.commands.args import seed_arg
+from kgrl_drake.commands.args import path_arg, seed_arg
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 from kgrl_drake.commands.paths import writable_file
 
@@ -20,7 +20,7 @@ def add_arguments(parser) -> None:
                                               "narrow-passage)")
     parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--samples", type=int, default=400, help="samples per demonstration")
-    parser.add_argument("--out", required=True, help="output file (.npz or .csv)")
+    parser.add_argument("--out", type=path_arg, required=True, help="output file (.npz or .csv)")
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="bnc only: override the scenario's driver (default: the scenario's)")
     add_quiet_argument(parser)

@@ -7,13 +7,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from kgrl_drake.commands.args import path_arg, seed_arg
+
 
 def add_arguments(parser) -> None:
-    parser.add_argument("run_dir", type=Path, metavar="DIR", help="a `kgrl train` run folder")
+    parser.add_argument("run_dir", type=path_arg, metavar="DIR", help="a `kgrl train` run folder")
     parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes (default 10)")
     parser.add_argument("--deterministic", action="store_true",
                         help="act with the policy's mean action instead of sampling")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=seed_arg, default=None,
                         help="env seed (default: the training seed + 100000)")
 
 

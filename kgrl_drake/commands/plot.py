@@ -6,13 +6,13 @@ std over the seeds (DIRs) of one method.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
+from kgrl_drake.commands.args import path_arg
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("run_dirs", nargs="+", type=Path, metavar="DIR",
+    parser.add_argument("run_dirs", nargs="+", type=path_arg, metavar="DIR",
                         help="`kgrl train` run folders (one per method and seed)")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=path_arg, default=None,
                         help="output folder, or a .png path used as a prefix "
                              "(default: the first DIR's parent / plots)")
     parser.add_argument("--smooth", type=int, default=1, metavar="W",

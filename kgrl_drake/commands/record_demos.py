@@ -12,13 +12,14 @@ writes the kept demonstrations to ``FILE`` (``.npz`` or ``.csv``), each resample
 from __future__ import annotations
 
 from kgrl_drake.commands.paths import writable_file
+from kgrl_drake.commands.args import path_arg
 
 TASKS = ("bnc",)
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--task", choices=TASKS, required=True)
-    parser.add_argument("--out", required=True, help="output file (.npz or .csv)")
+    parser.add_argument("--out", type=path_arg, required=True, help="output file (.npz or .csv)")
     parser.add_argument("--port", type=int, default=None,
                         help="meshcat's port (default: the first free one from 7000)")
     parser.add_argument("--samples", type=int, default=400, help="samples per demonstration")

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import seed_arg
+from kgrl_drake.commands.args import path_arg, seed_arg
 from kgrl_drake.commands.paths import writable_dir
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
@@ -27,7 +27,7 @@ BNC_ERROR_SEED, BNC_EPISODES = 1004, 8
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("out"), help="output folder")
+    parser.add_argument("--out", type=path_arg, default=Path("out"), help="output folder")
     parser.add_argument("--episodes", type=int, default=5,
                         help="KGRL training episodes for the narrow-passage stage")
     parser.add_argument("--seed", type=seed_arg, default=0)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kgrl_drake.commands.args import comma_subset
+from kgrl_drake.commands.args import comma_subset, path_arg, positive_number
 
 METHODS = ("kgrl", "residual", "safe-residual")
 
@@ -40,10 +40,10 @@ def add_arguments(parser) -> None:
                         help="comma-separated, e.g. kgrl,residual,safe-residual")
     parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
-    parser.add_argument("--out", type=Path, required=True, help="sweep folder (one run folder per trial)")
+    parser.add_argument("--out", type=path_arg, required=True, help="sweep folder (one run folder per trial)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster to join: auto, or ray://host:10001 (default: a local Ray)")
-    parser.add_argument("--cpus-per-trial", type=float, default=1.0, metavar="C",
+    parser.add_argument("--cpus-per-trial", type=positive_number, default=1.0, metavar="C",
                         help="Ray CPUs per trial (default 1)")
     parser.add_argument("--num-cpus", type=int, default=None,
                         help="CPUs of the local Ray (default: this machine's)")
@@ -52,7 +52,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--algo", default=DEFAULT_ALGO, choices=sorted(ALGOS),
                         help=f"algorithm of every kgrl train (default {DEFAULT_ALGO}; fast_tqc: the "
                              "same update, faster)")
-    parser.add_argument("--hyperparams", type=Path, default=None, help="YAML passed to every kgrl train")
+    parser.add_argument("--hyperparams", type=path_arg, default=None, help="YAML passed to every kgrl train")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override passed to every kgrl train")
     parser.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
@@ -64,8 +64,6 @@ def trials_from_args(args) -> list:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if not args.cpus_per_trial > 0:
-        raise ValueError(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
     if args.max_retries < 0:
         raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
     if args.num_cpus is not None and args.num_cpus < 1:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from kgrl_drake.commands.args import path_arg, seed_arg
 from kgrl_drake.commands.progress import add_quiet_argument, wants_progress
 
 
@@ -30,11 +31,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--episodes", type=int, default=None,
                         help="total training episodes (default: the hyperparameters' "
                              "n_timesteps env steps)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, required=True, help="run folder (resumed if it exists)")
+    parser.add_argument("--seed", type=seed_arg, default=0)
+    parser.add_argument("--out", type=path_arg, required=True, help="run folder (resumed if it exists)")
     parser.add_argument("--algo", default=DEFAULT_ALGO, choices=sorted(ALGOS),
                         help=f"algorithm (default {DEFAULT_ALGO})")
-    parser.add_argument("--hyperparams", type=Path, default=None,
+    parser.add_argument("--hyperparams", type=path_arg, default=None,
                         help="zoo-format YAML keyed by env id, or a run's config.yaml "
                              "(default: hyperparams/<task>.yml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],

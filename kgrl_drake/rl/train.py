@@ -44,7 +44,8 @@ EPISODE_RUN_BUDGET = 2**40
 
 
 class RunDirError(ValueError):
-    """``--out`` cannot hold this run (a file, an unwritable folder, a foreign folder)."""
+    """``--out`` cannot hold this run (a file, an unwritable folder, a foreign folder, a run
+    whose checkpoints are all damaged)."""
 
 
 class RunDirInUseError(RuntimeError):
@@ -94,6 +95,7 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
                             overrides=overrides, checkpoint_every=every, algo=algo)
     if out_dir.exists() and not out_dir.is_dir():
         raise RunDirError(f"out: {out_dir} is a file, not a run folder")
+    _check_run_layout(out_dir)
     config_path = out_dir / "config.yaml"
     saved = load_config(config_path) if config_path.exists() else None
     if saved is not None and saved.get("legacy"):
@@ -110,9 +112,10 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
             log(f"{out_dir} already has {done} episodes (asked for {episodes}): nothing to "
                 "train, nothing changed")
             return out_dir
-    elif ckpt.list_checkpoints(out_dir / "checkpoints"):
-        raise RunDirError(f"out: {out_dir} holds checkpoints but no config.yaml; "
-                          "use a new --out")
+    elif out_dir.is_dir() and any(p.name != ".lock" for p in out_dir.iterdir()):
+        # Not a run of ours (no config.yaml): training would overwrite or delete its files.
+        raise RunDirError(f"out: {out_dir} is not empty and holds no kgrl train run "
+                          "(no config.yaml); use a new or empty --out")
     created = not out_dir.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -127,11 +130,27 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
         if saved is None and not ckpt.list_checkpoints(out_dir / "checkpoints"):
             if created:
                 shutil.rmtree(out_dir, ignore_errors=True)
-            else:
-                config_path.unlink(missing_ok=True)
+            else:  # the folder was empty before this run: empty it again
+                for child in out_dir.iterdir():
+                    if child.name != ".lock":
+                        shutil.rmtree(child) if child.is_dir() else child.unlink()
         raise
     finally:
         lock.close()
+
+
+#: What a run folder holds, folders and files: a damaged layout is refused before training.
+_RUN_FOLDERS = ("checkpoints", "tb")
+_RUN_FILES = ("config.yaml", "episodes.csv", "model.zip", "monitor.csv", "progress.json")
+
+
+def _check_run_layout(out_dir: Path) -> None:
+    for name in _RUN_FOLDERS:
+        if (out_dir / name).exists() and not (out_dir / name).is_dir():
+            raise RunDirError(f"out: {out_dir / name} is a file, expected a folder")
+    for name in _RUN_FILES:
+        if (out_dir / name).is_dir():
+            raise RunDirError(f"out: {out_dir / name} is a folder, expected a file")
 
 
 def _lock_run_dir(out_dir: Path):
@@ -247,8 +266,16 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
         model.load_replay_buffer(path / "replay_buffer.pkl")
         return model, ckpt.load_state(path)
 
+    had_checkpoints = bool(ckpt.list_checkpoints(ckpt_root)) or any(ckpt_root.glob("damaged_*"))
     found = ckpt.newest_intact(ckpt_root, load, log) if saved is not None else None
     if saved is not None and found is None:
+        if had_checkpoints:
+            # Starting over would overwrite the episodes, model and logs the damaged
+            # checkpoints were written with; that is the user's call, not ours.
+            raise RunDirError(f"out: {out_dir} has no intact checkpoint to resume from (the "
+                              "damaged ones are set aside as checkpoints/damaged_*), and a new "
+                              "run would overwrite its episodes.csv, model.zip and tb/; use a "
+                              "new --out, or delete the folder to start over")
         log(f"{out_dir} has no intact checkpoint: starting the run over")
     rows: list[dict[str, Any]] = list(found[1][1]["rows"]) if found else []
     monitor_path = out_dir / "monitor.csv"

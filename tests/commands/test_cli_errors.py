@@ -156,7 +156,7 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, fragments", [
-    (["sim", "--task", "bnc", "--seed", "-5"], ["argument --seed: must be a non-negative integer, got -5"]),
+    (["sim", "--task", "bnc", "--seed", "-5"], ["argument --seed: must be an integer in [0, 4294967295], got -5"]),
     (["demos", "--task", "bnc", "--seed", "x", "--out", "d.npz"], ["argument --seed:", "'x'"]),
     (["run", "--seed", "-1"], ["argument --seed:", "-1"]),
     (["sim", "--policy", "nonsense"], ["argument --policy: invalid choice: 'nonsense'"]),
@@ -165,10 +165,14 @@ def test_run_out_must_be_a_folder(tmp_path, capsys):
     (["bench", "tqc", "--threads", "two"], ["--threads must be comma-separated integers"]),
     (["bench", "kmp", "--families", "bogus"], ["argument --families: invalid choice: 'bogus'"]),
     (["bench", "bnc-kgrl", "--episodes", "abc"], ["argument --episodes: invalid int value: 'abc'"]),
-    (["bench", "bnc-kgrl", "--runs", "1", "--seed", "-1"], ["argument --seed: must be a non-negative integer"]),
+    (["bench", "bnc-kgrl", "--runs", "1", "--seed", "-1"], ["argument --seed: must be an integer in [0, 4294967295]"]),
     (["bench", "bnc-kgrl", "--runs", "1", "--error-seed-base", "-3"], ["argument --error-seed-base:", "-3"]),
     (["bench", "bnc-kgrl", "--fixed-error-seed", "-4"], ["argument --fixed-error-seed:", "-4"]),
     (["bench", "kmp", "--seed", "-1"], ["argument --seed:", "-1"]),
+    (["train", "--seed", "4294967296", "--out", "r"], ["argument --seed:", "4294967296"]),
+    (["eval", "r", "--seed", "-1"], ["argument --seed:", "-1"]),
+    (["sim", "--duration", "inf"], ["--duration:", "inf"]),
+    (["bench", "bnc-kgrl", "--episodes", "0"], ["--episodes", "0"]),
 ])
 def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
     """argparse's own errors too (it prints the usage above them by default)."""

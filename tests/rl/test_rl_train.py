@@ -6,6 +6,7 @@ import json
 import signal
 import socket
 import subprocess
+import shutil
 import time
 
 import pytest
@@ -332,7 +333,7 @@ def test_a_run_folder_in_use_is_refused(tmp_path):
 def test_checkpoints_without_a_config_are_not_adopted(tmp_path):
     out = _run(tmp_path / "run", episodes=2, checkpoint_every=1)
     (out / "config.yaml").unlink()
-    with pytest.raises(RunDirError, match="holds checkpoints but no config.yaml"):
+    with pytest.raises(RunDirError, match="is not empty and holds no kgrl train run"):
         _run(out, episodes=3)
 
 
@@ -374,3 +375,39 @@ def test_a_rerun_killed_before_its_first_checkpoint_starts_clean(tmp_path):
     assert (out / "episodes.csv").read_text() == first
     steps = [e.step for e in _tb_scalars(out).Scalars("episode/success")]
     assert len(steps) == 2 and steps[0] < steps[1]
+
+
+def test_a_folder_that_is_not_a_run_is_left_alone(tmp_path):
+    foreign = tmp_path / "project"
+    (foreign / "tb").mkdir(parents=True)
+    (foreign / "tb" / "notes.txt").write_text("precious")
+    (foreign / "model.zip").write_text("a user's model")
+    with pytest.raises(RunDirError, match=r"is not empty and holds no kgrl train run"):
+        _run(foreign, episodes=1)
+    assert (foreign / "tb" / "notes.txt").read_text() == "precious"
+    assert (foreign / "model.zip").read_text() == "a user's model"
+    assert sorted(p.name for p in foreign.iterdir()) == ["model.zip", "tb"]
+
+
+def test_a_run_whose_checkpoints_are_all_damaged_is_refused_not_restarted(tmp_path):
+    out = _run(tmp_path / "run", episodes=2, seed=1, checkpoint_every=1)
+    before = {name: (out / name).read_bytes() for name in ("episodes.csv", "model.zip")}
+    for path in (out / "checkpoints").glob("ep_*"):
+        (path / "model.zip").write_bytes(b"truncated")
+    with pytest.raises(RunDirError, match=r"has no intact checkpoint to resume from"):
+        _run(out, episodes=3, seed=1, checkpoint_every=1, log=lambda _: None)
+    assert {name: (out / name).read_bytes() for name in before} == before
+    with pytest.raises(RunDirError, match=r"has no intact checkpoint to resume from"):
+        _run(out, episodes=3, seed=1, checkpoint_every=1)  # now all set aside as damaged_*
+
+
+@pytest.mark.parametrize("name, kind", [("checkpoints", "file"), ("tb", "file"),
+                                        ("model.zip", "folder"), ("episodes.csv", "folder")])
+def test_a_damaged_run_layout_is_refused_before_training(tmp_path, name, kind):
+    out = _run(tmp_path / "run", episodes=1, seed=1)
+    target = out / name
+    shutil.rmtree(target) if target.is_dir() else target.unlink()
+    target.mkdir() if kind == "folder" else target.write_text("x")
+    with pytest.raises(RunDirError, match=f"{name} is a {kind}, expected a "
+                                          f"{'file' if kind == 'folder' else 'folder'}"):
+        _run(out, episodes=2, seed=1)
