@@ -75,8 +75,24 @@ def trials_from_args(args) -> list:
         extra += ["--set", override]
     if args.checkpoint_every is not None:
         extra += ["--checkpoint-every", str(args.checkpoint_every)]
-    return [Trial(args.task, m, s, args.episodes, tuple(extra))
-            for s in _int_list(args.seeds, "seeds") for m in args.methods]
+    seeds = _int_list(args.seeds, "seeds")
+    _check_run_settings(args, seeds[0])
+    return [Trial(args.task, m, s, args.episodes, tuple(extra)) for s in seeds for m in args.methods]
+
+
+def _check_run_settings(args, seed: int) -> None:
+    """What every trial's ``kgrl train`` would check first (task, method, hyperparameters,
+    overrides, algorithm), checked once here: a typo is one error line before Ray starts,
+    not the same failure in every trial."""
+    from kgrl_drake.rl.algos import algo_class, check_kwargs
+    from kgrl_drake.rl.config import algo_kwargs, resolve_config
+
+    for method in args.methods:
+        config = resolve_config(args.task, method, seed, episodes=args.episodes,
+                                hyperparams=args.hyperparams, overrides=args.overrides,
+                                checkpoint_every=args.checkpoint_every, algo=args.algo)
+        check_kwargs(algo_class(args.algo), algo_kwargs(config["hyperparams"]),
+                     f"hyperparams [{config['env_id'] or config['task']}]")
 
 
 def main(args) -> int:

@@ -117,8 +117,13 @@ def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsy
     with pytest.raises(SweepError, match="name"):
         Trial(TOY_TASK, "kgrl", 0, 1, name="../elsewhere")
     for argv, field in ((["--seeds", "0,x"], "--seeds"), (["--methods", "kgrl,fancy"], "--methods"),
-                        (["--episodes", "0"], "--episodes"), (["--cpus-per-trial", "0"], "--cpus-per-trial")):
-        base = {"--methods": "kgrl", "--seeds": "0", "--episodes": "1"}
+                        (["--episodes", "0"], "--episodes"), (["--cpus-per-trial", "0"], "--cpus-per-trial"),
+                        (["--cpus-per-trial", "inf"], "--cpus-per-trial"),
+                        # checked before Ray starts, as every trial's kgrl train would
+                        (["--set", "foo=1"], "foo: not a TQC argument"),
+                        (["--checkpoint-every", "0"], "checkpoint_every"),
+                        (["--hyperparams", str(tmp_path / "missing.yml")], "missing.yml")):
+        base = {"--methods": "kgrl", "--seeds": "0", "--episodes": "1", "--hyperparams": str(TOY_YAML)}
         base.update(dict(zip(argv[::2], argv[1::2])))
         args = ["sweep", "--task", TOY_TASK, "--out", str(tmp_path / "x")]
         for key, value in base.items():
@@ -171,8 +176,8 @@ def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypa
     monkeypatch.setattr(ray, "init", refuse)
     with pytest.raises(SweepError, match="address 'ray://nowhere:10001': cannot connect"):
         run_sweep([Trial(TOY_TASK, "kgrl", 0, 1)], tmp_path, address="ray://nowhere:10001")
-    code = cli.main(["sweep", "--task", TOY_TASK, "--methods", "kgrl", "--seeds", "0", "--episodes", "1",
-                     "--address", "auto", "--out", str(tmp_path)])
+    code = cli.main(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods", "kgrl",
+                     "--seeds", "0", "--episodes", "1", "--address", "auto", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "address 'auto'" in err and len(err.splitlines()) == 1
 
@@ -181,8 +186,9 @@ def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypa
 def test_the_sweep_command_passes_its_algorithm_to_every_run(argv, algo):
     from kgrl_drake.commands.sweep import trials_from_args
 
-    args = cli.build_parser().parse_args(["sweep", "--task", TOY_TASK, "--methods", "kgrl,residual",
-                                          "--seeds", "0,1", "--episodes", "1", "--out", "sw", *argv])
+    args = cli.build_parser().parse_args(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML),
+                                          "--methods", "kgrl,residual", "--seeds", "0,1",
+                                          "--episodes", "1", "--out", "sw", *argv])
     trials = trials_from_args(args)
     assert len(trials) == 4
     for trial in trials:
