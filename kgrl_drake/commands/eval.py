@@ -20,9 +20,13 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    from kgrl_drake.commands.paths import writable_file
     from kgrl_drake.rl.episodes import summary_table
     from kgrl_drake.rl.evaluate import evaluate
 
+    if args.run_dir.is_dir():  # the results go into the run folder: checked before the episodes
+        writable_file(args.run_dir / "eval.json", "DIR", (".json",))
+        writable_file(args.run_dir / "eval_episodes.csv", "DIR", (".csv",))
     try:
         result = evaluate(args.run_dir, episodes=args.episodes, deterministic=args.deterministic,
                           seed=args.seed)

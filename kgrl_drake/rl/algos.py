@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
 from numbers import Real
 from typing import Any, Callable, Mapping
 
@@ -31,7 +32,11 @@ def _integer(value: Any, least: int) -> bool:
 
 
 def _number(value: Any) -> bool:
-    return isinstance(value, Real) and not isinstance(value, bool)
+    return isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _flag(value: Any) -> bool:
+    return isinstance(value, bool)
 
 
 def _train_freq(value: Any) -> bool:
@@ -56,6 +61,14 @@ VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gamma": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
     # 'auto' and 'auto_<initial value>' the algorithm checks itself.
     "ent_coef": (lambda v: isinstance(v, str) or (_number(v) and v >= 0), "'auto', 'auto_<x>' or a number >= 0"),
+    # A schedule (a callable) cannot come from YAML; a number must be finite, or the first
+    # gradient step turns every weight into NaN.
+    "learning_rate": (lambda v: callable(v) or (_number(v) and v > 0), "a finite number > 0"),
+    "target_entropy": (lambda v: v == "auto" or _number(v), "'auto' or a finite number"),
+    # SB3 reads any non-empty string as True.
+    "use_sde": (_flag, "true or false"),
+    "use_sde_at_warmup": (_flag, "true or false"),
+    "optimize_memory_usage": (_flag, "true or false"),
 }
 
 

@@ -31,6 +31,7 @@ import dataclasses
 import hashlib
 import importlib.metadata
 import json
+import math
 import platform
 from pathlib import Path
 from typing import Any, Mapping
@@ -134,7 +135,8 @@ def check_section(section: Any, source: str) -> dict[str, Any]:
     if "n_timesteps" not in section:
         raise ConfigError(f"{source}: n_timesteps: missing (the zoo's training budget in env steps)")
     steps = section["n_timesteps"]
-    if isinstance(steps, bool) or not isinstance(steps, (int, float)) or steps < 1 or steps != int(steps):
+    if (isinstance(steps, bool) or not isinstance(steps, (int, float)) or not math.isfinite(steps)
+            or steps < 1 or steps != int(steps)):
         raise ConfigError(f"{source}: n_timesteps: must be a positive whole number, got {steps!r}")
     section["n_timesteps"] = int(steps)
     env_kwargs = section.setdefault("env_kwargs", {})

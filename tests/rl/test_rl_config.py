@@ -86,6 +86,8 @@ def test_algorithms_come_from_the_algos_table():
     ("gradient_steps", 0), ("gradient_steps", -2), ("train_freq", 0), ("train_freq", (8, "hour")),
     ("n_steps", 0), ("tau", 0.0), ("tau", 1.5), ("gamma", -0.1), ("gamma", True),
     ("ent_coef", -0.1), ("top_quantiles_to_drop_per_net", -1),
+    ("learning_rate", float("inf")), ("learning_rate", 0.0), ("target_entropy", float("nan")),
+    ("tau", float("nan")), ("use_sde", "abc"), ("optimize_memory_usage", "false"),
 ])
 def test_values_sb3_would_take_and_fail_on_later_are_named(key, value):
     """TQC's constructor takes these (and then fails many steps in, or runs nonsense)."""
@@ -97,7 +99,8 @@ def test_values_in_range_pass():
     check_kwargs(algo_class("tqc"), {"batch_size": 1, "learning_starts": 0, "gradient_steps": -1,
                                       "train_freq": (1, "episode"), "tau": 1.0, "gamma": 0.0,
                                       "ent_coef": "auto_0.1", "top_quantiles_to_drop_per_net": 4,
-                                      "policy_kwargs": {"n_quantiles": 5}}, "x")
+                                      "policy_kwargs": {"n_quantiles": 5}, "learning_rate": 1e-3,
+                                      "target_entropy": "auto", "use_sde": False}, "x")
 
 
 @pytest.mark.parametrize("quantiles, dropped", [(None, 25), (5, 5)])

@@ -134,3 +134,13 @@ def test_eval_writes_a_summary_of_fresh_episodes(runs, capsys):
     # deterministic policy + seeded env: the evaluation repeats exactly
     assert cli.main(["eval", str(run), "--episodes", "3", "--deterministic"]) == 0
     assert read_episodes(run / "eval_episodes.csv") == rows
+
+
+def test_eval_checks_its_outputs_before_the_episodes(tmp_path, capsys):
+    from kgrl_drake import cli
+
+    run = tmp_path / "run"
+    (run / "eval.json").mkdir(parents=True)
+    code = cli.main(["eval", str(run), "--episodes", "1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err == f"kgrl eval: error: DIR: {run / 'eval.json'} is a folder, expected a file name"
