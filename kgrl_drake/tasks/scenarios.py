@@ -110,12 +110,19 @@ def check_scenario(obj: Any, path: str = "") -> Any:
 
 
 # ---- range checks for __post_init__ ----------------------------------------------------------
+#: The largest integer a scenario field takes (a count, a seed); above it nothing sensible runs.
+MAX_SCENARIO_INT = 2**53
+
+
 def check_number(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None:
     """``name: must be > gt`` etc.; NaN and infinities are rejected too."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f"{name}: expected a number, got {value!r}")
     if not math.isfinite(value):
         raise ScenarioError(f"{name}: must be finite, got {value!r}")
+    if isinstance(value, int) and abs(value) > MAX_SCENARIO_INT:
+        # Counts and seeds; a YAML 1e300 loads into an int field as a 301-digit integer.
+        raise ScenarioError(f"{name}: must be at most {MAX_SCENARIO_INT} in size, got {value:.3g}")
     for bound, ok, text in ((gt, lambda b: value > b, ">"), (ge, lambda b: value >= b, ">="),
                             (lt, lambda b: value < b, "<"), (le, lambda b: value <= b, "<=")):
         if bound is not None and not ok(bound):
@@ -244,6 +251,9 @@ def _struct_type(annotation):
 
 def _reason(err: BaseException) -> str:
     text = str(err).strip().splitlines()
+    if text and re.fullmatch(r"-?\d{19,}", text[0]):
+        # The loader's whole message for an integer field given a number beyond int64.
+        return f"expected an integer, got one with {len(text[0].lstrip('-'))} digits"
     # "Expected a <class 'float'> value for 'radius' ..." -> "Expected a float value ..."
     return re.sub(r"<class '([\w.]+)'>", r"\1", text[0]) if text else type(err).__name__
 

@@ -46,7 +46,8 @@ def test_yaml_spells_out_the_dataclass_defaults(scenario):
     ("plant_config.time_step=fast", "narrow_passage.plant_config.time_step: "),
     ("plant_config.contact_model=pointy", "narrow_passage.plant_config.contact_model: expected one of"),
     ("plant_config.contact_mode=point", "narrow_passage.plant_config.contact_mode: unknown field"),
-    ("policy_period=0.003", "narrow_passage.policy_period: must be a multiple"),
+    ("policy_period=0.003", "narrow_passage.policy_period: must be >= plant_config.time_step"),
+    ("policy_period=0.0125", "narrow_passage.policy_period: must be a multiple"),
     ("start=[0.2]", "narrow_passage.start: expected 2 numbers"),
     ("start=[0.3, 0.63]", "narrow_passage.start: the robot would start inside wall"),
     ("episode_steps=401", "narrow_passage.episode_steps: 401 exceeds"),
@@ -72,6 +73,9 @@ def test_yaml_spells_out_the_dataclass_defaults(scenario):
     ("constraints.speed_limit=[0.8, 0.8]", "narrow_passage.constraints.speed_limit: Expected a "
                                           "float value"),
     ("robot.radius=[1, 2]", "narrow_passage.robot.radius: Expected a float value"),
+    ("plant_config.time_step=1e9", "narrow_passage.policy_period: must be >= plant_config.time_step"),
+    ("episode_steps=1e300", "narrow_passage.episode_steps: must be at most 9007199254740992 in size"),
+    ("demonstrations.n=1e300", "narrow_passage.demonstrations.n: must be at most"),
 ])
 def test_bad_fields_are_named_in_one_line(override, message):
     """Wrong types and unknown keys (the loader's errors) and range checks alike."""

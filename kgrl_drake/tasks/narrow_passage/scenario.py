@@ -315,6 +315,11 @@ class NarrowPassageScenario:
         self.start = check_vector("start", self.start, 2)
         check_plant_config(self.plant_config)
         time_step = self.plant_config.time_step
+        # At least one plant step per policy step (a step longer than the period rounds
+        # the ratio below to 0, which the multiple test would pass).
+        if self.policy_period < time_step:
+            raise ScenarioError(f"policy_period: must be >= plant_config.time_step ({time_step}), "
+                                f"got {self.policy_period}")
         ratio = self.policy_period / time_step
         if abs(ratio - round(ratio)) > 1e-9:
             raise ScenarioError(f"policy_period: must be a multiple of plant_config.time_step "
