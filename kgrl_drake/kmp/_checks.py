@@ -1,6 +1,8 @@
 """Input validation shared by the KMP modules. Each check names the offending field."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from kgrl_drake.kmp.errors import (NonFiniteError, NonIncreasingInputError,
@@ -123,6 +125,18 @@ def check_reference(s, mu, sigma, *, names=("s", "mu", "sigma")):
     check_shape(nsig, sigma, (n, o, o))
     check_covariances(nsig, sigma)
     return s, mu, sigma
+
+
+def is_whole(value, least: int = 1) -> bool:
+    """``value`` is an integer (an int, or a float with an integral value) >= ``least``;
+    NaN, infinities, booleans and strings are not (``int(nan)`` would raise a bare ValueError)."""
+    if isinstance(value, (bool, str, bytes)):
+        return False
+    try:
+        as_float = float(value)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(as_float) and as_float == int(as_float) and as_float >= least
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:

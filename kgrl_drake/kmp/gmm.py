@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-from kgrl_drake.kmp._checks import as_float_array, check_reference, check_shape
+from kgrl_drake.kmp._checks import as_float_array, check_reference, check_shape, is_whole
 from kgrl_drake.kmp.errors import ShapeError
 
 
@@ -50,14 +50,14 @@ def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
     data = np.hstack([s, eta])
     n_samples = data.shape[0]
     if n_components is not None:
-        if int(n_components) != n_components or n_components < 1:
+        if not is_whole(n_components):
             raise ShapeError("n_components", f"must be a positive int or None, got {n_components!r}")
         if n_components > n_samples:
             raise ShapeError("n_components", f"{n_components} components need at least as many "
                                              f"samples, got {n_samples}")
         candidates = [int(n_components)]
     else:
-        if int(max_components) != max_components or max_components < 1:
+        if not is_whole(max_components):
             raise ShapeError("max_components", f"must be a positive int, got {max_components!r}")
         candidates = list(range(1, min(int(max_components), n_samples) + 1))
     best, best_bic = None, np.inf

@@ -58,7 +58,7 @@ from typing import Callable
 import numpy as np
 
 from kgrl_drake.kmp._checks import (as_float_array, check_constraints, check_points,
-                                    check_reference)
+                                    check_reference, is_whole)
 from kgrl_drake.kmp._linalg import Gt_apply, SpdFactor, blockdiag, psd_part
 from kgrl_drake.kmp.errors import NonFiniteError, QpSolveError, ShapeError, XiSizeError
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel
@@ -189,7 +189,7 @@ class RecedingHorizonStepper:
                  precompute: bool = True, window: str | None = None, G_v=None, c_v=None,
                  max_step=None):
         s, mu, sigma = check_reference(s, mu, sigma)
-        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+        if not is_whole(horizon):
             raise ShapeError("horizon", f"must be an int >= 1, got {horizon!r}")
         self.horizon = int(horizon)
         if window is None:

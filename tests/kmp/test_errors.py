@@ -166,3 +166,11 @@ def test_zero_covariance_is_named_as_the_cause_of_joint_infeasibility():
     # Sigma = 0 pins the output to the mean: the error says so, not only "the kernel".
     with pytest.raises(InfeasibleConstraintsError, match=r"sigma is zero at points \[0"):
         lcns_kmp_predict(S, MU, np.zeros_like(SIG), S, G=[[1.0, 0.0]], c=[0.2])
+
+
+@pytest.mark.parametrize("value", [np.inf, np.nan, 2.5, True, "4"])
+def test_counts_that_are_not_whole_numbers_are_named(value):
+    with pytest.raises(ShapeError, match=r"^horizon: must be an int >= 1"):
+        RecedingHorizonStepper(S, MU, SIG, horizon=value)
+    with pytest.raises(ShapeError, match=r"^max_components: must be a positive int"):
+        fit_gmm(S, MU, max_components=value)
