@@ -356,6 +356,9 @@ def main(argv=None) -> int:
     from kgrl_drake.rl.episodes import atomic_write_text
 
     out = args.out
+    if args.report and not any((run_dir(out, m, s) / "episodes.csv").is_file()
+                               for m in args.methods for s in range(args.seeds)):
+        raise ValueError(f"--report: no runs with an episodes.csv in {out}")
     out.mkdir(parents=True, exist_ok=True)
     configs = {m: resolve_config(args.task, m, 0, hyperparams=args.hyperparams, overrides=args.overrides)
                for m in args.methods}

@@ -187,3 +187,11 @@ def test_negative_sweep_seeds_are_refused_before_ray_starts(tmp_path):
                     "--episodes", "1", "--out", out)
     assert_one_line_error(proc, "sweep", "--seeds must be non-negative, got -1")
     assert not out.exists()
+
+
+def test_a_report_on_a_folder_without_runs_is_refused(tmp_path):
+    # A typo in --out used to print an all-n/a table, write it there and exit 0.
+    typo = tmp_path / "narow_passage"
+    proc = run_kgrl("bench", "narrow-passage", "--report", "--out", str(typo))
+    assert_one_line_error(proc, "bench", "--report: no runs with an episodes.csv in")
+    assert not typo.exists()
