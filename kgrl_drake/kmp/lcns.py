@@ -202,6 +202,8 @@ def check_settings(mu, *, l, lam, beta, kernel, with_velocity, solver, s=None):
     kernel = SquaredExponential(l) if kernel is None else kernel
     if not callable(kernel):
         raise ShapeError("kernel", f"must be callable, got {type(kernel).__name__}")
+    if with_velocity not in (True, False):  # bool("no") is True
+        raise ShapeError("with_velocity", f"expected True or False, got {with_velocity!r}")
     with_velocity = bool(with_velocity)
     if with_velocity and s is not None and s.ndim == 2 and s.shape[1] != 1:
         raise ShapeError("with_velocity", f"needs a scalar input s (N,); d eta/ds is not "
@@ -324,6 +326,8 @@ class LcNsKmp:
             self.G, self.c = np.zeros((self.n_points, 0, D)), np.zeros((self.n_points, 0))
         self.n_constraints = 0 if self.G is None else self.G.shape[1]
         nf = self.n_points * self.n_constraints
+        if working_set not in (None, True, False):  # bool("no") is True
+            raise ShapeError("working_set", f"expected True, False or None, got {working_set!r}")
         self.working_set = (nf > WORKING_SET_MIN_ROWS) if working_set is None else bool(working_set)
         if self.G_v is not None:
             if working_set:

@@ -117,7 +117,10 @@ def load_hyperparams(path: str | Path, key: str) -> dict[str, Any]:
                           f"got {type(data).__name__}")
     name = key if key in data else "default" if "default" in data else None
     if name is None:
-        sections = ", ".join(str(k) for k in data if k != "run") or "none"
+        keys = [str(k) for k in data if k != "run"]
+        # At most five, each cut short: the file may not be a hyperparameter file at all.
+        sections = ", ".join(k if len(k) <= 40 else k[:37] + "..." for k in keys[:5]) or "none"
+        sections += f", ... ({len(keys)} in all)" if len(keys) > 5 else ""
         raise ConfigError(f"hyperparams file {path} has no section for {key!r} "
                           f"(sections: {sections})")
     return check_section(data[name], f"{path} [{name}]")

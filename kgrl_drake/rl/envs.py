@@ -96,6 +96,9 @@ def make_task_env(task: str, method: str | None, *, seed: int | None = None,
     """Build the env of ``task`` for ``method``; checks that it is a gymnasium Env."""
     ref = resolve_env(task, method)
     kwargs = dict(env_kwargs or {})
+    for key in ("seed", "method"):  # the run's own settings, not env keywords
+        if key in kwargs:
+            raise ValueError(f"env_kwargs.{key}: set by the run (--{key}), not an env keyword")
     if ref.env_id is not None:
         env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
     else:

@@ -174,3 +174,11 @@ def test_counts_that_are_not_whole_numbers_are_named(value):
         RecedingHorizonStepper(S, MU, SIG, horizon=value)
     with pytest.raises(ShapeError, match=r"^max_components: must be a positive int"):
         fit_gmm(S, MU, max_components=value)
+
+
+def test_flags_must_be_booleans():
+    # bool("no") is True: a string flag would switch the option on.
+    with pytest.raises(ShapeError, match=r"^working_set: expected True, False or None, got 'no'"):
+        LcNsKmp(S, MU, SIG, working_set="no")
+    with pytest.raises(ShapeError, match=r"^with_velocity: expected True or False, got 'no'"):
+        LcNsKmp(S, MU, SIG, with_velocity="no")

@@ -224,3 +224,11 @@ def test_malformed_run_config_names_the_field(tmp_path, text, match):
     path.write_text(text)
     with pytest.raises(cfg.ConfigError, match=match):
         cfg.load_config(path)
+
+
+def test_a_file_that_is_not_a_hyperparameter_file_is_not_printed(tmp_path):
+    path = tmp_path / "other.yml"
+    path.write_text("".join(f"key_{i}_{'x' * 60}: 1\n" for i in range(30)))
+    with pytest.raises(cfg.ConfigError) as err:
+        cfg.load_hyperparams(path, "kgrl/NarrowPassage-KGRL-v0")
+    assert len(str(err.value)) < 400 and "(30 in all)" in str(err.value)

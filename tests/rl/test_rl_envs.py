@@ -100,3 +100,11 @@ def test_task_resolution_errors_and_registration():
     with pytest.raises(TypeError, match="not a gymnasium.Env"):
         register_task("not-an-env", lambda method, seed=None: object())
         make_task_env("not-an-env", "kgrl")
+
+
+@pytest.mark.parametrize("key", ["seed", "method"])
+def test_the_runs_own_settings_are_not_env_keywords(key):
+    from kgrl_drake.rl.envs import make_task_env
+
+    with pytest.raises(ValueError, match=rf"^env_kwargs.{key}: set by the run \(--{key}\)"):
+        make_task_env("narrow-passage", "kgrl", seed=0, env_kwargs={key: 3})
