@@ -148,6 +148,23 @@ def check_choice(name: str, value, choices: Iterable) -> None:
         raise ScenarioError(f"{name}: expected one of {list(choices)}, got {value!r}")
 
 
+def check_directives(name: str, directives) -> None:
+    """Each weld's ``X_PC`` finite: a NaN pose loads, and fails only when the plant is
+    built, with a message naming neither the field nor the file."""
+    for i, directive in enumerate(directives):
+        weld = directive.add_weld
+        if weld is None or weld.X_PC is None or not weld.X_PC.IsDeterministic():
+            continue
+        where = f"{name}[{i}].add_weld.X_PC"
+        check_vector(f"{where}.translation", weld.X_PC.translation, 3)
+        try:
+            rotation = weld.X_PC.GetDeterministicValue().rotation().matrix()
+        except (RuntimeError, ValueError) as err:
+            raise ScenarioError(f"{where}.rotation: {str(err).splitlines()[0]}") from None
+        if not np.all(np.isfinite(rotation)):
+            raise ScenarioError(f"{where}.rotation: must be finite")
+
+
 def check_plant_config(config, name: str = "plant_config") -> None:
     """The string fields of a ``MultibodyPlantConfig`` that Drake would otherwise reject
     only when the plant is built, and a positive ``time_step`` (a discrete plant)."""

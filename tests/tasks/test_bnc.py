@@ -66,6 +66,10 @@ def test_hold_does_not_lock(scenario):
     ("kgrl.solver=cvx", r"^bnc\.kgrl\.solver: expected one of"),
     # the speed limit is the narrow passage's (its stepper's derivative rows), not BNC's
     ("kgrl.constraints.speed_limit=0.8", r"^bnc\.kgrl\.constraints\.speed_limit: unknown field"),
+    ("directives=[{add_weld: {parent: world, child: jack::base, X_PC: {translation: [.nan, 0, 0]}}}]",
+     r"^bnc\.directives\[0\]\.add_weld\.X_PC\.translation: must be finite"),
+    ("arm.directives=[{add_weld: {parent: world, child: x::y, X_PC: {translation: [0, .inf, 0]}}}]",
+     r"^bnc\.arm\.directives\[0\]\.add_weld\.X_PC\.translation: must be finite"),
 ])
 def test_scenario_errors_name_the_field_path(override, match):
     with pytest.raises(ScenarioError, match=match):

@@ -31,7 +31,8 @@ from kgrl_drake.tasks import scenarios
 from kgrl_drake.tasks.bnc.policies import POSE_NAMES
 from kgrl_drake.tasks.bnc.reward import W_ACTION, W_FORCE
 from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
-                                        check_number, check_plant_config, check_vector)
+                                        check_directives, check_number, check_plant_config,
+                                        check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
@@ -160,6 +161,7 @@ class Arm:
     wrench_limit: np.ndarray = _vector(5.0, 5.0, 5.0, 40.0, 40.0, 40.0)
 
     def __post_init__(self):
+        check_directives("directives", self.directives)
         self.q_nominal = check_vector("q_nominal", self.q_nominal, 7)
         self.wrench_limit = _positive("wrench_limit", self.wrench_limit, 6)
         self.stiffness = _positive("stiffness", self.stiffness, 6)
@@ -304,6 +306,7 @@ class BncScenario:
         check_number("plant_config.time_step", self.plant_config.time_step, le=MAX_TIME_STEP)
         if not self.directives:
             raise ScenarioError("directives: expected a non-empty list of model directives")
+        check_directives("directives", self.directives)
         check_choice("driver", self.driver, DRIVERS)
 
 
