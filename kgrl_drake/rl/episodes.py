@@ -141,8 +141,17 @@ def _parse(cell: str) -> int | float:
 def read_episodes(path: Path) -> list[dict[str, Any]]:
     """Rows of an ``episodes.csv``, typed; a bad cell is named by line and column."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder, expected a file")
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist")
+    try:
+        return _read_rows(path)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text CSV file") from None
+
+
+def _read_rows(path: Path) -> list[dict[str, Any]]:
     with path.open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -160,6 +169,11 @@ def read_episodes(path: Path) -> list[dict[str, Any]]:
                 except ValueError:
                     raise ValueError(f"{path}:{line}: column {name}: not a number: "
                                      f"{cell!r}") from None
+            # Each episode once, in order: a duplicated or shuffled row would be plotted
+            # and summed as if it were another episode.
+            if row.get("episode") != len(rows):
+                raise ValueError(f"{path}:{line}: episode {row.get('episode')!r}, expected "
+                                 f"{len(rows)} (the rows count the episodes from 0)")
             rows.append(row)
     return rows
 

@@ -144,3 +144,20 @@ def test_eval_checks_its_outputs_before_the_episodes(tmp_path, capsys):
     code = cli.main(["eval", str(run), "--episodes", "1"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err == f"kgrl eval: error: DIR: {run / 'eval.json'} is a folder, expected a file name"
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"episode,success,return,length\n0,1,1.0,5\n0,1,1.0,5\n", "episodes.csv:3: episode 0, expected 1"),
+    (b"\xff\xfe\x00binary", "episodes.csv: not a text CSV file"),
+])
+def test_a_broken_episodes_csv_is_named(tmp_path, content, message):
+    from kgrl_drake.rl.episodes import read_episodes
+
+    path = tmp_path / "episodes.csv"
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match=message):
+        read_episodes(path)
+    path.unlink()
+    path.mkdir()
+    with pytest.raises(ValueError, match="is a folder, expected a file"):
+        read_episodes(path)
