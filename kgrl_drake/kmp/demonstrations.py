@@ -59,6 +59,8 @@ class Demonstrations:
         if eta.ndim != 3 or eta.shape[:2] != s.shape[:2]:
             raise ValueError(f"eta: expected shape (M, N, O) = {s.shape[:2] + ('O',)}, got "
                              f"{eta.shape}")
+        if s.shape[0] < 1:
+            raise ValueError("s: expected at least one demonstration, got 0")
         if s.shape[1] < 2:
             raise ValueError(f"s: each demonstration needs at least 2 samples, got {s.shape[1]}")
         _check_finite("s", s)
@@ -72,8 +74,14 @@ class Demonstrations:
                     f"{s[m, n + 1]:g} <= s[{n}]={s[m, n]:g}")
         inputs = self._input_names(s)
         names = tuple(str(n) for n in self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
+        if isinstance(self.names, str):  # "xy" would be read as the names x and y
+            raise ValueError(f"names: expected a sequence of names, got the string {self.names!r}")
         if len(names) != eta.shape[2]:
             raise ValueError(f"names: expected {eta.shape[2]} output names, got {len(names)}")
+        reserved = [n for n in names if n.startswith("in:") or n == "demo"]
+        if reserved:  # the CSV format's own columns: the file would not load back
+            raise ValueError(f"names: {reserved[0]!r} is reserved by the CSV format "
+                             "(demo, in:<input>)")
         if len(set(names)) != len(names) or set(inputs) & set(names):
             raise ValueError(f"names: output names must be unique and differ from the input "
                              f"name(s) {inputs if s.ndim == 3 else inputs[0]!r}, got {names}")

@@ -141,3 +141,15 @@ def test_with_derivatives_appends_exact_derivatives_of_a_quadratic():
     assert dv.names == ("x", "y", "d_x", "d_y") and dv.n_outputs == 4
     np.testing.assert_allclose(dv.eta[0, 1:-1, 2], 2 * t[1:-1], atol=1e-12)
     np.testing.assert_allclose(dv.eta[1, :, 3], 3.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"s": np.zeros((0, 5)), "eta": np.zeros((0, 5, 2))}, "^s: expected at least one demonstration"),
+    ({"names": ("in:x", "c")}, "^names: 'in:x' is reserved by the CSV format"),
+    ({"names": ("demo", "c")}, "^names: 'demo' is reserved"),
+    ({"names": "xy"}, "^names: expected a sequence of names, got the string 'xy'"),
+])
+def test_demonstrations_that_could_not_be_saved_and_loaded_are_refused(kwargs, message):
+    base = {"s": np.tile(np.linspace(0, 1, 5), (2, 1)), "eta": np.zeros((2, 5, 2))}
+    with pytest.raises(ValueError, match=message):
+        Demonstrations(**{**base, **kwargs})
