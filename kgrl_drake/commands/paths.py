@@ -31,6 +31,8 @@ def writable_file(path: str | os.PathLike, option: str, suffixes: tuple[str, ...
     """
     path = Path(path)
     if path.suffix.lower() not in suffixes:
+        if path.name.lower() in suffixes:  # ".html": a suffix with no name (Path says no suffix)
+            raise PathError(f"{option}: {str(path)!r} needs a file name before {path.name}")
         raise PathError(f"{option}: {str(path)!r} must end in {' or '.join(suffixes)}")
     if path.is_dir():
         raise PathError(f"{option}: {path} is a folder, expected a file name")

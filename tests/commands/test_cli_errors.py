@@ -60,6 +60,9 @@ def test_record_must_be_html(tmp_path, capsys, no_simulation):
     status, err = _in_process(capsys, "sim", "--record", str(tmp_path / "x.txt"))
     assert status == 2
     assert err == f"kgrl sim: error: --record: '{tmp_path / 'x.txt'}' must end in .html"
+    status, err = _in_process(capsys, "sim", "--record", str(tmp_path / ".html"))
+    assert (status, err) == (2, f"kgrl sim: error: --record: '{tmp_path / '.html'}' needs a file "
+                                "name before .html")
 
 
 def test_record_into_a_folder_or_under_a_file_is_refused(tmp_path, capsys, no_simulation):
