@@ -198,3 +198,10 @@ def test_a_report_on_a_folder_without_runs_is_refused(tmp_path):
     proc = run_kgrl("bench", "narrow-passage", "--report", "--out", str(typo))
     assert_one_line_error(proc, "bench", "--report: no runs with an episodes.csv in")
     assert not typo.exists()
+
+
+def test_a_missing_hyperparameter_file_is_bad_input(tmp_path):
+    proc = run_kgrl("train", "--method", "kgrl", "--episodes", "1", "--out", str(tmp_path / "r"),
+                    "--hyperparams", str(tmp_path / "missing.yml"))
+    assert_one_line_error(proc, "train", "hyperparams file", "missing.yml does not exist")
+    assert not (tmp_path / "r").exists()
