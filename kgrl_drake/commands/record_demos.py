@@ -11,8 +11,8 @@ writes the kept demonstrations to ``FILE`` (``.npz`` or ``.csv``), each resample
 """
 from __future__ import annotations
 
-from kgrl_drake.commands.paths import writable_file
 from kgrl_drake.commands.args import path_arg
+from kgrl_drake.commands.paths import writable_file
 
 TASKS = ("bnc",)
 
