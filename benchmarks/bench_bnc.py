@@ -71,11 +71,11 @@ def main(argv=None) -> int:
     if args.demos:
         args.demos = readable_file(args.demos, "--demos")
 
-    from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
+    from kgrl_drake.tasks.bnc import POSE_NAMES, generate_demonstrations, load_scenario, run_episode
 
     scenario = load_scenario(overrides={"driver": args.driver} if args.driver else None)
     t0 = time.perf_counter()
-    demos = (load_demonstrations(args.demos, "--demos") if args.demos
+    demos = (load_demonstrations(args.demos, "--demos", POSE_NAMES) if args.demos
              else generate_demonstrations(n=5, seed=0, scenario=scenario))
     demo_wall = time.perf_counter() - t0
     if args.json and not args.demos:

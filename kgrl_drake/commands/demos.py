@@ -12,6 +12,8 @@ from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 from kgrl_drake.commands.paths import writable_file
 
 DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
+#: The narrow passage's demonstrator spreads its paths between two extremes.
+MIN_N = {"bnc": 1, "narrow-passage": 2}
 
 
 def add_arguments(parser) -> None:
@@ -29,8 +31,8 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     out = writable_file(args.out, "--out", (".npz", ".csv"))
     n = DEFAULT_N[args.task] if args.n is None else args.n
-    if n < 1:
-        raise ValueError(f"--n: must be >= 1, got {n}")
+    if n < MIN_N[args.task]:
+        raise ValueError(f"--n: {args.task} needs at least {MIN_N[args.task]}, got {n}")
     if args.samples < 2:
         raise ValueError(f"--samples: must be >= 2, got {args.samples}")
     if args.task == "bnc":

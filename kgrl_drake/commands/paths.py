@@ -69,11 +69,12 @@ def readable_file(path: str | os.PathLike, option: str) -> Path:
     return path
 
 
-def load_demonstrations(path: str | os.PathLike, option: str):
+def load_demonstrations(path: str | os.PathLike, option: str, outputs: tuple[str, ...] | None = None):
     """``Demonstrations.load`` with the option and file named in any error it raises.
 
     numpy reports a truncated ``.npz`` as a zip, pickle or EOF error without the file's
-    name; those become a ``PathError`` that says which file could not be read.
+    name; those become a ``PathError`` that says which file could not be read. With
+    ``outputs`` (the task's output names) the file must have that many outputs.
     """
     import pickle
     import zipfile
@@ -82,9 +83,13 @@ def load_demonstrations(path: str | os.PathLike, option: str):
 
     path = readable_file(path, option)
     try:
-        return Demonstrations.load(path)
+        demos = Demonstrations.load(path)
     except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile,
             pickle.UnpicklingError) as err:
         text = " ".join(str(err).split()) or type(err).__name__
         where = "" if str(path) in text else f" {path}"
         raise PathError(f"{option}{where}: not a readable demonstrations file ({text})") from err
+    if outputs is not None and demos.n_outputs != len(outputs):
+        raise PathError(f"{option}: expected {len(outputs)} outputs [{' '.join(outputs)}], "
+                        f"got {demos.n_outputs}")
+    return demos

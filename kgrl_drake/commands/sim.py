@@ -63,7 +63,7 @@ def record_atomically(target: Path, write):
 
 
 def main(args) -> int:
-    from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario, run_episode
+    from kgrl_drake.tasks.bnc import POSE_NAMES, generate_demonstrations, load_scenario, run_episode
 
     record = None
     if args.record is not None:
@@ -76,10 +76,7 @@ def main(args) -> int:
     demos = None
     if args.policy == "replay":
         if args.demos:
-            demos = load_demonstrations(args.demos, "--demos")
-            if demos.n_outputs != 6:
-                raise ValueError(f"--demos: expected 6 outputs [x y z a_z a_y a_x], "
-                                 f"got {demos.n_outputs}")
+            demos = load_demonstrations(args.demos, "--demos", POSE_NAMES)
         else:
             print("kgrl sim: generating 5 demonstrations (seed 0) for replay ...", file=sys.stderr)
             demos = generate_demonstrations(n=5, seed=0, scenario=scenario)

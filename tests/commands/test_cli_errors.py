@@ -205,3 +205,15 @@ def test_a_missing_hyperparameter_file_is_bad_input(tmp_path):
                     "--hyperparams", str(tmp_path / "missing.yml"))
     assert_one_line_error(proc, "train", "hyperparams file", "missing.yml does not exist")
     assert not (tmp_path / "r").exists()
+
+
+def test_demonstrations_of_another_task_are_named_by_option(tmp_path):
+    demos = tmp_path / "np.npz"
+    assert run_kgrl("demos", "--task", "narrow-passage", "--n", "2", "--samples", "20",
+                    "--out", str(demos)).returncode == 0
+    for argv, command in ((["sim", "--policy", "replay"], "sim"),
+                          (["bench", "bnc", "--seeds", "1", "--json", str(tmp_path / "b.json")], "bench")):
+        proc = run_kgrl(*argv, "--demos", str(demos))
+        assert_one_line_error(proc, command, "--demos: expected 6 outputs [x y z a_z a_y a_x], got 2")
+    proc = run_kgrl("demos", "--task", "narrow-passage", "--n", "1", "--out", str(tmp_path / "d.npz"))
+    assert_one_line_error(proc, "demos", "--n: narrow-passage needs at least 2, got 1")
