@@ -278,6 +278,9 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
                               "new --out, or delete the folder to start over")
         log(f"{out_dir} has no intact checkpoint: starting the run over")
     rows: list[dict[str, Any]] = list(found[1][1]["rows"]) if found else []
+    # The run has started: config.yaml comes before any other output, so a run killed from
+    # here on leaves a folder that reads as a run (a failure is cleaned up by train()).
+    save_config(config, out_dir / "config.yaml")
     monitor_path = out_dir / "monitor.csv"
     tb_dir = out_dir / "tb"
     if found:
@@ -303,7 +306,6 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
         log(f"resuming {out_dir} from checkpoints/{path.name} (episode {len(rows)}, "
             f"{model.num_timesteps} steps)")
 
-    save_config(config, out_dir / "config.yaml")  # the run has started
     csv_path = out_dir / "episodes.csv"
     names = column_names(columns)
     write_episodes(csv_path, rows, names)  # drops rows a killed run wrote after its checkpoint
