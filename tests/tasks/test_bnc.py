@@ -70,6 +70,8 @@ def test_hold_does_not_lock(scenario):
      r"^bnc\.directives\[0\]\.add_weld\.X_PC\.translation: must be finite"),
     ("arm.directives=[{add_weld: {parent: world, child: x::y, X_PC: {translation: [0, .inf, 0]}}}]",
      r"^bnc\.arm\.directives\[0\]\.add_weld\.X_PC\.translation: must be finite"),
+    ("lock.period=1e300", r"^bnc\.lock\.period: must be <= episode\.duration \(7\.0\)"),
+    ("monitor.period=100", r"^bnc\.monitor\.period: must be <= episode\.duration"),
 ])
 def test_scenario_errors_name_the_field_path(override, match):
     with pytest.raises(ScenarioError, match=match):
@@ -116,6 +118,13 @@ def test_world_fingerprint_follows_the_scenario(scenario):
     assert world_fingerprint(scenario) == world_fingerprint(load_scenario())
     assert world_fingerprint(scenario) != world_fingerprint(
         load_scenario(overrides=["jack.mu=0.31"]))
+
+
+def test_a_posture_beyond_the_joint_limits_is_named_when_built():
+    bad = load_scenario(overrides=["arm.q_nominal=[0, 0.5, 0, -1.6, 0, 1.04, 4.0]"])
+    with pytest.raises(ScenarioError, match=r"^arm\.q_nominal\[6\]: 4 rad is outside the "
+                                            r"joint's limits \[-3\.05, 3\.05\]"):
+        build_bnc_diagram(bad)
 
 
 def test_bad_directive_names_directives():

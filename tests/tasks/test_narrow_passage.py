@@ -76,6 +76,7 @@ def test_yaml_spells_out_the_dataclass_defaults(scenario):
     ("plant_config.time_step=1e9", "narrow_passage.policy_period: must be >= plant_config.time_step"),
     ("episode_steps=1e300", "narrow_passage.episode_steps: must be at most 9007199254740992 in size"),
     ("demonstrations.n=1e300", "narrow_passage.demonstrations.n: must be at most"),
+    ("obstacle.center=[0.15, 0.10]", "narrow_passage.obstacle.center: the robot would start inside"),
 ])
 def test_bad_fields_are_named_in_one_line(override, message):
     """Wrong types and unknown keys (the loader's errors) and range checks alike."""

@@ -322,6 +322,13 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
     a = scenario.arm
     iiwa = plant.GetModelInstanceByName("iiwa14")
     q0 = np.asarray(a.q_nominal, dtype=float)
+    # The model's joint limits are known only once it is parsed: checked here, not in the
+    # scenario (a posture beyond them builds and then runs into the limits).
+    lower = plant.GetPositionsFromArray(iiwa, plant.GetPositionLowerLimits())
+    upper = plant.GetPositionsFromArray(iiwa, plant.GetPositionUpperLimits())
+    for i in np.flatnonzero((q0 < lower) | (q0 > upper)):
+        raise ScenarioError(f"arm.q_nominal[{i}]: {q0[i]:g} rad is outside the joint's limits "
+                            f"[{lower[i]:.3g}, {upper[i]:.3g}]")
     plant.SetDefaultPositions(iiwa, q0)
     ctrl = builder.AddNamedSystem("impedance", CartesianImpedanceController(
         plant, plug_tip, model_instance=iiwa, X_WT=X_WT_nom,

@@ -308,6 +308,13 @@ class BncScenario:
             raise ScenarioError("directives: expected a non-empty list of model directives")
         check_directives("directives", self.directives)
         check_choice("driver", self.driver, DRIVERS)
+        # A period longer than the episode never updates: the lock, the collision monitor
+        # or the policy would be silently off.
+        for name, period in (("lock.period", self.lock.period), ("monitor.period", self.monitor.period),
+                             ("kgrl.policy_period", self.kgrl.policy_period)):
+            if period > self.episode.duration:
+                raise ScenarioError(f"{name}: must be <= episode.duration ({self.episode.duration}), "
+                                    f"got {period!r}")
 
 
 def scenario_yaml(scenario: BncScenario) -> str:

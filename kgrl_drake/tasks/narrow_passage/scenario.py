@@ -341,6 +341,12 @@ class NarrowPassageScenario:
         inside = self._inside_any_wall(self.goal.position, r)
         if inside:
             raise ScenarioError(f"goal.position: inside wall {inside!r}")
+        reach = self.obstacle.radius + r
+        if np.linalg.norm(self.start - self.obstacle.center) < reach + self.init_noise:
+            raise ScenarioError(f"obstacle.center: the robot would start inside the obstacle "
+                                f"(start {self.start.tolist()}, within {reach + self.init_noise:g})")
+        if np.linalg.norm(self.goal.position - self.obstacle.center) < reach:
+            raise ScenarioError("obstacle.center: the goal lies inside the obstacle")
         if self.start[0] + r >= self.restricted_zone.x_min:
             raise ScenarioError(f"start: inside the restricted zone x >= "
                                 f"{self.restricted_zone.x_min}")
