@@ -51,7 +51,8 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import ArgumentParser, path_arg, positive_number, seed_arg
+from kgrl_drake.commands.args import (ArgumentParser, path_arg, positive_number, seed_arg,
+                                     usage_error)
 from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
@@ -60,9 +61,7 @@ CHECKPOINT_EVERY = 5
 
 
 def _fail(message: str) -> None:
-    # The form of ArgumentParser.error: every use names an option.
-    print(f"kgrl bench bnc-kgrl: error: {message} (see kgrl bench bnc-kgrl --help)", file=sys.stderr)
-    raise SystemExit(2)
+    usage_error("kgrl bench bnc-kgrl", message)  # every use names an option
 
 
 def _write_json(path: Path, data) -> None:

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
+from typing import NoReturn
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -12,7 +14,14 @@ class ArgumentParser(argparse.ArgumentParser):
     the benchmark scripts build theirs from it."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        usage_error(self.prog, message)
+
+
+def usage_error(prog: str, message: str) -> NoReturn:
+    """Exit with kgrl's one-line error for a bad option: what ``ArgumentParser.error``
+    prints, for checks made where no parser is at hand."""
+    print(f"{prog}: error: {message} (see {prog} --help)", file=sys.stderr)
+    raise SystemExit(2)
 
 
 #: The largest seed numpy, gymnasium and SB3 take (a 32-bit unsigned integer).
