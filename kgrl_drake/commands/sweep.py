@@ -85,14 +85,13 @@ def _check_run_settings(args, seed: int) -> None:
     overrides, algorithm), checked once here: a typo is one error line before Ray starts,
     not the same failure in every trial."""
     from kgrl_drake.rl.algos import algo_class, check_kwargs
-    from kgrl_drake.rl.config import algo_kwargs, resolve_config
+    from kgrl_drake.rl.config import algo_kwargs, config_source, resolve_config
 
     for method in args.methods:
         config = resolve_config(args.task, method, seed, episodes=args.episodes,
                                 hyperparams=args.hyperparams, overrides=args.overrides,
                                 checkpoint_every=args.checkpoint_every, algo=args.algo)
-        check_kwargs(algo_class(args.algo), algo_kwargs(config["hyperparams"]),
-                     f"hyperparams [{config['env_id'] or config['task']}]")
+        check_kwargs(algo_class(args.algo), algo_kwargs(config["hyperparams"]), config_source(config))
 
 
 def main(args) -> int:

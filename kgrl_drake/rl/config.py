@@ -151,6 +151,11 @@ def check_section(section: Any, source: str) -> dict[str, Any]:
     return section
 
 
+def config_source(config: Mapping[str, Any]) -> str:
+    """What errors about a run's hyperparameters name: ``hyperparams [<env id or task>]``."""
+    return f"hyperparams [{config['env_id'] or config['task']}]"
+
+
 def algo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     """Algorithm constructor keywords of a section: everything but the zoo's run keys and
     ``policy`` (passed first), with zoo conventions applied (``train_freq: [8, step]``)."""

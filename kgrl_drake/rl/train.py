@@ -32,7 +32,7 @@ from kgrl_drake.fileio import atomic_path, atomic_write_text
 from kgrl_drake.rl import checkpoint as ckpt
 from kgrl_drake.rl.algos import DEFAULT_ALGO, algo_class, build_model, check_kwargs
 from kgrl_drake.rl.config import (algo_kwargs, check_resume_config, collect_versions,
-                                  load_config, resolve_config, save_config,
+                                  config_source, load_config, resolve_config, save_config,
                                   scenario_record)
 from kgrl_drake.rl.envs import ResumableResets, make_task_env
 from kgrl_drake.rl.episodes import (column_names, episode_columns, read_episodes, summarize,
@@ -246,7 +246,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     hp, seed, episodes = config["hyperparams"], config["seed"], config["episodes"]
     cls = algo_class(config["algo"])
     kwargs = algo_kwargs(hp)
-    source = f"hyperparams [{config['env_id'] or config['task']}]"  # what errors name
+    source = config_source(config)
     check_kwargs(cls, kwargs, source)
     env = make_task_env(config["task"], config["method"], seed=seed, env_kwargs=hp["env_kwargs"])
     columns = episode_columns(env)
