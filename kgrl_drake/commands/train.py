@@ -69,8 +69,8 @@ def main(args) -> int:
         print(f"kgrl train: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # a failed write (disk full, read-only folder) mid-run
-        if isinstance(err, FileNotFoundError) and not getattr(err, "filename", None):
-            raise  # a missing input the run names (--hyperparams, a scenario): bad input
+        if isinstance(err, FileNotFoundError):
+            raise  # a missing input (--hyperparams, a scenario): bad input, as in eval and plot
         where = f" ({err.filename})" if getattr(err, "filename", None) else ""
         print(f"kgrl train: error: {err.strerror or err}{where}", file=sys.stderr)
         return 1
