@@ -353,7 +353,7 @@ def targets(stats: dict, episodes: int) -> list[tuple[str, bool | None, str]]:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from kgrl_drake.rl.config import config_differences, resolve_config
-    from kgrl_drake.rl.episodes import atomic_write_text
+    from kgrl_drake.fileio import atomic_write_text
 
     out = args.out
     if args.report and not any((run_dir(out, m, s) / "episodes.csv").is_file()
@@ -433,7 +433,7 @@ def main(argv=None) -> int:
 
 def report(args, configs, timing, started, quiet: bool) -> None:
     """Table, targets, JSON and plots from the runs on disk (partial runs included)."""
-    from kgrl_drake.rl.episodes import atomic_write_text
+    from kgrl_drake.fileio import atomic_write_text
     from kgrl_drake.rl.plot import plot_runs
 
     out = args.out

@@ -192,7 +192,7 @@ def main(argv=None) -> int:
     from sb3_contrib import TQC
 
     from kgrl_drake.rl.config import resolve_config
-    from kgrl_drake.rl.episodes import atomic_write_text
+    from kgrl_drake.fileio import atomic_write_text
     from kgrl_drake.rl.fast_tqc import FastTQC
 
     load_before = os.getloadavg()

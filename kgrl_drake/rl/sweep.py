@@ -37,7 +37,8 @@ import time
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
-from kgrl_drake.rl.episodes import atomic_write_text, read_episodes
+from kgrl_drake.fileio import atomic_write_text
+from kgrl_drake.rl.episodes import read_episodes
 
 #: The object store holds only the trials' small results.
 OBJECT_STORE_BYTES = 80 * 1024 ** 2
