@@ -268,9 +268,6 @@ def _struct_type(annotation):
 
 def _reason(err: BaseException) -> str:
     text = str(err).strip().splitlines()
-    if text and re.fullmatch(r"-?\d{19,}", text[0]):
-        # The loader's whole message for an integer field given a number beyond int64.
-        return f"expected an integer, got one with {len(text[0].lstrip('-'))} digits"
     # "Expected a <class 'float'> value for 'radius' ..." -> "Expected a float value ..."
     return re.sub(r"<class '([\w.]+)'>", r"\1", text[0]) if text else type(err).__name__
 
