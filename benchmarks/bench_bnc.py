@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from kgrl_drake.commands.args import ArgumentParser, path_arg
-from kgrl_drake.commands.paths import load_demonstrations, readable_file, writable_file
+from kgrl_drake.commands.paths import load_demonstrations, writable_file
 from kgrl_drake.fileio import atomic_write_text
 
 
@@ -68,8 +68,6 @@ def main(argv=None) -> int:
     # Checked before the minutes of simulation, not after them.
     if args.json:
         args.json = writable_file(args.json, "--json", (".json",))
-    if args.demos:
-        args.demos = readable_file(args.demos, "--demos")
 
     from kgrl_drake.tasks.bnc import POSE_NAMES, generate_demonstrations, load_scenario, run_episode
 
