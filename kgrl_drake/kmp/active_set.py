@@ -243,7 +243,9 @@ def solve_nnqp(Q: np.ndarray, q: np.ndarray, active=None, tol: float = 1e-10,
 
     excluded: set[int] = set()   # entering indices that were rejected at this iterate
     while True:
-        grad = q + Q.take(P, 1) @ alpha.take(P) if P else q
+        # Q is symmetric: gathering its rows P (contiguous) is several times faster than
+        # gathering columns, which dominated large dense solves.
+        grad = q + alpha.take(P) @ Q.take(P, 0) if P else q
         w = -grad                     # w_j > 0: freeing alpha_j lowers the objective
         if P:
             w[P] = -np.inf

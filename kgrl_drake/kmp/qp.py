@@ -349,11 +349,13 @@ class NonNegativeQp:
         return sol
 
     def solve(self, Q: np.ndarray, q: np.ndarray, initial_guess: np.ndarray | None = None,
-              active=None) -> QpSolution:
+              active=None, *, first_only: bool = False) -> QpSolution:
         """Solve for alpha. ``initial_guess`` warm-starts OSQP/Clarabel, ``active`` (a mask
         or indices) the active-set solver. Never raises for a failed solve: check
         ``success`` (constraints verified to ``ACCEPT_TOL``) and ``ray`` (not None: the
-        constraints are certified infeasible, status ``"DualInfeasible ..."``)."""
+        constraints are certified infeasible, status ``"DualInfeasible ..."``).
+        ``first_only``: try the chosen solver alone, not the rest of the chain (for a
+        caller with a better-conditioned formulation to try next)."""
         Q = np.asarray(Q, float)
         q = np.asarray(q, float)
         if q.shape != (self.n,) or Q.shape != (self.n, self.n):
@@ -368,7 +370,7 @@ class NonNegativeQp:
             mask[np.asarray(active, dtype=int)] = True
             active = mask
         failures = []
-        for name in self.chain:
+        for name in self.chain[:1] if first_only else self.chain:
             sol = self._attempt(name, Q, q, initial_guess, active)
             if sol.success or sol.ray is not None:
                 if failures:

@@ -232,3 +232,30 @@ def test_stepper_commands_never_break_the_speed_limit(seed, scale):
         assert res.solved
         assert (GV_P @ res.command_dot - CV_P).min() >= -1e-6
         assert (G_P @ res.command - C_P).min() >= -1e-6
+
+
+def test_an_ill_conditioned_fit_goes_to_the_robust_map_before_the_fallback_solvers(monkeypatch):
+    """When the chosen solver fails on the fast form, the other solvers of the chain fail
+    the same way (rounding in K + gamma Sigma, not the solver), so they run on the robust
+    map only: the fast form gets the chosen solver alone."""
+    from kgrl_drake.kmp import qp as qp_module
+    s, mu, sigma = _problem(5)
+    kernel = BumpKernel(np.linspace(-0.5, 3.5, 12), 0.45)
+    Gv, cv = _speed_rows(mu.shape[1], 0.9)
+    model = LcNsKmp(s, mu, sigma, lam=0.8, G=np.array([[-1.0, 0.0]]), c=np.array([-0.8]),
+                    G_v=Gv, c_v=cv, kernel=kernel, solver="active-set")
+    tried = []
+    real = qp_module.NonNegativeQp._attempt
+
+    def fail_until_robust(self, name, Q, q, guess, active):
+        tried.append((name, model._fit(0.8).H is not None))
+        if not tried[-1][1]:   # the fast form: report a failure without a ray
+            return qp_module.QpSolution(np.zeros(len(q)), False, f"{name}: not converged", -1.0)
+        return real(self, name, Q, q, guess, active)
+
+    monkeypatch.setattr(qp_module.NonNegativeQp, "_attempt", fail_until_robust)
+    eta, _ = model.predict_with_derivative(s)
+    assert tried[0] == ("active-set", False) and all(robust for _, robust in tried[1:]), tried
+    assert "explicit PSD" in model.last_status_
+    G = np.array([[-1.0, 0.0]])
+    assert float((eta @ G.T).min()) >= -0.8 - 1e-6
