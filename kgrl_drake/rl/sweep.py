@@ -19,7 +19,8 @@ checkpoint and continues from it. So
 Without ``address`` a local Ray starts on this machine (the embedded default: no server to
 set up, no dashboard, a small object store: the trials pass only file names and exit
 codes). ``address="auto"`` joins the cluster of this node, ``"ray://host:10001"`` a
-remote one through Ray Client; there ``out`` must be a folder that every node sees.
+remote one through Ray Client; there ``out`` must be a folder that every node sees. An
+address that does not accept a TCP connection is refused at once (:func:`check_reachable`).
 
 Each trial logs to ``out/logs/<name>.log`` (appended across attempts) and the summary goes
 to ``out/sweep.json``.
@@ -31,6 +32,7 @@ import dataclasses
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -45,6 +47,11 @@ OBJECT_STORE_BYTES = 80 * 1024 ** 2
 #: How long a retried trial waits for its killed predecessor to release the run folder.
 LOCK_WAIT_S = 60.0
 SWEEP_MARK = "== sweep start\n"
+#: How long a cluster address gets to accept a TCP connection before ``ray.init``: Ray
+#: itself retries an address where nothing listens for minutes (over 200 s measured).
+CONNECT_TIMEOUT_S = 10.0
+#: Ports Ray uses when an address names none: the GCS, and the Ray Client server.
+DEFAULT_PORTS = {"": 6379, "ray://": 10001}
 
 
 class SweepError(ValueError):
@@ -215,6 +222,25 @@ def _episodes_done(run_dir: Path) -> int:
         return 0
 
 
+def check_reachable(address: str) -> None:
+    """Refuse a cluster address that does not accept a TCP connection, in one line.
+    ``auto`` and ``local`` are Ray's own (it answers them at once); anything else is
+    ``HOST[:PORT]`` or ``ray://HOST[:PORT]``."""
+    if address in ("auto", "local"):
+        return
+    scheme = "ray://" if address.startswith("ray://") else ""
+    host, sep, port = address[len(scheme):].rpartition(":")
+    if not sep:
+        host, port = address[len(scheme):], str(DEFAULT_PORTS[scheme])
+    if not host or "/" in host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise SweepError(f"address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise SweepError(f"address {address!r}: cannot connect to a Ray cluster (nothing "
+                         f"answers at {host}:{port}: {err.strerror or err})") from None
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iterator[None]:
     """Connect to Ray for a sweep: reuse an initialised Ray, join ``address``, or start a
@@ -229,6 +255,8 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         kwargs.update(num_cpus=num_cpus or os.cpu_count() or 1, object_store_memory=OBJECT_STORE_BYTES)
     elif num_cpus is not None:
         raise SweepError("num_cpus applies to a local Ray only, not with an address")
+    else:
+        check_reachable(address)
     # Workers inherit the driver's import path (a local Ray; a cluster's nodes need the
     # package installed).
     # A local Ray starts its workers 15 nice levels below the driver; here the workers do

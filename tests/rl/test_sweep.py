@@ -182,6 +182,28 @@ def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypa
     assert code == 2 and "address 'auto'" in err and len(err.splitlines()) == 1
 
 
+def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_path, capsys):
+    """Ray retries an address where nothing listens for minutes; the sweep checks that it
+    accepts a TCP connection first, and refuses a malformed one."""
+    import socket
+
+    with socket.socket() as probe:       # a port that was just free: nothing listens there
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    for address, why in ((f"127.0.0.1:{port}", "cannot connect to a Ray cluster (nothing answers"),
+                         (f"ray://127.0.0.1:{port}", "cannot connect"),
+                         ("http://head:6379", "expected auto, HOST:PORT or ray://HOST:PORT"),
+                         ("head:99999", "expected auto")):
+        t0 = time.monotonic()
+        code = cli.main(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods",
+                         "kgrl", "--seeds", "0", "--episodes", "1", "--address", address,
+                         "--out", str(tmp_path / "out")])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and f"address {address!r}: {why}" in err and len(err.splitlines()) == 1, err
+        assert time.monotonic() - t0 < 30.0
+    assert not (tmp_path / "out" / "kgrl_seed0").exists()
+
+
 @pytest.mark.parametrize("argv, algo", [([], "tqc"), (["--algo", "fast_tqc"], "fast_tqc")])
 def test_the_sweep_command_passes_its_algorithm_to_every_run(argv, algo):
     from kgrl_drake.commands.sweep import trials_from_args
