@@ -132,10 +132,16 @@ def write_episodes(path: Path, rows: Iterable[Mapping[str, Any]], names: Iterabl
 
 
 def _parse(cell: str) -> int | float:
+    """A cell as int or float; NaN and inf are refused: every reduction kgrl train writes
+    is finite, and one such cell would turn a summary's means and the plots' bands into
+    NaN without a word."""
     try:
         return int(cell)
     except ValueError:
-        return float(cell)
+        value = float(cell)
+    if not math.isfinite(value):
+        raise ValueError(cell)
+    return value
 
 
 def read_episodes(path: Path) -> list[dict[str, Any]]:
@@ -167,7 +173,7 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
                 try:
                     row[name] = _parse(cell)
                 except ValueError:
-                    raise ValueError(f"{path}:{line}: column {name}: not a number: "
+                    raise ValueError(f"{path}:{line}: column {name}: not a finite number: "
                                      f"{cell!r}") from None
             # Each episode once, in order: a duplicated or shuffled row would be plotted
             # and summed as if it were another episode.

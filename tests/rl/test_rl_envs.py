@@ -54,10 +54,14 @@ def test_episode_columns_reduce_as_declared_and_round_trip_exactly():
         acc.add_step(0.0, {"collisions": 0, "r_o": 0.0})
 
 
-def test_read_episodes_names_the_bad_cell(tmp_path):
+@pytest.mark.parametrize("cell", ["oops", "nan", "inf", "-Infinity"])
+def test_read_episodes_names_the_bad_cell(tmp_path, cell):
     path = tmp_path / "episodes.csv"
-    path.write_text("episode,success,return,length\n0,1,2.0,3\n1,1,oops,3\n")
-    with pytest.raises(ValueError, match=r"episodes.csv:3: column return: not a number: 'oops'"):
+    path.write_text(f"episode,success,return,length,force\n0,1,2.0,3,0.5\n1,1,{cell},3,0.5\n")
+    with pytest.raises(ValueError, match=rf"episodes.csv:3: column return: not a finite number: '{cell}'"):
+        read_episodes(path)
+    path.write_text(f"episode,success,return,length,force\n0,1,2.0,3,{cell}\n")
+    with pytest.raises(ValueError, match=rf"episodes.csv:2: column force: not a finite number"):
         read_episodes(path)
 
 
