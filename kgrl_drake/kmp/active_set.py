@@ -104,19 +104,17 @@ def _independent(Q: np.ndarray, P: list[int], alpha: np.ndarray):
     _SINGULAR_RTOL of its diagonal (a column that depends on them adds nothing to the
     subproblem; its alpha is set to 0 by the caller). Returns (kept, L)."""
     kept: list[int] = []
-    L = np.zeros((0, 0))
+    L = np.zeros((len(P), len(P)))   # the factor grows in place (a copy per row was O(|P|^3))
     for i in sorted(P, key=lambda k: -alpha[k]):
         qii = float(Q[i, i])
-        y = dtrtrs(L, Q[kept, i], lower=1)[0] if kept else np.zeros(0)
+        k = len(kept)
+        y = dtrtrs(L[:k, :k], Q[kept, i], lower=1)[0] if kept else np.zeros(0)
         schur = qii - float(y @ y)
         if schur > _SINGULAR_RTOL * max(qii, 0.0) and qii > 0:
-            k = len(kept)
-            Ln = np.zeros((k + 1, k + 1))
-            Ln[:k, :k] = L
-            Ln[k, :k] = y
-            Ln[k, k] = np.sqrt(schur)
-            kept, L = kept + [i], Ln
-    return kept, (L if kept else None)
+            L[k, :k] = y
+            L[k, k] = np.sqrt(schur)
+            kept.append(i)
+    return kept, (np.ascontiguousarray(L[:len(kept), :len(kept)]) if kept else None)
 
 
 def _solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -765,8 +765,8 @@ class LcNsKmp:
                 sol = self._solve_working_set(fit, q, m)
             else:
                 # An ill-conditioned fit fails the chosen solver and the fallbacks alike
-                # (case: N = 120, D = 3 with speed rows, 3.4 s of OSQP and Clarabel before
-                # the robust map solved it in 0.1 s), so the chain runs on the robust map.
+                # (N = 120, D = 3 with speed rows: OSQP and Clarabel took 2.4 s before the
+                # robust map solved it in 0.1 s), so the chain runs on the robust map.
                 sol = self._qp(len(q)).solve(self._full_Q(fit), q,
                                              first_only=attempt == "fast" and fit.H is None)
             self.last_status_ = sol.status if attempt == "fast" else \
