@@ -212,12 +212,10 @@ class CartesianImpedanceController(LeafSystem):
         self._R_TW_T = np.ascontiguousarray(self._R_WT.T)      # R_TW
         self._p_TW = self._X_TW.translation().copy()
         self._world_frame = plant.world_frame()
-        self._e_T = np.zeros(6)
         self._neg_tau_max = -self._tau_max
         self._S_is_identity = bool(np.array_equal(self._S, np.eye(nv)))
         self._Kn_qn = self._Kn * self._q_nominal
         self._G0 = np.hstack([-np.diag(self._Kn), -np.diag(self._Dn)])  # tau0 = Kn qn + G0 [q; v]
-        self._rhs = np.zeros((nv, 7), order="F")
 
         self._state_port = self.DeclareVectorInputPort("estimated_state", nq + nv)
         self._pose_port = self.DeclareVectorInputPort("desired_pose", 6)
@@ -300,7 +298,7 @@ class CartesianImpedanceController(LeafSystem):
         X_TCd = self._desired.Eval(context)
         R_TCd, p_TCd = X_TCd[:, :3], X_TCd[:, 3]
         # Rotation log of R_d R^T, expressed in T (R_TW log(R_WCd R_WC^T) = log(R_TCd R_TC^T)).
-        e_T = self._e_T
+        e_T = np.empty(6)  # a local: the calc keeps nothing between calls (Drake: state in the Context)
         e_T[:3] = _rotation_log_matrix(R_TCd.dot(X_TC[:, :3].T))
         e_T[3:] = p_TCd - self._p_TW - X_TC[:, 3]
         return e_T, ctx, x
@@ -334,7 +332,7 @@ class CartesianImpedanceController(LeafSystem):
         # M and J M^-1 J^T (+ε I near singularities) are SPD: LAPACK dposv (Cholesky) solves,
         # one for both right-hand sides [J^T, tau0] (M^-1 tau0 gives J M^-1 tau0 = b).
         tau0 = self._Kn_qn + self._G0.dot(x)                  # K_n (q_nominal - q) - D_n v
-        rhs = self._rhs
+        rhs = np.empty((J.shape[1], 7), order="F")
         rhs[:, :6] = J.T
         rhs[:, 6] = tau0
         _, Minv_rhs, info_m = dposv(M, rhs)                 # M^-1 [J^T, tau0]   (nv, 7)

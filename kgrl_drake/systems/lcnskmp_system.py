@@ -50,6 +50,12 @@ so the two always come from one verified solution) and reports it on ``status`` 
 
 The default Context starts at index 0 holding the zero-input command at s_0, so a
 Simulator reset (a fresh or reset Context) restarts the trajectory.
+
+State. Everything that changes during a simulation (n, the held command and its rate, the
+status) is in the Context. The stepper keeps only what is a function of the reference
+alone: each window's matrices, built the first time the window is used, and its QP
+programs, whose cost is rewritten at every solve. No warm start is carried between
+updates, so two Contexts of one system never see each other.
 """
 from __future__ import annotations
 

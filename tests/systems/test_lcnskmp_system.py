@@ -98,6 +98,23 @@ def test_simulator_reset_restarts(stepper):
                                stepper.step(0, np.zeros(2)).command)
 
 
+def test_two_systems_on_one_stepper_advanced_in_turns_do_not_see_each_other(stepper):
+    """State lives in the Context, and the stepper holds only caches of the reference: two
+    systems built on one stepper (a Drake system belongs to one diagram), simulated in
+    turns with different xi, each give what they give alone."""
+    xi_a, xi_b = np.array([40.0, -3.0]), np.array([-5.0, 2.0])
+    alone_a, _, _ = _run(LcNsKmpSystem(stepper, PERIOD), xi_a, 20)
+    alone_b, _, _ = _run(LcNsKmpSystem(stepper, PERIOD), xi_b, 20)
+    sim_a = _simulator(LcNsKmpSystem(stepper, PERIOD), xi_a)
+    sim_b = _simulator(LcNsKmpSystem(stepper, PERIOD), xi_b)
+    got_a, got_b = [], []
+    for _ in range(4):
+        got_a.append(_run(None, None, 5, simulator=sim_a)[0])
+        got_b.append(_run(None, None, 5, simulator=sim_b)[0])
+    np.testing.assert_array_equal(np.concatenate(got_a), alone_a)
+    np.testing.assert_array_equal(np.concatenate(got_b), alone_b)
+
+
 class _FlakyStepper:
     """Wraps a real stepper; fails (solved=False, raises, or returns an unsafe command)
     at chosen indices."""
