@@ -182,10 +182,16 @@ def test_an_unreachable_address_is_an_error_naming_it(tmp_path, capsys, monkeypa
     assert code == 2 and "address 'auto'" in err and len(err.splitlines()) == 1
 
 
-def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_path, capsys):
+def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_path, capsys,
+                                                                         monkeypatch):
     """Ray retries an address where nothing listens for minutes; the sweep checks that it
     accepts a TCP connection first, and refuses a malformed one."""
     import socket
+
+    import ray
+
+    # An initialised Ray (this module's own, when it runs) would be reused, address or not.
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
 
     with socket.socket() as probe:       # a port that was just free: nothing listens there
         probe.bind(("127.0.0.1", 0))
