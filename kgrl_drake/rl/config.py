@@ -42,6 +42,7 @@ from kgrl_drake import resources
 from kgrl_drake.fileio import atomic_write_text
 from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError
 from kgrl_drake.rl.envs import EnvRef, resolve_env
+from kgrl_drake.rl.episodes import check_columns
 from kgrl_drake.overrides import coerce_numbers, merge, parse_overrides
 
 #: The narrow-passage TQC settings of paper §IV-A ("learning rate = 0.001, soft update
@@ -364,4 +365,7 @@ def load_config(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: {key!r}: the run's hyperparameter section is missing")
     config = dict(run)
     config["hyperparams"] = check_section(data[key], f"{path} [{key}]")
+    if "episode_columns" in run:  # plots and summaries reduce the columns by it
+        columns = check_columns(run["episode_columns"] or {}, f"{path}: run.episode_columns")
+        config["episode_columns"] = {k: list(v) for k, v in columns.items()}
     return config

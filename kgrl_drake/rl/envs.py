@@ -102,7 +102,12 @@ def make_task_env(task: str, method: str | None, *, seed: int | None = None,
     if ref.env_id is not None:
         env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
     else:
-        env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
+        try:
+            env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
+        except TypeError as err:  # most often a callable that is not an env factory
+            raise ValueError(f"task {task!r}: the factory failed on (method, seed=..., "
+                             f"**env_kwargs): {err}; an env factory takes (method, *, "
+                             f"seed=None, **env_kwargs)") from err
     if not isinstance(env, gym.Env):
         raise TypeError(f"task {task!r} factory returned {type(env).__name__}, not a gymnasium.Env")
     return env

@@ -40,18 +40,23 @@ class EpisodeColumnsError(ValueError):
 
 def episode_columns(env: Any) -> dict[str, tuple[str, str]]:
     """The validated ``episode_columns`` of ``env.unwrapped`` (empty if it declares none)."""
-    declared = getattr(getattr(env, "unwrapped", env), "episode_columns", None) or {}
+    return check_columns(getattr(getattr(env, "unwrapped", env), "episode_columns", None) or {})
+
+
+def check_columns(declared: Any, where: str = "episode_columns") -> dict[str, tuple[str, str]]:
+    """A declaration {column: (info key, reduction)}, checked; ``where`` names it in the
+    error (an env's attribute, or a run's saved ``run.episode_columns``)."""
     if not isinstance(declared, Mapping):
-        raise EpisodeColumnsError(f"episode_columns: must map column names to (info key, "
+        raise EpisodeColumnsError(f"{where}: must map column names to (info key, "
                                   f"reduction), got {type(declared).__name__}")
     columns: dict[str, tuple[str, str]] = {}
     for name, entry in declared.items():
         if not isinstance(name, str) or not name or name in BASE_COLUMNS:
-            raise EpisodeColumnsError(f"episode_columns: bad column name {name!r} (a non-empty "
+            raise EpisodeColumnsError(f"{where}: bad column name {name!r} (a non-empty "
                                       f"string other than {', '.join(BASE_COLUMNS)})")
         if not (isinstance(entry, (tuple, list)) and len(entry) == 2 and isinstance(entry[0], str)
                 and entry[1] in REDUCTIONS):
-            raise EpisodeColumnsError(f"episode_columns[{name!r}]: must be (info key, one of "
+            raise EpisodeColumnsError(f"{where}[{name!r}]: must be (info key, one of "
                                       f"{', '.join(REDUCTIONS)}), got {entry!r}")
         columns[name] = (entry[0], entry[1])
     return columns

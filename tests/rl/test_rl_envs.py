@@ -104,6 +104,11 @@ def test_task_resolution_errors_and_registration():
     with pytest.raises(TypeError, match="not a gymnasium.Env"):
         register_task("not-an-env", lambda method, seed=None: object())
         make_task_env("not-an-env", "kgrl")
+    # A callable that is not an env factory (json.loads takes no `seed`).
+    with pytest.raises(ValueError, match=r"^task 'json:loads': the factory failed on \(method, "
+                                         r"seed=\.\.\., \*\*env_kwargs\): .*'seed'; an env "
+                                         r"factory takes \(method, \*, seed=None, \*\*env_kwargs\)$"):
+        make_task_env("json:loads", "kgrl", seed=0)
 
 
 @pytest.mark.parametrize("key", ["seed", "method"])

@@ -102,6 +102,22 @@ def test_plot_and_eval_errors_are_one_line(runs, tmp_path, capsys):
         assert "config.yaml is not valid YAML" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("columns", ["{x: 5}", "[a, b]", "{x: [force, median]}", "{return: [r, sum]}"])
+def test_a_saved_column_declaration_that_does_not_fit_is_one_line(runs, tmp_path, capsys, columns):
+    """plot, eval and the run summary reduce the columns by the saved declaration."""
+    import yaml
+
+    bad = tmp_path / "bad"
+    shutil.copytree(runs[0], bad)
+    data = yaml.safe_load((bad / "config.yaml").read_text())
+    data["run"]["episode_columns"] = yaml.safe_load(columns)
+    (bad / "config.yaml").write_text(yaml.safe_dump(data))
+    for command in (["plot", str(bad), "--out", str(tmp_path / "p")], ["eval", str(bad)]):
+        assert cli.main(command) == 2
+        err = capsys.readouterr().err
+        assert "config.yaml: run.episode_columns" in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_plot_into_a_read_only_folder_is_one_line_for_a_non_root_user(runs):
     from rl_helpers import as_unprivileged_user, kgrl_cmd, world_readable_dir
 
