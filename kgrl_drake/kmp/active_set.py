@@ -104,7 +104,7 @@ def _independent(Q: np.ndarray, P: list[int], alpha: np.ndarray):
     _SINGULAR_RTOL of its diagonal (a column that depends on them adds nothing to the
     subproblem; its alpha is set to 0 by the caller). Returns (kept, L)."""
     kept: list[int] = []
-    L = np.zeros((len(P), len(P)))   # the factor grows in place (a copy per row was O(|P|^3))
+    L = np.zeros((len(P), len(P)))   # the factor grows in place, not reallocated per row
     for i in sorted(P, key=lambda k: -alpha[k]):
         qii = float(Q[i, i])
         k = len(kept)

@@ -764,15 +764,16 @@ class LcNsKmp:
             if self.working_set:
                 sol = self._solve_working_set(fit, q, m)
             else:
-                # An ill-conditioned fit fails the chosen solver and the fallbacks alike
-                # (N = 120, D = 3 with speed rows: OSQP and Clarabel took 2.4 s before the
-                # robust map solved it in 0.1 s), so the chain runs on the robust map.
+                # An ill-conditioned fit fails the chosen solver and, nearly always, the
+                # fallbacks too (N = 120, D = 3 with speed rows: OSQP and Clarabel took 2.4 s
+                # before the robust map solved it in 0.1 s), so the chain runs on the robust map.
                 sol = self._qp(len(q)).solve(self._full_Q(fit), q,
                                              first_only=attempt == "fast" and fit.H is None)
             self.last_status_ = sol.status if attempt == "fast" else \
                 f"{sol.status} (explicit PSD output map)"
             if not sol.success:
-                if sol.ray is not None or attempt == "robust":
+                # No attempt left: certified infeasible, or the map is already the robust one.
+                if sol.ray is not None or attempt == "robust" or fit.H is not None:
                     self._raise_unsolved(sol)
                 continue
             eta, r, ASGa = self._output(fit, m, sol.alpha)

@@ -130,12 +130,6 @@ def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], 
             break
         value = kwargs.get(culprit, policy)
         raise AlgoError(f"{source}: {culprit}: {cls.__name__} rejects {value!r} ({err})") from None
-    # SB3 samples a batch with replacement, so it takes a batch larger than the buffer, and
-    # fails on the first gradient step when the batch does not fit in memory.
-    buffer = getattr(model, "replay_buffer", None)
-    if buffer is not None and model.batch_size > buffer.buffer_size:
-        raise AlgoError(f"{source}: batch_size: must be at most buffer_size "
-                        f"({buffer.buffer_size}), got {model.batch_size!r}")
     # TQC takes any number of dropped quantiles; dropping all of them leaves no target.
     dropped, critic = getattr(model, "top_quantiles_to_drop_per_net", None), getattr(model, "critic", None)
     if dropped is not None and dropped * critic.n_critics >= critic.quantiles_total:

@@ -90,11 +90,20 @@ class EpisodeAccumulator:
         self._values: dict[str, list[int | float]] = {name: [] for name in self.columns}
 
     def add_step(self, reward: float, info: Mapping[str, Any]) -> None:
+        """One step's reward and info. A NaN or inf is refused here, naming its key: a row
+        holding one could not be read back (:func:`read_episodes`)."""
         for name, (key, _) in self.columns.items():
             if key not in info:
                 raise EpisodeColumnsError(f"info: missing key {key!r}, which the env's "
                                           f"episode_columns[{name!r}] reduces")
-            self._values[name].append(_number(info[key]))
+            value = _number(info[key])
+            if not math.isfinite(value):
+                raise EpisodeColumnsError(f"info[{key!r}]: not finite ({value}) at step "
+                                          f"{self.length} of the episode")
+            self._values[name].append(value)
+        if not math.isfinite(float(reward)):
+            raise EpisodeColumnsError(f"reward: not finite ({float(reward)}) at step "
+                                      f"{self.length} of the episode")
         self.ret += float(reward)
         self.length += 1
 
@@ -137,9 +146,9 @@ def write_episodes(path: Path, rows: Iterable[Mapping[str, Any]], names: Iterabl
 
 
 def _parse(cell: str) -> int | float:
-    """A cell as int or float; NaN and inf are refused: every reduction kgrl train writes
-    is finite, and one such cell would turn a summary's means and the plots' bands into
-    NaN without a word."""
+    """A cell as int or float; NaN and inf are refused: kgrl train writes finite cells only
+    (:meth:`EpisodeAccumulator.add_step`), and one such cell would turn a summary's means
+    and the plots' bands into NaN without a word."""
     try:
         return int(cell)
     except ValueError:

@@ -19,8 +19,9 @@ checkpoint and continues from it. So
 Without ``address`` a local Ray starts on this machine (the embedded default: no server to
 set up, no dashboard, a small object store: the trials pass only file names and exit
 codes). ``address="auto"`` joins the cluster of this node, ``"ray://host:10001"`` a
-remote one through Ray Client; there ``out`` must be a folder that every node sees. An
-address that does not accept a TCP connection is refused at once (:func:`check_reachable`).
+remote one through Ray Client; there ``out`` must be a folder that every node sees. With
+no ``address``, ``RAY_ADDRESS`` is used when set, as ``ray.init`` does. An address that
+does not accept a TCP connection is refused at once (:func:`check_reachable`).
 
 Each trial logs to ``out/logs/<name>.log`` (appended across attempts) and the summary goes
 to ``out/sweep.json``.
@@ -50,8 +51,6 @@ SWEEP_MARK = "== sweep start\n"
 #: How long a cluster address gets to accept a TCP connection before ``ray.init``: Ray
 #: itself retries an address where nothing listens for minutes (over 200 s measured).
 CONNECT_TIMEOUT_S = 10.0
-#: Ports Ray uses when an address names none: the GCS, and the Ray Client server.
-DEFAULT_PORTS = {"": 6379, "ray://": 10001}
 
 
 class SweepError(ValueError):
@@ -224,15 +223,14 @@ def _episodes_done(run_dir: Path) -> int:
 
 def check_reachable(address: str) -> None:
     """Refuse a cluster address that does not accept a TCP connection, in one line.
-    ``auto`` and ``local`` are Ray's own (it answers them at once); anything else is
-    ``HOST[:PORT]`` or ``ray://HOST[:PORT]``."""
-    if address in ("auto", "local"):
+    ``auto`` and ``local`` are Ray's own (it answers them at once), and so are the schemes
+    of other Ray Client providers (``name://...``), which are passed on unchecked; anything
+    else is ``HOST:PORT`` (a GCS) or ``ray://HOST:PORT`` (a Ray Client server)."""
+    scheme, sep, rest = address.partition("://")
+    if address in ("auto", "local") or (sep and scheme != "ray"):
         return
-    scheme = "ray://" if address.startswith("ray://") else ""
-    host, sep, port = address[len(scheme):].rpartition(":")
-    if not sep:
-        host, port = address[len(scheme):], str(DEFAULT_PORTS[scheme])
-    if not host or "/" in host or not port.isdigit() or not 0 < int(port) < 65536:
+    host, colon, port = (rest if sep else address).rpartition(":")
+    if not colon or not host or "/" in host or not port.isdigit() or not 0 < int(port) < 65536:
         raise SweepError(f"address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
@@ -251,10 +249,15 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         yield
         return
     kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    # ray.init reads RAY_ADDRESS when given no address, as a Ray user expects: the same
+    # here, and the address it names is checked like one given.
+    from_env = address is None and bool(os.environ.get("RAY_ADDRESS"))
+    address = address or os.environ.get("RAY_ADDRESS") or None
     if address is None:
         kwargs.update(num_cpus=num_cpus or os.cpu_count() or 1, object_store_memory=OBJECT_STORE_BYTES)
     elif num_cpus is not None:
-        raise SweepError("num_cpus applies to a local Ray only, not with an address")
+        raise SweepError("num_cpus applies to a local Ray only, not with an address"
+                         + (" (RAY_ADDRESS is set)" if from_env else ""))
     else:
         check_reachable(address)
     # Workers inherit the driver's import path (a local Ray; a cluster's nodes need the

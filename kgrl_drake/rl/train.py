@@ -30,7 +30,7 @@ from typing import Any, Callable, Mapping
 
 from kgrl_drake.fileio import atomic_path, atomic_write_text
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.algos import DEFAULT_ALGO, algo_class, build_model, check_kwargs
+from kgrl_drake.rl.algos import DEFAULT_ALGO, AlgoError, algo_class, build_model, check_kwargs
 from kgrl_drake.rl.config import (algo_kwargs, check_resume_config, collect_versions,
                                   config_source, load_config, resolve_config, save_config,
                                   scenario_record)
@@ -335,6 +335,9 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
         if budget > 0:
             model.learn(total_timesteps=budget, callback=callback, log_interval=1,
                         reset_num_timesteps=False)
+    except MemoryError as err:  # SB3 draws each batch whole at the first gradient step
+        raise AlgoError(f"{source}: batch_size: {model.batch_size!r} transitions do not fit "
+                        f"in memory ({err})") from None
     finally:
         bar.close()
         with contextlib.suppress(Exception):

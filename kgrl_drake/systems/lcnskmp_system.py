@@ -52,10 +52,12 @@ The default Context starts at index 0 holding the zero-input command at s_0, so 
 Simulator reset (a fresh or reset Context) restarts the trajectory.
 
 State. Everything that changes during a simulation (n, the held command and its rate, the
-status) is in the Context. The stepper keeps only what is a function of the reference
-alone: each window's matrices, built the first time the window is used, and its QP
-programs, whose cost is rewritten at every solve. No warm start is carried between
-updates, so two Contexts of one system never see each other.
+status) is in the Context. The stepper keeps only what is a function of the reference:
+each window's matrices, built the first time the window is used (and switched for good to
+the robust form once rounding breaks the fast one, which changes only the rounding), and
+its QP programs, whose cost is rewritten at every solve. No warm start is carried between
+updates, so the commands of two Contexts, or of two systems on one stepper, do not depend
+on each other.
 """
 from __future__ import annotations
 

@@ -259,3 +259,22 @@ def test_an_ill_conditioned_fit_goes_to_the_robust_map_before_the_fallback_solve
     assert "explicit PSD" in model.last_status_
     G = np.array([[-1.0, 0.0]])
     assert float((eta @ G.T).min()) >= -0.8 - 1e-6
+
+
+def test_a_failed_solve_on_an_already_robust_fit_says_no_solution_was_found(monkeypatch):
+    """The fit was made robust by an earlier prediction; when the solve fails there is no
+    attempt left, and the error says so (it said "solved ... violates by -inf")."""
+    from kgrl_drake.kmp import QpSolveError
+    from kgrl_drake.kmp import qp as qp_module
+    s, mu, sigma = _problem(5)
+    kernel = BumpKernel(np.linspace(-0.5, 3.5, 12), 0.45)
+    Gv, cv = _speed_rows(mu.shape[1], 0.9)
+    model = LcNsKmp(s, mu, sigma, lam=0.8, G=np.array([[-1.0, 0.0]]), c=np.array([-0.8]),
+                    G_v=Gv, c_v=cv, kernel=kernel)
+    model._fit(0.8).make_robust(sigma)
+    monkeypatch.setattr(qp_module.NonNegativeQp, "_attempt",
+                        lambda self, name, Q, q, guess, active: qp_module.QpSolution(
+                            np.zeros(len(q)), False, f"{name}: not converged", -1.0))
+    with pytest.raises(QpSolveError, match="found no verified solution") as err:
+        model.predict_with_derivative(s)
+    assert "-inf" not in str(err.value) and "violates the constraints" not in str(err.value)

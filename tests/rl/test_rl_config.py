@@ -234,16 +234,13 @@ def test_a_file_that_is_not_a_hyperparameter_file_is_not_printed(tmp_path):
     assert len(str(err.value)) < 400 and "(30 in all)" in str(err.value)
 
 
-def test_a_batch_larger_than_the_buffer_or_a_buffer_beyond_memory_is_named_when_built():
-    """SB3 takes both, and fails with a MemoryError that names nothing (at the first
-    gradient step for the batch, at construction for the buffer)."""
+def test_a_buffer_beyond_memory_is_named_when_built_and_a_batch_larger_than_it_is_not_refused():
+    """SB3 allocates the replay buffer whole at construction; its MemoryError named
+    nothing. A batch larger than the buffer is legal (SB3 samples with replacement)."""
     base = {"learning_starts": 0, "policy_kwargs": {"net_arch": [8]}}
-    with pytest.raises(AlgoError, match=r"^x: batch_size: must be at most buffer_size \(64\), got 65$"):
-        build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
-                    dict(base, buffer_size=64, batch_size=65), "x")
     with pytest.raises(AlgoError, match=r"^x: buffer_size: 99999999999999 transitions do not fit in memory"):
         build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
                     dict(base, buffer_size=99_999_999_999_999), "x")
     model = build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
-                        dict(base, buffer_size=64, batch_size=64), "x")
-    assert model.batch_size == 64
+                        dict(base, buffer_size=64, batch_size=65), "x")
+    assert model.batch_size == 65

@@ -411,3 +411,28 @@ def test_a_damaged_run_layout_is_refused_before_training(tmp_path, name, kind):
     with pytest.raises(RunDirError, match=f"{name} is a {kind}, expected a "
                                           f"{'file' if kind == 'folder' else 'folder'}"):
         _run(out, episodes=2, seed=1)
+
+
+def test_a_batch_beyond_memory_is_named_and_leaves_no_run(tmp_path):
+    """SB3 draws a batch's indices whole at the first gradient step; its MemoryError named
+    nothing, and the half-made run folder stayed."""
+    with pytest.raises(AlgoError, match=r"batch_size: 99999999999 transitions do not fit in memory"):
+        _run(tmp_path / "r", episodes=2, overrides=["batch_size=99999999999", "learning_starts=2"])
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_non_finite_reward_or_info_is_refused_at_its_step_naming_it(tmp_path, monkeypatch):
+    """A NaN cell could not be read back (episodes.csv refuses it), so it is refused when
+    it is made, naming the info key, and no run is left behind."""
+    import toy_env
+
+    real_step = toy_env.ToyPassageEnv.step
+
+    def nan_cost(self, action):
+        obs, reward, terminated, truncated, info = real_step(self, action)
+        return obs, reward, terminated, truncated, {**info, "r_o": float("nan")}
+
+    monkeypatch.setattr(toy_env.ToyPassageEnv, "step", nan_cost)
+    with pytest.raises(ValueError, match=r"^info\['r_o'\]: not finite \(nan\) at step 0 of the episode$"):
+        _run(tmp_path / "r", episodes=1)
+    assert not (tmp_path / "r").exists()

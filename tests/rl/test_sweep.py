@@ -198,8 +198,8 @@ def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_pat
         port = probe.getsockname()[1]
     for address, why in ((f"127.0.0.1:{port}", "cannot connect to a Ray cluster (nothing answers"),
                          (f"ray://127.0.0.1:{port}", "cannot connect"),
-                         ("http://head:6379", "expected auto, HOST:PORT or ray://HOST:PORT"),
-                         ("head:99999", "expected auto")):
+                         ("head", "expected auto, HOST:PORT or ray://HOST:PORT"),
+                         ("ray://head", "expected auto"), ("head:99999", "expected auto")):
         t0 = time.monotonic()
         code = cli.main(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods",
                          "kgrl", "--seeds", "0", "--episodes", "1", "--address", address,
@@ -208,6 +208,12 @@ def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_pat
         assert code == 2 and f"address {address!r}: {why}" in err and len(err.splitlines()) == 1, err
         assert time.monotonic() - t0 < 30.0
     assert not (tmp_path / "out" / "kgrl_seed0").exists()
+    # ray.init reads RAY_ADDRESS when given none; the sweep checks that address alike.
+    monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
+    code = cli.main(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods", "kgrl",
+                     "--seeds", "0", "--episodes", "1", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and f"address '127.0.0.1:{port}': cannot connect" in err, err
 
 
 @pytest.mark.parametrize("argv, algo", [([], "tqc"), (["--algo", "fast_tqc"], "fast_tqc")])

@@ -19,13 +19,17 @@ def _reference(n=40):
     return s, mu, sigma
 
 
-@pytest.fixture(scope="module")
-def stepper():
+def _make_stepper():
     s, mu, sigma = _reference()
     n = len(s)
     G = np.tile(np.array([[[-1.0, 0.0]]]), (n, 1, 1))  # x <= 0.5
     c = np.full((n, 1), -0.5)
     return RecedingHorizonStepper(s, mu, sigma, horizon=8, l=2.0, lam=1.0, beta=1.0, G=G, c=c)
+
+
+@pytest.fixture(scope="module")
+def stepper():
+    return _make_stepper()
 
 
 def _simulator(system, xi, outputs=("command", "status")):
@@ -98,21 +102,24 @@ def test_simulator_reset_restarts(stepper):
                                stepper.step(0, np.zeros(2)).command)
 
 
-def test_two_systems_on_one_stepper_advanced_in_turns_do_not_see_each_other(stepper):
+def test_two_systems_on_one_stepper_advanced_in_turns_do_not_see_each_other():
     """State lives in the Context, and the stepper holds only caches of the reference: two
-    systems built on one stepper (a Drake system belongs to one diagram), simulated in
-    turns with different xi, each give what they give alone."""
+    systems on one stepper object (solver=None keeps the stepper's own), simulated in turns
+    with different xi, each command what a stepper of their own gives."""
+    shared = _make_stepper()
+    sys_a = LcNsKmpSystem(shared, PERIOD, solver=None)
+    sys_b = LcNsKmpSystem(shared, PERIOD, solver=None)
     xi_a, xi_b = np.array([40.0, -3.0]), np.array([-5.0, 2.0])
-    alone_a, _, _ = _run(LcNsKmpSystem(stepper, PERIOD), xi_a, 20)
-    alone_b, _, _ = _run(LcNsKmpSystem(stepper, PERIOD), xi_b, 20)
-    sim_a = _simulator(LcNsKmpSystem(stepper, PERIOD), xi_a)
-    sim_b = _simulator(LcNsKmpSystem(stepper, PERIOD), xi_b)
+    sim_a, sim_b = _simulator(sys_a, xi_a), _simulator(sys_b, xi_b)
     got_a, got_b = [], []
     for _ in range(4):
         got_a.append(_run(None, None, 5, simulator=sim_a)[0])
         got_b.append(_run(None, None, 5, simulator=sim_b)[0])
-    np.testing.assert_array_equal(np.concatenate(got_a), alone_a)
-    np.testing.assert_array_equal(np.concatenate(got_b), alone_b)
+    for got, xi in ((got_a, xi_a), (got_b, xi_b)):
+        own = _make_stepper()
+        want = np.array([own.step(k, xi).command for k in range(20)])
+        np.testing.assert_array_equal(np.concatenate(got), want)
+    assert np.abs(np.concatenate(got_a) - np.concatenate(got_b)).max() > 1e-3
 
 
 class _FlakyStepper:
