@@ -39,6 +39,22 @@ def _flag(value: Any) -> bool:
     return isinstance(value, bool)
 
 
+def _policy_kwargs_error(value: Any) -> str | None:
+    """What is wrong with ``policy_kwargs``, as "field: must be ...", or None: torch builds a
+    zero-width layer with a warning, fails on a negative one with a RuntimeError, and
+    takes a NaN ``log_std_init``."""
+    if not isinstance(value, Mapping):
+        return f"policy_kwargs: must be a mapping, got {value!r}"
+    arch = value.get("net_arch", [])
+    for layers in (arch.values() if isinstance(arch, Mapping) else [arch]):
+        if not (isinstance(layers, (list, tuple)) and all(_integer(x, 1) for x in layers)):
+            return (f"policy_kwargs.net_arch: must list layer sizes >= 1 (or give "
+                    f"{{pi: [...], qf: [...]}}), got {arch!r}")
+    if "log_std_init" in value and not _number(value["log_std_init"]):
+        return f"policy_kwargs.log_std_init: must be a finite number, got {value['log_std_init']!r}"
+    return None
+
+
 def _train_freq(value: Any) -> bool:
     if isinstance(value, (list, tuple)):
         return len(value) == 2 and _integer(value[0], 1) and str(value[1]) in ("step", "episode")
@@ -63,12 +79,17 @@ VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "ent_coef": (lambda v: isinstance(v, str) or (_number(v) and v >= 0), "'auto', 'auto_<x>' or a number >= 0"),
     # A schedule (a callable) cannot come from YAML; a number must be finite, or the first
     # gradient step turns every weight into NaN.
-    "learning_rate": (lambda v: callable(v) or (_number(v) and v > 0), "a finite number > 0"),
+    # Above 1, Adam's first steps turn the weights into NaN (1e30 failed with a tensor dump).
+    "learning_rate": (lambda v: callable(v) or (_number(v) and 0 < v <= 1), "a number in (0, 1]"),
     "target_entropy": (lambda v: v == "auto" or _number(v), "'auto' or a finite number"),
     # SB3 reads any non-empty string as True.
     "use_sde": (_flag, "true or false"),
     "use_sde_at_warmup": (_flag, "true or false"),
     "optimize_memory_usage": (_flag, "true or false"),
+    "stats_window_size": (lambda v: _integer(v, 1), "an integer >= 1"),
+    # SB3 wants an ActionNoise object, which a YAML file cannot hold ('abc' failed in learn).
+    "action_noise": (lambda v: v is None, "null (an ActionNoise object cannot come from YAML)"),
+    "replay_buffer_kwargs": (lambda v: v is None or isinstance(v, Mapping), "a mapping"),
 }
 
 
@@ -107,12 +128,16 @@ def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
         test, expected = VALUE_RULES.get(key, (lambda v: True, ""))
         if not test(value):
             raise AlgoError(f"{source}: {key}: must be {expected}, got {value!r}")
+        error = _policy_kwargs_error(value) if key == "policy_kwargs" else None
+        if error:
+            raise AlgoError(f"{source}: {error}")
 
 
 def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], source: str):
     """The algorithm, built by its own constructor, which checks the values; when it
     refuses them, the key whose removal lets it build is named."""
-    rejected = (TypeError, ValueError, AssertionError, KeyError)
+    # What the constructors raise for a bad value (torch: RuntimeError for device=bogus).
+    rejected = (TypeError, ValueError, AssertionError, KeyError, RuntimeError, AttributeError)
     try:
         model = cls(policy, env, seed=seed, verbose=0, **kwargs)
     except MemoryError as err:  # the replay buffer is allocated here, whole

@@ -88,6 +88,8 @@ def test_algorithms_come_from_the_algos_table():
     ("ent_coef", -0.1), ("top_quantiles_to_drop_per_net", -1),
     ("learning_rate", float("inf")), ("learning_rate", 0.0), ("target_entropy", float("nan")),
     ("tau", float("nan")), ("use_sde", "abc"), ("optimize_memory_usage", "false"),
+    ("learning_rate", 1e30), ("stats_window_size", 0), ("action_noise", "abc"),
+    ("replay_buffer_kwargs", "abc"),
 ])
 def test_values_sb3_would_take_and_fail_on_later_are_named(key, value):
     """TQC's constructor takes these (and then fails many steps in, or runs nonsense)."""
@@ -244,3 +246,23 @@ def test_a_buffer_beyond_memory_is_named_when_built_and_a_batch_larger_than_it_i
     model = build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
                         dict(base, buffer_size=64, batch_size=65), "x")
     assert model.batch_size == 65
+
+
+@pytest.mark.parametrize("policy_kwargs, match", [
+    ({"net_arch": [-1]}, r"policy_kwargs\.net_arch: must list layer sizes >= 1"),
+    ({"net_arch": [8, 0]}, r"policy_kwargs\.net_arch: must list layer sizes >= 1"),
+    ({"net_arch": {"pi": [8], "qf": [2.5]}}, r"policy_kwargs\.net_arch: must list layer sizes >= 1"),
+    ({"log_std_init": float("nan")}, r"policy_kwargs\.log_std_init: must be a finite number"),
+    ("abc", r"policy_kwargs: must be a mapping"),
+])
+def test_policy_kwargs_torch_would_warn_on_or_fail_late_are_named(policy_kwargs, match):
+    with pytest.raises(AlgoError, match=rf"^x: {match}"):
+        check_kwargs(algo_class("tqc"), {"policy_kwargs": policy_kwargs}, "x")
+    check_kwargs(algo_class("tqc"), {"policy_kwargs": {"net_arch": {"pi": [8], "qf": [8, 8]},
+                                                       "log_std_init": -1.0}}, "x")
+
+
+def test_a_value_torch_refuses_at_construction_is_named():
+    with pytest.raises(AlgoError, match=r"^x: device: TQC rejects 'bogus'"):
+        build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
+                    {"device": "bogus", "policy_kwargs": {"net_arch": [8]}}, "x")
