@@ -51,7 +51,7 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import (ArgumentParser, path_arg, positive_number, seed_arg,
+from kgrl_drake.commands.args import (ArgumentParser, folder_arg, positive_number, seed_arg,
                                      usage_error)
 from kgrl_drake.rl.algos import ALGOS
 
@@ -440,7 +440,7 @@ def main(argv=None) -> int:
                         help="Ray CPUs per run with --runs (default 1)")
     parser.add_argument("--max-retries", type=int, default=3,
                         help="retries of a run whose Ray worker is killed (default 3)")
-    parser.add_argument("--out", type=path_arg, default="out/bench/bnc_kgrl")
+    parser.add_argument("--out", type=folder_arg, default="out/bench/bnc_kgrl")
     parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override, as kgrl train --set")

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kgrl_drake.commands.args import comma_subset, path_arg, positive_number
+from kgrl_drake.commands.args import (MAX_SEED, comma_subset, folder_arg, name_arg, path_arg,
+                                      positive_number)
 
 METHODS = ("kgrl", "residual", "safe-residual")
 
@@ -28,19 +29,21 @@ def _int_list(text: str, field: str) -> list[int]:
         raise ValueError(f"--{field} has duplicates: {text!r}")
     if min(values) < 0:
         raise ValueError(f"--{field} must be non-negative, got {min(values)}")
+    if max(values) > MAX_SEED:  # every trial's kgrl train would refuse it, after Ray started
+        raise ValueError(f"--{field} must be at most {MAX_SEED}, got {max(values)}")
     return values
 
 
 def add_arguments(parser) -> None:
     from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO
 
-    parser.add_argument("--task", default="narrow-passage",
+    parser.add_argument("--task", type=name_arg, default="narrow-passage",
                         help="narrow-passage, bnc, or module:factory (default: narrow-passage)")
     parser.add_argument("--methods", required=True, type=comma_subset(METHODS),
                         help="comma-separated, e.g. kgrl,residual,safe-residual")
     parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
-    parser.add_argument("--out", type=path_arg, required=True, help="sweep folder (one run folder per trial)")
+    parser.add_argument("--out", type=folder_arg, required=True, help="sweep folder (one run folder per trial)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster to join: auto, or ray://host:10001 (default: a local Ray)")
     parser.add_argument("--cpus-per-trial", type=positive_number, default=1.0, metavar="C",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from kgrl_drake.commands.args import path_arg, seed_arg
+from kgrl_drake.commands.args import name_arg, path_arg, seed_arg
 from kgrl_drake.commands.progress import add_quiet_argument, wants_progress
 
 
@@ -21,9 +21,9 @@ def add_arguments(parser) -> None:
     from kgrl_drake.envs import ENV_IDS
     from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO
 
-    parser.add_argument("--env", default=None, metavar="ID",
+    parser.add_argument("--env", type=name_arg, default=None, metavar="ID",
                         help=f"gymnasium id: {', '.join(ENV_IDS.values())}")
-    parser.add_argument("--task", default=None,
+    parser.add_argument("--task", type=name_arg, default=None,
                         help="with --method, an alias of the id: narrow-passage or bnc; or "
                              "module:factory for your own env (default: narrow-passage)")
     parser.add_argument("--method", default=None,

@@ -22,6 +22,7 @@ e.g. ``narrow_passage.goal.tolerance: must be > 0, got -1.0``.
 import copy
 import dataclasses
 import math
+import os
 import re
 import types
 import typing
@@ -63,7 +64,12 @@ def load_scenario(schema: type[T], *, filename: str | Path | None = None,
     root = child_name or ""
     result = copy.deepcopy(defaults) if defaults is not None else schema()
     if filename is not None:
+        if not isinstance(filename, (str, os.PathLike)):
+            raise ScenarioError(f"scenario: expected a YAML path or a {schema.__name__}, got "
+                                f"{type(filename).__name__} {filename!r}")
         filename = Path(filename)
+        if filename.is_dir():
+            raise ScenarioError(f"scenario: {filename} is a folder, expected a YAML file")
         if not filename.is_file():
             raise FileNotFoundError(f"scenario file not found: {filename}")
         try:

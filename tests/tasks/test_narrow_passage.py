@@ -100,6 +100,11 @@ def test_a_bad_field_in_the_file_is_named(tmp_path):
         load_scenario(tmp_path / "other.yaml")
     with pytest.raises(FileNotFoundError, match="scenario file not found"):
         load_scenario(tmp_path / "missing.yaml")
+    with pytest.raises(ScenarioError, match=rf"^scenario: {tmp_path} is a folder, expected a YAML file$"):
+        load_scenario(tmp_path)
+    with pytest.raises(ScenarioError, match=r"^scenario: expected a YAML path or a "
+                                            r"NarrowPassageScenario, got int 5$"):
+        load_scenario(5)
 
 
 def test_overrides_layer_on_the_yaml(scenario):
