@@ -120,6 +120,15 @@ def check_scenario(obj: Any, path: str = "") -> Any:
 MAX_SCENARIO_INT = 2**53
 
 
+#: Most demonstrations, and samples per demonstration, a scenario may ask for (n = 1e10
+#: was taken as a whole number and failed allocating 75 GB).
+MAX_DEMOS, MAX_SAMPLES = 1000, 100_000
+#: Largest KMP lam and beta: far above it nothing is left of the demonstrations (the
+#: prediction is the kernel's zero prior) and the QP solvers stall (beta = 1e300 printed
+#: 189 lines of Clarabel's InsufficientProgress).
+MAX_KMP_WEIGHT = 1e6
+
+
 def check_number(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None:
     """``name: must be > gt`` etc.; NaN and infinities are rejected too."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -38,6 +38,13 @@ def test_scripted_insertion_on_the_gantry_locks_under_pose_error():
     assert result["locked"], result["final_lock_status"]
 
 
+def test_a_jack_the_arm_cannot_reach_is_named_not_an_ik_traceback():
+    far = load_scenario(overrides=["jack.nominal_xy=[0.5, 0.0]"])
+    with pytest.raises(ValueError, match=r"^set_initial_pose: the arm cannot reach the start pose "
+                                         r".*check jack\.nominal_xy"):
+        run_episode(far, policy="hold", nominal=True, duration=0.01)
+
+
 def test_hold_does_not_lock(scenario):
     result = run_episode(scenario, policy="hold", seed=0, nominal=True, duration=1.0)
     assert not result["locked"] and not result["success"]

@@ -71,3 +71,24 @@ def test_errors_name_the_field_path(tmp_path):
         load_scenario(World, overrides={"arm": {"gain": 0}})
     with pytest.raises(ScenarioError, match=r"^plant_config\.time_step: Expected a float value"):
         load_scenario(World, overrides={"plant_config": {"time_step": [1]}})
+
+
+@pytest.mark.parametrize("task, override, match", [
+    ("bnc", "episode.duration=1e300", r"^bnc\.episode\.duration: must be <= 600"),
+    ("bnc", "kgrl.demonstrations.n=1e10", r"^bnc\.kgrl\.demonstrations\.n: must be <= 1000"),
+    ("bnc", "kgrl.beta=1e300", r"^bnc\.kgrl\.beta: must be <= 1000000"),
+    ("narrow-passage", "demonstrations.n_samples=1e9", r"^narrow_passage\.demonstrations\.n_samples: must be <= 100000"),
+    ("narrow-passage", "kmp.lam=1e7", r"^narrow_passage\.kmp\.lam: must be <= 1000000"),
+    ("narrow-passage", "start=[-1, -1]", r"^narrow_passage\.start: \[-1\.0, -1\.0\] lies outside the arena"),
+    ("narrow-passage", "goal.position=[1.5, 0.9]", r"^narrow_passage\.goal\.position: .* outside the arena"),
+])
+def test_values_that_ran_for_ever_allocated_without_end_or_trained_outside_the_world_are_named(
+        task, override, match):
+    """Each loaded before, and then simulated for ever, failed allocating, flooded the
+    console with solver messages, or trained a robot outside the boundary walls."""
+    from kgrl_drake.tasks.bnc import load_scenario as bnc
+    from kgrl_drake.tasks.narrow_passage import load_scenario as narrow_passage
+
+    load = bnc if task == "bnc" else narrow_passage
+    with pytest.raises(ScenarioError, match=match):
+        load(overrides=[override])

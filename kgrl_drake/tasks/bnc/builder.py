@@ -360,8 +360,10 @@ def _add_arm_systems(builder, plant, scenario, plug_tip, X_WT_nom, handles):
         prog.SetInitialGuess(q, q_guess)
         result = Solve(prog)
         if not result.is_success():
-            raise RuntimeError("set_initial_pose: inverse kinematics failed for the arm at "
-                               f"pose {np.round(pose_nominal, 4)}")
+            # Bad input, most often: a jack placed where the arm cannot reach above it.
+            raise ValueError("set_initial_pose: the arm cannot reach the start pose "
+                             f"{np.round(pose_nominal, 4)} (inverse kinematics failed; check "
+                             "jack.nominal_xy, arm.directives and arm.q_nominal)")
         plant.SetPositions(plant_context, result.GetSolution(q))
         plant.SetVelocities(plant_context, iiwa, np.zeros(plant.num_velocities(iiwa)))
 

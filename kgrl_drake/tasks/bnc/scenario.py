@@ -30,9 +30,12 @@ from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.tasks.bnc.policies import POSE_NAMES
 from kgrl_drake.tasks.bnc.reward import W_ACTION, W_FORCE
-from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
-                                        check_directives, check_number, check_plant_config,
-                                        check_vector)
+from kgrl_drake.tasks.scenarios import (MAX_DEMOS, MAX_KMP_WEIGHT, MAX_SAMPLES, ConstraintSettings,
+                                        ScenarioError, check_choice, check_directives,
+                                        check_number, check_plant_config, check_vector)
+
+#: Longest episode a scenario may ask for, in simulated seconds.
+MAX_EPISODE_DURATION = 600.0
 
 DEFAULT_SCENARIO = resources.scenario_path("bnc_insertion")
 #: The YAML mapping that holds the scenario (and the root of every error's field path).
@@ -212,7 +215,9 @@ class Episode:
     duration: float = 7.0  # s, of ``run_episode``
 
     def __post_init__(self):
-        check_number("duration", self.duration, gt=0)
+        # A bound, not a physical limit: 1e300 s simulated for ever (one 7 s episode takes
+        # about 4 s of CPU).
+        check_number("duration", self.duration, gt=0, le=MAX_EPISODE_DURATION)
 
 
 @dataclass
@@ -224,11 +229,11 @@ class DemoSettings:
     samples: int = 400
 
     def __post_init__(self):
-        for name, low in (("n", 1), ("seed", 0), ("samples", 2)):
+        for name, low, high in (("n", 1, MAX_DEMOS), ("seed", 0, None), ("samples", 2, MAX_SAMPLES)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise ScenarioError(f"{name}: expected an integer, got {value!r}")
-            check_number(name, int(value), ge=low)
+            check_number(name, int(value), ge=low, le=high)
 
 
 def _constraints() -> ConstraintSettings:
@@ -269,7 +274,8 @@ class KgrlSettings:
     def __post_init__(self):
         self.constraints.check_outputs(POSE_NAMES, "the pose is")
         for name in ("policy_period", "l", "lam", "beta", "xy_limit", "tracking_tolerance"):
-            check_number(name, getattr(self, name), gt=0)
+            check_number(name, getattr(self, name), gt=0,
+                         le=MAX_KMP_WEIGHT if name in ("lam", "beta") else None)
         check_number("settle_time", self.settle_time, ge=0)
         for name in ("action_cost", "force_cost"):
             check_number(name, getattr(self, name), ge=0)

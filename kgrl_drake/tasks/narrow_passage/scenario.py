@@ -22,8 +22,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from kgrl_drake import resources
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.kmp.qp import SOLVERS
-from kgrl_drake.tasks.scenarios import (ConstraintSettings, ScenarioError, check_choice,
-                                        check_number, check_plant_config, check_vector)
+from kgrl_drake.tasks.scenarios import (MAX_DEMOS, MAX_KMP_WEIGHT, MAX_SAMPLES, ConstraintSettings,
+                                        ScenarioError, check_choice, check_number,
+                                        check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("narrow_passage")
 #: The demonstrations' outputs (what ``constraints.outputs`` may name).
@@ -184,9 +185,9 @@ class DemonstrationSettings:
     lateral_spread: float = 0.07  # max lateral offset in the open space (x)
 
     def __post_init__(self):
-        check_number("n", self.n, ge=2)
+        check_number("n", self.n, ge=2, le=MAX_DEMOS)
         check_number("seed", self.seed, ge=0)
-        check_number("n_samples", self.n_samples, ge=10)
+        check_number("n_samples", self.n_samples, ge=10, le=MAX_SAMPLES)
         self.via_point = check_vector("via_point", self.via_point, 2)
         check_number("lateral_spread", self.lateral_spread, ge=0)
 
@@ -205,8 +206,9 @@ class KmpSettings:
     solver: str = "osqp"
 
     def __post_init__(self):
-        for name in ("l", "lam", "beta"):
-            check_number(name, getattr(self, name), gt=0)
+        check_number("l", self.l, gt=0)
+        for name in ("lam", "beta"):
+            check_number(name, getattr(self, name), gt=0, le=MAX_KMP_WEIGHT)
         check_number("horizon", self.horizon, ge=1)
         check_choice("solver", self.solver, SOLVERS)
         if self.n_components is not None:
@@ -335,6 +337,15 @@ class NarrowPassageScenario:
             raise ScenarioError("walls: exactly two walls must have passage: true (the two "
                                 f"sides of the gap), got {n_passage}")
         r = self.robot.radius
+        # With boundary walls, the box they span is the arena: a start or goal beyond it
+        # trained (the robot flew through the free space outside the boundary walls).
+        boundary = [w for w in self.walls if not w.passage]
+        lo = np.min([w.lo for w in boundary], axis=0) if boundary else np.full(2, -np.inf)
+        hi = np.max([w.hi for w in boundary], axis=0) if boundary else np.full(2, np.inf)
+        for name, point in (("start", self.start), ("goal.position", self.goal.position)):
+            if np.any(point - r < lo) or np.any(point + r > hi):
+                raise ScenarioError(f"{name}: {point.tolist()} lies outside the arena the walls "
+                                    f"span ({np.round(lo, 9).tolist()} to {np.round(hi, 9).tolist()})")
         inside = self._inside_any_wall(self.start, r + self.init_noise)
         if inside:
             raise ScenarioError(f"start: the robot would start inside wall {inside!r}")
