@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         module = _module(name)
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
-        p.set_defaults(_module=module)
+        p.set_defaults(_module=module, _parser=p)
     return parser
 
 
@@ -78,9 +78,9 @@ def error_message(err: BaseException) -> tuple[str, int]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    debug = "--debug" in argv[:1] or os.environ.get("KGRL_DEBUG", "") not in ("", "0")
-    if argv[:1] == ["--debug"]:
-        argv = argv[1:]
+    # --debug anywhere (no command or benchmark takes an option of that name).
+    debug = "--debug" in argv or os.environ.get("KGRL_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     # `bench` forwards everything after its name to the benchmark script untouched.
     command = argv[0] if argv else None
     try:
@@ -88,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
             from kgrl_drake.commands import bench
 
             return bench.forward(argv[1:])
-        args = build_parser().parse_args(argv)
+        args, extra = build_parser().parse_known_args(argv)
+        if extra:  # named by the command they follow, not by the top-level parser
+            args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
         return int(args._module.main(args) or 0)
     except KeyboardInterrupt:
         print(f"kgrl {command}: interrupted", file=sys.stderr)

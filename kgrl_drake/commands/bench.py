@@ -25,7 +25,9 @@ def add_arguments(parser) -> None:
 
 def forward(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: kgrl bench NAME [ARGS...]\navailable: " + ", ".join(available()))
+        # Asked for, the usage is the output; missing a name, it is the error.
+        print("usage: kgrl bench NAME [ARGS...]\navailable: " + ", ".join(available()),
+              file=sys.stdout if argv else sys.stderr)
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
     try:

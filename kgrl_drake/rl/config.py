@@ -360,6 +360,10 @@ def load_config(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: run.{missing[0]}: missing")
     if not _is_int(run["seed"]) or run["seed"] < 0:
         raise ConfigError(f"{path}: run.seed: must be a non-negative integer, got {run['seed']!r}")
+    for name in ("task", "method", "algo", "env_id"):
+        value = run.get(name)
+        if value is not None and not (isinstance(value, str) and value.strip()):
+            raise ConfigError(f"{path}: run.{name}: must be a non-empty string, got {value!r}")
     key = run.get("env_id") or run["task"]
     if not isinstance(key, str) or key not in data:
         raise ConfigError(f"{path}: {key!r}: the run's hyperparameter section is missing")

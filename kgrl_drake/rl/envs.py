@@ -81,6 +81,8 @@ def resolve_factory(task: str) -> EnvFactory:
     module_name, sep, attr = task.partition(":")
     if not sep:
         raise registry.UnknownTaskError(f"task: {task!r} is not a custom task")
+    if not module_name.strip() or not attr.strip():
+        raise ValueError(f"task {task!r}: expected module:factory, e.g. my_envs:make_env")
     try:
         module = importlib.import_module(module_name)
     except ImportError as err:

@@ -109,6 +109,7 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
         done = _episodes_done(out_dir)
         if episodes is not None and done >= episodes:
             _finish_from_checkpoint(out_dir, done)
+            read_episodes(out_dir / "episodes.csv")  # a broken file is the one message
             log(f"{out_dir} already has {done} episodes (asked for {episodes}): nothing to "
                 "train, nothing changed")
             return out_dir

@@ -127,6 +127,20 @@ def test_an_unexpected_exception_is_one_line_and_debug_shows_it(monkeypatch, cap
     assert err == "kgrl demos: error: RuntimeError: solver exploded (--debug shows the traceback)"
     with pytest.raises(RuntimeError, match="exploded"):
         cli.main(["--debug", "demos", "--task", "bnc", "--out", "x.npz"])
+    with pytest.raises(RuntimeError, match="exploded"):   # anywhere on the line
+        cli.main(["demos", "--task", "bnc", "--out", "x.npz", "--debug"])
+
+
+def test_an_unknown_option_is_named_by_its_command_and_bench_without_a_name_is_an_error(capsys):
+    with pytest.raises(SystemExit) as exit_:   # argparse's way out, as for every option error
+        cli.main(["eval", "somewhere", "--bogus"])
+    assert exit_.value.code == 2 and capsys.readouterr().err.strip() == (
+        "kgrl eval: error: unrecognized arguments: --bogus (see kgrl eval --help)")
+    assert cli.main(["bench"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.startswith("usage: kgrl bench NAME")
+    assert cli.main(["bench", "--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: kgrl bench NAME")
 
 
 def test_an_oserror_names_the_file(monkeypatch, capsys):

@@ -104,6 +104,9 @@ def test_task_resolution_errors_and_registration():
     with pytest.raises(TypeError, match="not a gymnasium.Env"):
         register_task("not-an-env", lambda method, seed=None: object())
         make_task_env("not-an-env", "kgrl")
+    for task in (":", "toy_env:", ":make"):
+        with pytest.raises(ValueError, match=rf"^task '{task}': expected module:factory"):
+            make_task_env(task, "kgrl")
     # A callable that is not an env factory (json.loads takes no `seed`).
     with pytest.raises(ValueError, match=r"^task 'json:loads': the factory failed on \(method, "
                                          r"seed=\.\.\., \*\*env_kwargs\): .*'seed'; an env "

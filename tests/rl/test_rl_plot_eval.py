@@ -102,6 +102,21 @@ def test_plot_and_eval_errors_are_one_line(runs, tmp_path, capsys):
         assert "config.yaml is not valid YAML" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("field, value", [("task", [1, 2]), ("method", ""), ("algo", 3)])
+def test_a_saved_run_field_of_the_wrong_type_names_the_file_and_field(runs, tmp_path, capsys,
+                                                                   field, value):
+    import yaml
+
+    bad = tmp_path / "bad"
+    shutil.copytree(runs[0], bad)
+    data = yaml.safe_load((bad / "config.yaml").read_text())
+    data["run"][field] = value
+    (bad / "config.yaml").write_text(yaml.safe_dump(data))
+    assert cli.main(["eval", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"config.yaml: run.{field}: must be a non-empty string" in err and "\n" not in err
+
+
 @pytest.mark.parametrize("columns", ["{x: 5}", "[a, b]", "{x: [force, median]}", "{return: [r, sum]}"])
 def test_a_saved_column_declaration_that_does_not_fit_is_one_line(runs, tmp_path, capsys, columns):
     """plot, eval and the run summary reduce the columns by the saved declaration."""

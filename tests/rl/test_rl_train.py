@@ -215,6 +215,17 @@ def test_stale_rows_after_the_checkpoint_are_dropped(tmp_path):
     assert len((out / "monitor.csv").read_text().splitlines()) == 2 + 4  # header + 4 episodes
 
 
+def test_nothing_to_train_on_a_broken_episodes_csv_is_one_error_not_a_no_op_then_an_error(
+        tmp_path, capsys):
+    run = _run(tmp_path / "r", episodes=2)
+    lines = (run / "episodes.csv").read_text().splitlines()
+    (run / "episodes.csv").write_text("\n".join(lines[:2] + ["1,1,2.0"]) + "\n")
+    code = cli.main(["train", "--task", TOY_TASK, "--method", "kgrl", "--episodes", "1", "--seed",
+                     "0", "--out", str(run), "--hyperparams", str(TOY_YAML), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "episodes.csv:3: 3 cells for" in err and "nothing changed" not in err, err
+
+
 def test_fewer_episodes_than_done_is_a_said_no_op(tmp_path):
     out = _run(tmp_path / "run", episodes=3, seed=0)
     before = {p.name: p.read_bytes() for p in (out / "config.yaml", out / "episodes.csv")}
