@@ -37,9 +37,12 @@ class UnknownTaskError(ValueError):
     """A task, method or env id that is not in the registry; the message lists the known ones."""
 
 
-def normalise(name: str) -> str:
-    """Lower case, ``_`` → ``-`` (``Safe_Residual`` → ``safe-residual``)."""
-    return str(name).lower().replace("_", "-")
+def normalise(name: str, field: str = "task") -> str:
+    """Lower case, ``_`` → ``-`` (``Safe_Residual`` → ``safe-residual``); ``field`` names a
+    name that is not a string (None had become the task 'none')."""
+    if not isinstance(name, str):
+        raise UnknownTaskError(f"{field}: must be a string, got {name!r}")
+    return name.lower().replace("_", "-")
 
 
 def methods(task: str) -> tuple[str, ...]:
@@ -52,7 +55,7 @@ def methods(task: str) -> tuple[str, ...]:
 
 def env_id(task: str, method: str) -> str:
     """The gymnasium id of ``task`` with ``method``; names the bad field otherwise."""
-    t, m = normalise(task), normalise(method)
+    t, m = normalise(task), normalise(method, "method")
     allowed = methods(t)
     if m not in allowed:
         raise UnknownTaskError(f"method: task {t!r} has methods {', '.join(allowed)}, "

@@ -56,7 +56,7 @@ def resolve_env(task: str, method: str | None = None) -> EnvRef:
         raise registry.UnknownTaskError(f"task: must be a non-empty string, got {task!r}")
     if task in registry.ENV_IDS.values():
         t, m = registry.task_and_method(task)
-        if method is not None and registry.normalise(method) != m:
+        if method is not None and registry.normalise(method, "method") != m:
             raise registry.UnknownTaskError(f"method: {task} is method {m!r}, got {method!r}")
         return EnvRef(t, m, task)
     if registry.normalise(task) in registry.TASKS:

@@ -91,6 +91,9 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
     log = log or _stderr
     out_dir = Path(out_dir)
     every = DEFAULT_CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
+    if isinstance(keep_checkpoints, bool) or not isinstance(keep_checkpoints, int) or keep_checkpoints < 1:
+        # Checked here, not when the first checkpoint is written after episodes of work.
+        raise ValueError(f"keep_checkpoints: must be an integer >= 1, got {keep_checkpoints!r}")
     config = resolve_config(task, method, seed, episodes=episodes, hyperparams=hyperparams,
                             overrides=overrides, checkpoint_every=every, algo=algo)
     if out_dir.exists() and not out_dir.is_dir():

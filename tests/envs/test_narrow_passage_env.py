@@ -65,6 +65,14 @@ def test_make_env_errors():
         make_env("narrow-passage", "ppo")
     with pytest.raises(UnknownTaskError, match="method: task 'bnc' has methods kgrl, got 'residual'"):
         make_env("bnc", "residual")
+    with pytest.raises(UnknownTaskError, match=r"^task: must be a string, got None$"):
+        make_env(None, "kgrl")
+    for seed in (-1, "a", 1.5, 2**32, True):
+        with pytest.raises(ValueError, match=r"^seed: must be None or an integer in \[0, 2\*\*32 - 1\]"):
+            make_env("narrow-passage", "kgrl", seed=seed)
+    env = make_env("narrow-passage", "kgrl", seed=0)
+    with pytest.raises(ValueError, match=r"^seed: must be None or an integer"):
+        env.reset(seed=-1)
 
 
 def test_tasks_and_methods_come_from_the_registry():

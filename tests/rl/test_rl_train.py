@@ -447,3 +447,11 @@ def test_a_non_finite_reward_or_info_is_refused_at_its_step_naming_it(tmp_path, 
     with pytest.raises(ValueError, match=r"^info\['r_o'\]: not finite \(nan\) at step 0 of the episode$"):
         _run(tmp_path / "r", episodes=1)
     assert not (tmp_path / "r").exists()
+
+
+
+@pytest.mark.parametrize("keep", [0, -1, 1.5])
+def test_keep_checkpoints_is_checked_before_training(tmp_path, keep):
+    with pytest.raises(ValueError, match=r"^keep_checkpoints: must be an integer >= 1"):
+        _run(tmp_path / "r", episodes=1, keep_checkpoints=keep)
+    assert not (tmp_path / "r").exists()
