@@ -13,6 +13,12 @@ PSD_RTOL = 1e-9
 
 
 def as_float_array(name: str, value, ndim: int | tuple[int, ...]) -> np.ndarray:
+    # None became a NaN array ("non-finite value"), and a complex array lost its imaginary
+    # part with only numpy's warning.
+    if value is None:
+        raise ShapeError(name, "expected an array, got None")
+    if np.iscomplexobj(value):
+        raise ShapeError(name, "expected real numbers, got complex values")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
@@ -140,6 +146,8 @@ def is_whole(value, least: int = 1) -> bool:
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
+    if isinstance(value, (bool, np.bool_)):  # float(True) is 1.0: a flag is not a weight
+        raise ShapeError(name, f"expected a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -191,3 +191,21 @@ def test_dual_qp_gamma_is_named(gamma):
     with pytest.raises(ValueError, match=r"^gamma: must be a finite number > 0"):
         model.dual_qp(gamma=gamma)
     assert model.dual_qp(gamma=2.0)[0].shape == (N, N)
+
+
+def test_none_complex_and_flags_are_named_not_turned_into_numbers():
+    """None became a NaN array, complex sigma lost its imaginary part with a warning, lam=True
+    was 1.0, and a NaN step index was int()'s own error."""
+    with pytest.raises(ShapeError, match=r"^s_query: expected an array, got None$"):
+        lcns_kmp_predict(S, MU, SIG, None)
+    with pytest.raises(ShapeError, match=r"^sigma: expected real numbers, got complex values$"):
+        lcns_kmp_predict(S, MU, SIG + 0j, S)
+    with pytest.raises(ShapeError, match=r"^lam: expected a number, got True$"):
+        lcns_kmp_predict(S, MU, SIG, S, lam=True)
+    stepper = RecedingHorizonStepper(S, MU, SIG, horizon=4)
+    with pytest.raises(ShapeError, match=r"^xi: expected an array, got None$"):
+        stepper.step(0, None)
+    for n in (np.nan, "a", 2.5):
+        with pytest.raises(ShapeError, match=r"^n: step index must be an int"):
+            stepper.step(n, MU[0])
+    assert stepper.step(np.int64(2), MU[2]).solved
