@@ -42,6 +42,8 @@ def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
     of components with the lowest BIC over ``1..max_components``."""
     from sklearn.mixture import GaussianMixture
 
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+        raise ShapeError("seed", f"must be an integer in [0, 2**32 - 1], got {seed!r}")
     s = as_float_array("s", s, (1, 2))
     eta = as_float_array("eta", eta, 2)
     if s.ndim == 1:
@@ -109,6 +111,8 @@ def gmr(gmm: GMM, s_query) -> tuple[np.ndarray, np.ndarray]:
     S_c = S_c^{eta eta} - S_c^{eta s} (S_c^{ss})^{-1} S_c^{s eta}; mixed with the law of
     total covariance: sigma = sum_c h_c (S_c + mu_c mu_c^T) - mu mu^T.
     """
+    if not isinstance(gmm, GMM):
+        raise TypeError(f"gmm: expected a GMM (from fit_gmm), got {type(gmm).__name__}")
     sq = _query(gmm, s_query)
     i = gmm.in_dim
     h = responsibilities(gmm, sq)
@@ -172,6 +176,8 @@ class ReferenceTrajectory:
         """Fit a GMM to all samples of ``demos`` (a :class:`Demonstrations`) and evaluate GMR
         at ``s_query`` (default: the demonstrations' mean input grid, (N,) or (N, I); for
         vector inputs a chosen set of states is usually the better reference)."""
+        if not hasattr(demos, "stacked"):
+            raise TypeError(f"demos: expected a Demonstrations, got {type(demos).__name__}")
         s_all, eta_all = demos.stacked()
         gmm = fit_gmm(s_all, eta_all, n_components=n_components,
                       max_components=max_components, seed=seed)

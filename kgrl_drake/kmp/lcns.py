@@ -365,6 +365,8 @@ class LcNsKmp:
     @classmethod
     def from_reference(cls, ref, **kwargs) -> "LcNsKmp":
         """Fit to a :class:`~kgrl_drake.kmp.gmm.ReferenceTrajectory` (keywords as ``__init__``)."""
+        if not all(hasattr(ref, name) for name in ("s", "mu", "sigma")):
+            raise TypeError(f"ref: expected a ReferenceTrajectory, got {type(ref).__name__}")
         return cls(ref.s, ref.mu, ref.sigma, **kwargs)
 
     # ---- kernel helpers ---------------------------------------------------------------

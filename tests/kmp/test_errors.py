@@ -209,3 +209,20 @@ def test_none_complex_and_flags_are_named_not_turned_into_numbers():
         with pytest.raises(ShapeError, match=r"^n: step index must be an int"):
             stepper.step(n, MU[0])
     assert stepper.step(np.int64(2), MU[2]).solved
+
+
+def test_wrong_objects_and_seeds_are_named():
+    """They were AttributeErrors and sklearn's InvalidParameterError."""
+    from kgrl_drake.kmp import ReferenceTrajectory, gmr
+
+    s = np.linspace(0, 1, 30)
+    eta = np.column_stack([s, s ** 2])
+    for seed in (-1, 1.5, "a", True):
+        with pytest.raises(ShapeError, match=r"^seed: must be an integer in \[0, 2\*\*32 - 1\]"):
+            fit_gmm(s, eta, 2, seed=seed)
+    with pytest.raises(TypeError, match=r"^gmm: expected a GMM"):
+        gmr(None, s)
+    with pytest.raises(TypeError, match=r"^ref: expected a ReferenceTrajectory, got dict$"):
+        LcNsKmp.from_reference({"s": s})
+    with pytest.raises(TypeError, match=r"^demos: expected a Demonstrations, got str$"):
+        ReferenceTrajectory.from_demonstrations("x")
