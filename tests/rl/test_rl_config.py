@@ -266,3 +266,13 @@ def test_a_value_torch_refuses_at_construction_is_named():
     with pytest.raises(AlgoError, match=r"^x: device: TQC rejects 'bogus'"):
         build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
                     {"device": "bogus", "policy_kwargs": {"net_arch": [8]}}, "x")
+
+
+def test_a_key_given_twice_in_a_hyperparams_file_is_refused(tmp_path):
+    """PyYAML keeps the last of two equal keys without a word."""
+    path = tmp_path / "dup.yml"
+    path.write_text("kgrl/NarrowPassage-KGRL-v0:\n  n_timesteps: 100\n  policy: MlpPolicy\n"
+                    "  n_timesteps: 200\n")
+    with pytest.raises(cfg.ConfigError, match=r"not valid YAML \(the key 'n_timesteps' is given "
+                                              r"twice \(line 4\)\)"):
+        cfg.load_hyperparams(path, "kgrl/NarrowPassage-KGRL-v0")
