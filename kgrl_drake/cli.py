@@ -6,8 +6,8 @@ dependencies (pydrake, torch) inside ``main`` so that ``kgrl --help`` stays fast
 
 Errors: bad input and failed file operations end the command with one line,
 ``kgrl <command>: error: <message naming the file or field>``, and exit status 2; any
-other exception is reported in one line too, with exit status 1. ``--debug`` (or
-``KGRL_DEBUG=1``) shows the traceback instead.
+other exception is reported in one line too, with exit status 1. ``--debug`` anywhere on
+the line (or ``KGRL_DEBUG=1``) shows the traceback instead.
 """
 from __future__ import annotations
 
