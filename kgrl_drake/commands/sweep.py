@@ -45,7 +45,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
     parser.add_argument("--out", type=folder_arg, required=True, help="sweep folder (one run folder per trial)")
     parser.add_argument("--address", default=None,
-                        help="Ray cluster to join: auto, or ray://host:10001 (default: a local Ray)")
+                        help="Ray cluster to join: auto, HOST:PORT or ray://host:10001 (default: "
+                             "RAY_ADDRESS if set, else a local Ray)")
     parser.add_argument("--cpus-per-trial", type=positive_number, default=1.0, metavar="C",
                         help="Ray CPUs per trial (default 1)")
     parser.add_argument("--num-cpus", type=int, default=None,
