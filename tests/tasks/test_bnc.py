@@ -119,6 +119,23 @@ def test_overrides_nested_and_dotted_agree():
     assert again.driver == "gantry" and base.driver == "arm"
 
 
+def test_world_fingerprint_follows_every_model_file_meshes_included(scenario, tmp_path, monkeypatch):
+    """The sleeve's convex pieces are OBJ files the SDF only names: regenerated with another
+    slot they left the SDF as it was, and the demonstrations cache served the old world."""
+    import shutil
+
+    from kgrl_drake import resources
+    from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
+
+    models = tmp_path / "models"
+    shutil.copytree(resources.models_package_xml().parent, models)
+    monkeypatch.setattr(resources, "models_package_xml", lambda: models / "package.xml")
+    before = world_fingerprint(scenario)
+    mesh = sorted((models / "bnc" / "meshes").glob("sleeve_*.obj"))[0]
+    mesh.write_text(mesh.read_text() + "\n# another slot\n")
+    assert world_fingerprint(scenario) != before
+
+
 def test_world_fingerprint_follows_the_scenario(scenario):
     from kgrl_drake.tasks.bnc.demonstrations import world_fingerprint
 

@@ -114,11 +114,15 @@ def world_fingerprint(scenario=None) -> str:
     h = hashlib.sha1(scenario_yaml(scenario).encode())
     models = resources.models_package_xml().parent
     code = Path(kgrl_drake.__file__).parent
-    files = (sorted((models / "bnc").glob("*.sdf")) + sorted((models / "iiwa14").glob("*.sdf"))
-             + sorted((code / "tasks" / "bnc").glob("*.py"))
-             + sorted((code / "systems").glob("*.py")))
-    for f in files:
-        h.update(f.name.encode())
+    # Every file of the two models, meshes included: the sleeve's convex pieces are OBJ files
+    # that the SDF only names (regenerated with another slot, they left the SDF unchanged
+    # and the cache served demonstrations of the old geometry).
+    model_files = [f for folder in (models / "bnc", models / "iiwa14")
+                   for f in sorted(folder.rglob("*")) if f.is_file()]
+    code_files = sorted((code / "tasks" / "bnc").glob("*.py")) + sorted((code / "systems").glob("*.py"))
+    for name, f in ([(str(f.relative_to(models)), f) for f in model_files]
+                    + [(f.name, f) for f in code_files]):
+        h.update(name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
