@@ -23,12 +23,16 @@ class OverrideError(ValueError):
 
 
 def coerce_numbers(value: Any) -> Any:
-    """Numeric strings such as ``"1e-3"`` become floats; tuples become lists (plain YAML)."""
+    """Numeric strings such as ``"1e-3"`` (YAML 1.1 reads them as strings) become floats,
+    whole ones such as ``"256"`` ints (a quoted batch size was refused as 256.0); tuples
+    become lists (plain YAML)."""
     if isinstance(value, Mapping):
         return {k: coerce_numbers(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [coerce_numbers(v) for v in value]
     if isinstance(value, str):
+        if value.strip().lstrip("+-").isdigit():
+            return int(value)
         try:
             number = float(value)
         except ValueError:

@@ -45,3 +45,13 @@ def test_merge_is_deep_and_leaves_its_inputs_alone():
     out = merge(base, {"policy_kwargs": {"net_arch": [4, 4]}, "gamma": 0.9})
     assert out == {"policy_kwargs": {"net_arch": [4, 4], "n_quantiles": 5}, "gamma": 0.9}
     assert base["policy_kwargs"]["net_arch"] == [8]
+
+
+def test_numeric_strings_become_numbers_and_whole_ones_ints():
+    """A quoted "256" in a hyperparams file was read as 256.0 and refused as a batch size."""
+    from kgrl_drake.overrides import coerce_numbers
+
+    assert coerce_numbers({"batch_size": "256", "lr": "1e-3", "n": "-3", "name": "abc",
+                           "x": "1.0"}) == {"batch_size": 256, "lr": 1e-3, "n": -3,
+                                            "name": "abc", "x": 1.0}
+    assert isinstance(coerce_numbers("256"), int) and isinstance(coerce_numbers("1.0"), float)

@@ -73,9 +73,11 @@ class Demonstrations:
                     f"s: input must be strictly increasing; demonstration {m} has s[{n + 1}]="
                     f"{s[m, n + 1]:g} <= s[{n}]={s[m, n]:g}")
         inputs = self._input_names(s)
-        names = tuple(str(n) for n in self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
         if isinstance(self.names, str):  # "xy" would be read as the names x and y
             raise ValueError(f"names: expected a sequence of names, got the string {self.names!r}")
+        if not all(isinstance(n, str) for n in self.names):  # (1, 2) became ('1', '2')
+            raise ValueError(f"names: expected strings, got {tuple(self.names)!r}")
+        names = tuple(str(n) for n in self.names) or tuple(f"y{i}" for i in range(eta.shape[2]))
         if len(names) != eta.shape[2]:
             raise ValueError(f"names: expected {eta.shape[2]} output names, got {len(names)}")
         reserved = [n for n in names if n.startswith("in:") or n == "demo"]

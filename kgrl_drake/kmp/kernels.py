@@ -35,7 +35,11 @@ class SquaredExponential:
     l: float | tuple = 2.0
 
     def __post_init__(self):
-        arr = np.asarray(self.l, dtype=float)
+        try:
+            arr = np.asarray(self.l, dtype=float)
+        except (TypeError, ValueError):  # SquaredExponential("a") was float()'s own error
+            raise ValueError(f"l: kernel length parameter must be a number or an (I,) array "
+                             f"of numbers, got {self.l!r}") from None
         if arr.ndim > 1 or arr.size == 0:
             raise ValueError(f"l: kernel length parameter must be a number or an (I,) "
                              f"array, got shape {arr.shape}")

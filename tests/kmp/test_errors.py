@@ -226,3 +226,14 @@ def test_wrong_objects_and_seeds_are_named():
         LcNsKmp.from_reference({"s": s})
     with pytest.raises(TypeError, match=r"^demos: expected a Demonstrations, got str$"):
         ReferenceTrajectory.from_demonstrations("x")
+
+
+def test_names_that_are_not_strings_and_a_kernel_length_that_is_not_a_number_are_named():
+    from kgrl_drake.kmp import Demonstrations, SquaredExponential
+
+    S2 = np.tile(S, (2, 1))
+    with pytest.raises(ValueError, match=r"^names: expected strings, got \(1, 2\)$"):
+        Demonstrations(S2, np.zeros((2, N, 2)), names=(1, 2))
+    with pytest.raises(ValueError, match=r"^l: kernel length parameter must be a number"):
+        SquaredExponential("a")
+    assert Demonstrations(S2, np.zeros((2, N, 2)), names=np.array(["x", "y"])).names == ("x", "y")
