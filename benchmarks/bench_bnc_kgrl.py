@@ -51,8 +51,9 @@ import sys
 import time
 from pathlib import Path
 
-from kgrl_drake.commands.args import (ArgumentParser, folder_arg, positive_number, seed_arg,
+from kgrl_drake.commands.args import (ArgumentParser, path_arg, positive_number, seed_arg,
                                      usage_error)
+from kgrl_drake.commands.paths import PathError, writable_dir
 from kgrl_drake.rl.algos import ALGOS
 
 TASK, METHOD = "bnc", "kgrl"  # the gymnasium id kgrl/Bnc-KGRL-v0
@@ -440,7 +441,7 @@ def main(argv=None) -> int:
                         help="Ray CPUs per run with --runs (default 1)")
     parser.add_argument("--max-retries", type=int, default=3,
                         help="retries of a run whose Ray worker is killed (default 3)")
-    parser.add_argument("--out", type=folder_arg, default="out/bench/bnc_kgrl")
+    parser.add_argument("--out", type=path_arg, default="out/bench/bnc_kgrl")
     parser.add_argument("--report", action="store_true", help="only print the table of saved runs")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="hyperparameter override, as kgrl train --set")
@@ -461,9 +462,10 @@ def main(argv=None) -> int:
     if args.address is not None and args.runs is None and not args.report:
         _fail("--address: runs on Ray only with --runs R (a single run runs in this process)")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        _fail(f"--out: {out} is a file, not a folder")
+    try:
+        out = writable_dir(args.out, "--out")  # not a file, nor inside one, and writable
+    except PathError as err:
+        _fail(str(err))
     if args.report:
         report(out, args.fresh_errors)
         return 0

@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kgrl_drake.commands.args import ArgumentParser, comma_subset, folder_arg, path_arg, positive_number
+from kgrl_drake.commands.args import ArgumentParser, comma_subset, path_arg, positive_number
+from kgrl_drake.commands.paths import writable_dir
 from kgrl_drake.envs import methods
 from kgrl_drake.rl.algos import ALGOS
 
@@ -53,7 +54,7 @@ def parse_args(argv=None):
     p.add_argument("--cpus-per-trial", type=positive_number, default=1.0, help="Ray CPUs per run (default 1)")
     p.add_argument("--max-retries", type=int, default=3,
                    help="retries of a run whose worker is killed (default 3)")
-    p.add_argument("--out", type=folder_arg, default=Path("out/bench/narrow_passage"))
+    p.add_argument("--out", type=path_arg, default=Path("out/bench/narrow_passage"))
     p.add_argument("--methods", type=comma_subset(METHODS), default=list(METHODS),
                    help=f"comma-separated (default {','.join(METHODS)})")
     p.add_argument("--task", default="narrow-passage",
@@ -355,7 +356,7 @@ def main(argv=None) -> int:
     from kgrl_drake.rl.config import config_differences, resolve_config
     from kgrl_drake.fileio import atomic_write_text
 
-    out = args.out
+    out = writable_dir(args.out, "--out")
     if args.report and not any((run_dir(out, m, s) / "episodes.csv").is_file()
                                for m in args.methods for s in range(args.seeds)):
         raise ValueError(f"--report: no runs with an episodes.csv in {out}")

@@ -76,28 +76,6 @@ def path_arg(text: str) -> Path:
     return Path(text)
 
 
-def folder_arg(text: str) -> Path:
-    """argparse type of an output folder: a non-empty path that is not a file and does not
-    lie inside one (``File exists`` and ``Not a directory`` named no option)."""
-    path = path_arg(text)
-    for part in (path, *path.parents):
-        if part.exists() and not part.is_dir():
-            raise argparse.ArgumentTypeError(f"{path} is a file, expected a folder" if part == path
-                                             else f"{path} is inside {part}, which is a file")
-    return path
-
-
-def file_arg(text: str) -> Path:
-    """argparse type of an input file: a non-empty path to a file that exists (a folder was
-    reported as "file not found")."""
-    path = path_arg(text)
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{path} is a folder, expected a file")
-    if not path.exists():
-        raise argparse.ArgumentTypeError(f"{path} does not exist")
-    return path
-
-
 def name_arg(text: str) -> str:
     """argparse type of a name (a task, an env id): not empty (an empty one fell back to
     the default task)."""

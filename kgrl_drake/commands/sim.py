@@ -19,8 +19,8 @@ import json
 import sys
 from pathlib import Path
 
-from kgrl_drake.commands.args import file_arg, path_arg, positive_number, seed_arg
-from kgrl_drake.commands.paths import load_demonstrations, writable_file
+from kgrl_drake.commands.args import path_arg, positive_number, seed_arg
+from kgrl_drake.commands.paths import load_demonstrations, readable_file, writable_file
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 
 TASKS = ("bnc",)
@@ -38,7 +38,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--nominal", action="store_true", help="no jack pose error")
     parser.add_argument("--record", type=path_arg, metavar="FILE.html", help="save a meshcat HTML recording")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--scenario", type=file_arg, help="scenario YAML (default diagrams/bnc_insertion.yaml)")
+    parser.add_argument("--scenario", type=path_arg, help="scenario YAML (default diagrams/bnc_insertion.yaml)")
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
     parser.add_argument("--duration", type=positive_number, help="simulated seconds (default: scenario)")
@@ -72,6 +72,8 @@ def main(args) -> int:
     if args.demos is not None and args.policy != "replay":
         raise ValueError("--demos: only used with --policy replay")
     overrides = {"driver": args.driver} if args.driver else {}
+    if args.scenario is not None:
+        readable_file(args.scenario, "--scenario")
     scenario = load_scenario(args.scenario, overrides=overrides)
     demos = None
     if args.policy == "replay":

@@ -12,25 +12,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kgrl_drake.commands.args import (MAX_SEED, comma_subset, folder_arg, name_arg, path_arg,
-                                      positive_number)
+import argparse
+
+from kgrl_drake.commands.args import comma_subset, name_arg, path_arg, positive_number, seed_arg
 
 METHODS = ("kgrl", "residual", "safe-residual")
 
 
-def _int_list(text: str, field: str) -> list[int]:
+def _seed_list(text: str) -> list[int]:
+    """``--seeds``: comma-separated, each as ``--seed`` takes it (checked before Ray starts:
+    every trial's kgrl train would refuse a bad one)."""
     try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"--{field} must be comma-separated integers, got {text!r}") from None
+        values = [seed_arg(v) for v in text.split(",") if v.strip()]
+    except argparse.ArgumentTypeError as err:
+        raise ValueError(f"--seeds: each {err}") from None
     if not values:
-        raise ValueError(f"--{field} must not be empty")
+        raise ValueError("--seeds: must not be empty")
     if len(set(values)) != len(values):
-        raise ValueError(f"--{field} has duplicates: {text!r}")
-    if min(values) < 0:
-        raise ValueError(f"--{field} must be non-negative, got {min(values)}")
-    if max(values) > MAX_SEED:  # every trial's kgrl train would refuse it, after Ray started
-        raise ValueError(f"--{field} must be at most {MAX_SEED}, got {max(values)}")
+        raise ValueError(f"--seeds: has duplicates: {text!r}")
     return values
 
 
@@ -43,7 +42,7 @@ def add_arguments(parser) -> None:
                         help="comma-separated, e.g. kgrl,residual,safe-residual")
     parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
-    parser.add_argument("--out", type=folder_arg, required=True, help="sweep folder (one run folder per trial)")
+    parser.add_argument("--out", type=path_arg, required=True, help="sweep folder (one run folder per trial)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster to join: auto, HOST:PORT or ray://host:10001 (default: "
                              "RAY_ADDRESS if set, else a local Ray)")
@@ -79,7 +78,7 @@ def trials_from_args(args) -> list:
         extra += ["--set", override]
     if args.checkpoint_every is not None:
         extra += ["--checkpoint-every", str(args.checkpoint_every)]
-    seeds = _int_list(args.seeds, "seeds")
+    seeds = _seed_list(args.seeds)
     _check_run_settings(args, seeds[0])
     return [Trial(args.task, m, s, args.episodes, tuple(extra)) for s in seeds for m in args.methods]
 
@@ -101,8 +100,10 @@ def _check_run_settings(args, seed: int) -> None:
 def main(args) -> int:
     import json
 
+    from kgrl_drake.commands.paths import writable_dir
     from kgrl_drake.rl.sweep import run_sweep
 
+    writable_dir(args.out, "--out")  # before Ray starts and before any trial
     trials = trials_from_args(args)
     print(f"kgrl sweep: {len(trials)} trials ({args.task}, {args.episodes} episodes each) into {args.out}",
           flush=True)

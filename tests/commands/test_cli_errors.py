@@ -198,8 +198,8 @@ def test_argument_errors_are_one_line_naming_the_argument(argv, fragments):
     assert line.endswith(f"(see kgrl {command} --help)")
 
 
-@pytest.mark.parametrize("seeds, message", [("0,-1", "--seeds must be non-negative, got -1"),
-                                           ("0,99999999999999999999", "--seeds must be at most 4294967295")])
+@pytest.mark.parametrize("seeds, message", [("0,-1", "--seeds: each must be an integer in [0, 4294967295], got -1"),
+                                           ("0,99999999999999999999", "--seeds: each must be an integer in [0, 4294967295]")])
 def test_sweep_seeds_out_of_range_are_refused_before_ray_starts(tmp_path, seeds, message):
     out = tmp_path / "sweep"
     proc = run_kgrl("sweep", "--task", "narrow-passage", "--methods", "kgrl", "--seeds", seeds,
@@ -218,12 +218,12 @@ def test_empty_names_and_paths_of_the_wrong_kind_are_named_by_option(tmp_path):
          "argument --task: must not be empty"),
         (("train", "--env", "", "--out", tmp_path / "r"), "train", "argument --env: must not be empty"),
         (("sweep", "--methods", "kgrl", "--seeds", "0", "--episodes", "1", "--out", afile), "sweep",
-         f"argument --out: {afile} is a file, expected a folder"),
-        (("bench", "narrow-passage", "--out", afile / "x"), "bench narrow-passage",
-         f"argument --out: {afile / 'x'} is inside {afile}, which is a file"),
-        (("bench", "bnc-kgrl", "--out", afile), "bench bnc-kgrl", "argument --out:"),
-        (("sim", "--scenario", tmp_path), "sim", f"argument --scenario: {tmp_path} is a folder"),
-        (("sim", "--scenario", tmp_path / "nope.yaml"), "sim", "nope.yaml does not exist"),
+         f"--out: {afile} is a file, expected a folder"),
+        (("bench", "narrow-passage", "--out", afile / "x"), "bench",
+         f"--out: {afile / 'x'} is inside {afile}, which is a file"),
+        (("bench", "bnc-kgrl", "--out", afile), "bench bnc-kgrl", f"--out: {afile} is a file"),
+        (("sim", "--scenario", tmp_path), "sim", f"--scenario: {tmp_path} is a folder, expected a file"),
+        (("sim", "--scenario", tmp_path / "nope.yaml"), "sim", "--scenario: " + str(tmp_path / "nope.yaml") + " does not exist"),
     ]
     for argv, command, message in cases:
         assert_one_line_error(run_kgrl(*argv), command, message)
