@@ -37,7 +37,6 @@ H_ext = [[K A Sigma, Sigma A Db], [Da A Sigma, (Dab - Da A Db) / gamma]]; the du
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -497,13 +496,10 @@ class LcNsKmp:
     def dual_qp(self, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The full dual QP (Q (NF, NF), q0 (NF,)) of Eq. (16) for xi = 0 (gamma defaults
         to lam + beta)."""
-        if gamma is not None:
-            if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.number)) or \
-                    not (math.isfinite(gamma) and gamma > 0):
-                raise KmpInputError("gamma", f"must be a finite number > 0, got {gamma!r}")
+        gamma = self.lam + self.beta if gamma is None else check_positive("gamma", gamma)
         if not self._has_rows:
             return np.zeros((0, 0)), np.zeros(0)
-        fit = self._fit(self.lam + self.beta if gamma is None else float(gamma))
+        fit = self._fit(gamma)
         m0 = fit.m0 if self.G_v is None else np.concatenate([fit.m0, fit.m0_dot])
         return self._full_Q(fit).copy(), self._Gt(m0) - self._C
 

@@ -562,8 +562,7 @@ class RecedingHorizonStepper:
         the command then also meets |eta_j(s_n) - previous_j| <= max_step_j to 1e-7
         (``StepResult.alpha_step``). None: no step rows (the first step of a trajectory).
         """
-        if (isinstance(n, bool) or not isinstance(n, (int, float, np.integer, np.floating))
-                or not np.isfinite(n) or int(n) != n or not 0 <= n < self.n_steps):
+        if not is_whole(n, 0) or n >= self.n_steps:
             raise ShapeError("n", f"step index must be an int in [0, {self.n_steps}), got {n!r}")
         xi = as_float_array("xi", None if xi is None else np.atleast_1d(xi), (1, 2)).reshape(-1)
         if xi.shape != (self._D,):

@@ -77,9 +77,8 @@ VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gamma": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
     # 'auto' and 'auto_<initial value>' the algorithm checks itself.
     "ent_coef": (lambda v: isinstance(v, str) or (_number(v) and v >= 0), "'auto', 'auto_<x>' or a number >= 0"),
-    # A schedule (a callable) cannot come from YAML; a number must be finite, or the first
-    # gradient step turns every weight into NaN.
-    # Above 1, Adam's first steps turn the weights into NaN (1e30 failed with a tensor dump).
+    # A schedule (a callable) cannot come from YAML. A number must be finite and at most 1:
+    # inf, or 1e30, turned every weight into NaN at the first gradient steps.
     "learning_rate": (lambda v: callable(v) or (_number(v) and 0 < v <= 1), "a number in (0, 1]"),
     "target_entropy": (lambda v: v == "auto" or _number(v), "'auto' or a finite number"),
     # SB3 reads any non-empty string as True.
@@ -128,6 +127,7 @@ def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
         test, expected = VALUE_RULES.get(key, (lambda v: True, ""))
         if not test(value):
             raise AlgoError(f"{source}: {key}: must be {expected}, got {value!r}")
+        # policy_kwargs is checked field by field, so that the error names the sub-field.
         error = _policy_kwargs_error(value) if key == "policy_kwargs" else None
         if error:
             raise AlgoError(f"{source}: {error}")

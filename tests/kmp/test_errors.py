@@ -188,7 +188,7 @@ def test_flags_must_be_booleans():
 def test_dual_qp_gamma_is_named(gamma):
     """NaN returned NaN matrices, -1 blamed sigma, 'x' was float()'s own error."""
     model = LcNsKmp(S, MU, SIG, G=np.array([[-1.0, 0.0]]), c=np.array([-0.5]))
-    with pytest.raises(ValueError, match=r"^gamma: must be a finite number > 0"):
+    with pytest.raises(ValueError, match=r"^gamma: (must be finite|must be > 0|expected a number)"):
         model.dual_qp(gamma=gamma)
     assert model.dual_qp(gamma=2.0)[0].shape == (N, N)
 
