@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from kgrl_drake.kmp._checks import check_seed
+
 
 class ArgumentParser(argparse.ArgumentParser):
     """argparse with kgrl's error form: ``<prog>: error: <message>`` on one line, exit
@@ -24,20 +26,17 @@ def usage_error(prog: str, message: str) -> NoReturn:
     raise SystemExit(2)
 
 
-#: The largest seed numpy, gymnasium and SB3 take (a 32-bit unsigned integer).
-MAX_SEED = 2**32 - 1
-
-
 def seed_arg(text: str) -> int:
     """argparse type of a ``--seed``: an integer in [0, 2**32 - 1] (numpy's, gymnasium's
-    and SB3's seeds)."""
+    and SB3's seeds; ``kgrl_drake.kmp._checks.check_seed``)."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}], got {text!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}], got {value}")
-    return value
+        value = text
+    try:
+        return check_seed("--seed", value)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(err.reason) from None
 
 
 def comma_subset(choices):

@@ -21,6 +21,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from kgrl_drake.kmp._checks import check_seed
+
 from .drake_env import DrakeEnv
 
 METHODS = ("kgrl",)
@@ -74,10 +76,7 @@ class BncKgrlEnv(DrakeEnv):
                                       ("nominal", nominal or None)) if v is not None]
         if len(given) > 1:
             raise ValueError(f"{given[1]}: give only one of jack_error, fixed_error_seed, nominal")
-        if fixed_error_seed is not None and (isinstance(fixed_error_seed, bool)
-                                             or not isinstance(fixed_error_seed, int)
-                                             or fixed_error_seed < 0):
-            raise ValueError(f"fixed_error_seed: expected an integer >= 0, got {fixed_error_seed!r}")
+        check_seed("fixed_error_seed", fixed_error_seed, allow_none=True)
         if isinstance(scenario, BncScenario):
             sc = load_scenario(defaults=scenario, overrides=overrides)
         else:

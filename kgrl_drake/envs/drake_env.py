@@ -39,18 +39,11 @@ from typing import Any, Callable, Mapping
 import gymnasium as gym
 import numpy as np
 
+from kgrl_drake.kmp._checks import check_seed
+
 
 class SimulationError(RuntimeError):
     """The Simulator raised during ``step``; the episode is over and needs ``reset()``."""
-
-
-def check_seed(seed) -> None:
-    """None or an integer in [0, 2**32 - 1] (what NumPy seeds with): gymnasium's own error
-    for -1, "a" or 1.5 is not a ValueError and names no field."""
-    ok = seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
-                          and 0 <= seed <= 2**32 - 1)
-    if not ok:
-        raise ValueError(f"seed: must be None or an integer in [0, 2**32 - 1], got {seed!r}")
 
 
 class DrakeEnv(gym.Env):
@@ -69,7 +62,7 @@ class DrakeEnv(gym.Env):
         from pydrake.systems.analysis import Simulator
 
         super().__init__()
-        check_seed(seed)
+        check_seed("seed", seed, allow_none=True)
         if not time_step > 0:
             raise ValueError(f"time_step: must be > 0, got {time_step!r}")
         if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
@@ -139,7 +132,7 @@ class DrakeEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         # The constructor's seed applies to the first reset only, whether or not that
         # reset passes its own seed (else a later seedless reset would replay episode 0).
-        check_seed(seed)
+        check_seed("seed", seed, allow_none=True)
         if seed is None:
             seed = self._pending_seed
         self._pending_seed = None

@@ -145,6 +145,23 @@ def is_whole(value, least: int = 1) -> bool:
     return math.isfinite(as_float) and as_float == int(as_float) and as_float >= least
 
 
+#: The largest seed numpy, gymnasium and SB3 take (a 32-bit unsigned integer).
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(name: str, seed, *, allow_none: bool = False) -> int | None:
+    """``seed`` as an int in [0, MAX_SEED] (or None where allowed). The one seed check of
+    the package: the CLI's ``--seed``, the envs' ``reset(seed=...)`` and ``fit_gmm`` use it,
+    because numpy's, gymnasium's and sklearn's own errors for -1, "a" or 1.5 name no field."""
+    if seed is None and allow_none:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
+            or not 0 <= seed <= MAX_SEED:
+        allowed = "None or an integer" if allow_none else "an integer"
+        raise ShapeError(name, f"must be {allowed} in [0, {MAX_SEED}], got {seed!r}")
+    return int(seed)
+
+
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
     if isinstance(value, (bool, np.bool_)):  # float(True) is 1.0: a flag is not a weight
         raise ShapeError(name, f"expected a number, got {value!r}")

@@ -15,6 +15,7 @@ class KmpInputError(ValueError):
     def __init__(self, field: str, message: str):
         super().__init__(f"{field}: {message}")
         self.field = field
+        self.reason = message  # the message without the field, for argparse's own prefix
 
 
 class ShapeError(KmpInputError):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-from kgrl_drake.kmp._checks import as_float_array, check_reference, check_shape, is_whole
+from kgrl_drake.kmp._checks import as_float_array, check_reference, check_seed, check_shape, is_whole
 from kgrl_drake.kmp.errors import ShapeError
 
 
@@ -42,8 +42,7 @@ def fit_gmm(s, eta, n_components: int | None = None, max_components: int = 10,
     of components with the lowest BIC over ``1..max_components``."""
     from sklearn.mixture import GaussianMixture
 
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
-        raise ShapeError("seed", f"must be an integer in [0, 2**32 - 1], got {seed!r}")
+    seed = check_seed("seed", seed)
     s = as_float_array("s", s, (1, 2))
     eta = as_float_array("eta", eta, 2)
     if s.ndim == 1:

@@ -43,6 +43,7 @@ from kgrl_drake.fileio import atomic_write_text
 from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError
 from kgrl_drake.rl.envs import EnvRef, resolve_env
 from kgrl_drake.rl.episodes import check_columns
+from kgrl_drake.kmp._checks import check_seed
 from kgrl_drake.overrides import coerce_numbers, merge, parse_overrides
 
 #: The narrow-passage TQC settings of paper §IV-A ("learning rate = 0.001, soft update
@@ -79,6 +80,13 @@ HYPERPARAMS_DIR = resources.data_dir("hyperparams")
 
 class ConfigError(ValueError):
     """A hyperparameter file, section, key or value is wrong; the message names it."""
+
+
+def _check_seed(name: str, seed) -> None:
+    try:
+        check_seed(name, seed)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 class ConfigMismatchError(ValueError):
@@ -202,8 +210,7 @@ def resolve_config(task: str, method: str | None, seed: int, *, episodes: int | 
     ref = resolve_env(task, method)
     if algo not in ALGOS:
         raise AlgoError(f"algo: unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")
-    if not _is_int(seed) or seed < 0:
-        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+    _check_seed("seed", seed)
     if episodes is not None and not (_is_int(episodes) and episodes > 0):
         raise ConfigError(f"episodes: must be a positive integer, got {episodes!r}")
     if checkpoint_every is not None and not (_is_int(checkpoint_every) and checkpoint_every > 0):
@@ -374,8 +381,7 @@ def load_config(path: Path) -> dict[str, Any]:
     missing = [f for f in REQUIRED_RUN_FIELDS if f not in run]
     if missing:
         raise ConfigError(f"{path}: run.{missing[0]}: missing")
-    if not _is_int(run["seed"]) or run["seed"] < 0:
-        raise ConfigError(f"{path}: run.seed: must be a non-negative integer, got {run['seed']!r}")
+    _check_seed(f"{path}: run.seed", run["seed"])
     for name in ("task", "method", "algo", "env_id"):
         value = run.get(name)
         if value is not None and not (isinstance(value, str) and value.strip()):

@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 from kgrl_drake.fileio import atomic_write_text
+from kgrl_drake.kmp._checks import check_seed
 from kgrl_drake.rl.episodes import read_episodes
 
 #: The object store holds only the trials' small results.
@@ -76,8 +77,10 @@ class Trial:
     def __post_init__(self):
         if not isinstance(self.episodes, int) or self.episodes < 1:
             raise SweepError(f"episodes must be an integer >= 1, got {self.episodes!r}")
-        if not isinstance(self.seed, int):
-            raise SweepError(f"seed must be an integer, got {self.seed!r}")
+        try:
+            check_seed("seed", self.seed)
+        except ValueError as err:
+            raise SweepError(str(err)) from None
         if not self.name:
             object.__setattr__(self, "name", f"{self.method}_seed{self.seed}")
         if Path(self.name).is_absolute() or ".." in Path(self.name).parts:

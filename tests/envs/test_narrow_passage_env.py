@@ -68,7 +68,7 @@ def test_make_env_errors():
     with pytest.raises(UnknownTaskError, match=r"^task: must be a string, got None$"):
         make_env(None, "kgrl")
     for seed in (-1, "a", 1.5, 2**32, True):
-        with pytest.raises(ValueError, match=r"^seed: must be None or an integer in \[0, 2\*\*32 - 1\]"):
+        with pytest.raises(ValueError, match=r"^seed: must be None or an integer in \[0, 4294967295\]"):
             make_env("narrow-passage", "kgrl", seed=seed)
     env = make_env("narrow-passage", "kgrl", seed=0)
     with pytest.raises(ValueError, match=r"^seed: must be None or an integer"):

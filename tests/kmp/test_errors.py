@@ -218,7 +218,7 @@ def test_wrong_objects_and_seeds_are_named():
     s = np.linspace(0, 1, 30)
     eta = np.column_stack([s, s ** 2])
     for seed in (-1, 1.5, "a", True):
-        with pytest.raises(ShapeError, match=r"^seed: must be an integer in \[0, 2\*\*32 - 1\]"):
+        with pytest.raises(ShapeError, match=r"^seed: must be an integer in \[0, 4294967295\]"):
             fit_gmm(s, eta, 2, seed=seed)
     with pytest.raises(TypeError, match=r"^gmm: expected a GMM"):
         gmr(None, s)
