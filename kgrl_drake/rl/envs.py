@@ -94,22 +94,32 @@ def resolve_factory(task: str) -> EnvFactory:
 
 
 def make_task_env(task: str, method: str | None, *, seed: int | None = None,
-                  env_kwargs: dict[str, Any] | None = None) -> gym.Env:
-    """Build the env of ``task`` for ``method``; checks that it is a gymnasium Env."""
+                  env_kwargs: dict[str, Any] | None = None, source: str | None = None) -> gym.Env:
+    """Build the env of ``task`` for ``method``; checks that it is a gymnasium Env.
+
+    ``source`` names where ``env_kwargs`` came from (a hyperparameter section, a run's
+    config.yaml): a value the env refuses is then reported as ``<source>: env_kwargs: ...``,
+    so the user knows which file to fix."""
     ref = resolve_env(task, method)
     kwargs = dict(env_kwargs or {})
+    prefix = f"{source}: " if source else ""
     for key in ("seed", "method"):  # the run's own settings, not env keywords
         if key in kwargs:
-            raise ValueError(f"env_kwargs.{key}: set by the run (--{key}), not an env keyword")
-    if ref.env_id is not None:
-        env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
-    else:
-        try:
-            env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
-        except TypeError as err:  # most often a callable that is not an env factory
-            raise ValueError(f"task {task!r}: the factory failed on (method, seed=..., "
-                             f"**env_kwargs): {err}; an env factory takes (method, *, "
-                             f"seed=None, **env_kwargs)") from err
+            raise ValueError(f"{prefix}env_kwargs.{key}: set by the run (--{key}), not an env keyword")
+    try:
+        if ref.env_id is not None:
+            env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
+        else:
+            try:
+                env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
+            except TypeError as err:  # most often a callable that is not an env factory
+                raise ValueError(f"task {task!r}: the factory failed on (method, seed=..., "
+                                 f"**env_kwargs): {err}; an env factory takes (method, *, "
+                                 f"seed=None, **env_kwargs)") from err
+    except ValueError as err:
+        if not source:
+            raise
+        raise ValueError(f"{prefix}env_kwargs: {err}") from err
     if not isinstance(env, gym.Env):
         raise TypeError(f"task {task!r} factory returned {type(env).__name__}, not a gymnasium.Env")
     return env

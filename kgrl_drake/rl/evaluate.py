@@ -49,13 +49,15 @@ def evaluate(run_dir: str | Path, episodes: int = 10, deterministic: bool = Fals
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
     run_dir = Path(run_dir)
-    config = load_config(run_dir / "config.yaml")
+    config_path = run_dir / "config.yaml"
+    config = load_config(config_path)
     model_path = latest_model(run_dir)
     torch.set_num_threads(1)
     model = algo_class(config["algo"]).load(model_path, device="cpu")
     eval_seed = int(config["seed"]) + EVAL_SEED_OFFSET if seed is None else int(seed)
     env = make_task_env(config["task"], config["method"], seed=eval_seed,
-                        env_kwargs=config["hyperparams"].get("env_kwargs") or {})
+                        env_kwargs=config["hyperparams"].get("env_kwargs") or {},
+                        source=str(config_path))
     columns = episode_columns(env)
     acc = EpisodeAccumulator(columns)
     rows = []

@@ -252,7 +252,8 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     kwargs = algo_kwargs(hp)
     source = config_source(config)
     check_kwargs(cls, kwargs, source)
-    env = make_task_env(config["task"], config["method"], seed=seed, env_kwargs=hp["env_kwargs"])
+    env = make_task_env(config["task"], config["method"], seed=seed, env_kwargs=hp["env_kwargs"],
+                        source=source)
     columns = episode_columns(env)
     scenario, digest = scenario_record(env)
     config = {**config, "episode_columns": {k: list(v) for k, v in columns.items()},

@@ -117,6 +117,20 @@ def test_a_saved_run_field_of_the_wrong_type_names_the_file_and_field(runs, tmp_
     assert f"config.yaml: run.{field}: must be a non-empty string" in err and "\n" not in err
 
 
+def test_env_kwargs_the_env_refuses_name_the_run_config(runs, tmp_path, capsys):
+    import yaml
+
+    bad = tmp_path / "bad"
+    shutil.copytree(runs[0], bad)
+    data = yaml.safe_load((bad / "config.yaml").read_text())
+    section = next(key for key in data if key != "run")  # the zoo's: keyed by env id
+    data[section]["env_kwargs"] = {"bogus": 1}
+    (bad / "config.yaml").write_text(yaml.safe_dump(data))
+    assert cli.main(["eval", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{bad / 'config.yaml'}: env_kwargs: " in err and "bogus" in err and "\n" not in err, err
+
+
 @pytest.mark.parametrize("columns", ["{x: 5}", "[a, b]", "{x: [force, median]}", "{return: [r, sum]}"])
 def test_a_saved_column_declaration_that_does_not_fit_is_one_line(runs, tmp_path, capsys, columns):
     """plot, eval and the run summary reduce the columns by the saved declaration."""
