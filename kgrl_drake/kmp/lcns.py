@@ -534,6 +534,9 @@ class LcNsKmp:
             raise XiSizeError("s_xi", "required when xi is given (inputs of the null-space "
                                       "targets, shape (M,) or (M, I))")
         s_xi = check_points("s_xi", s_xi, self.s, "M")
+        if not len(s_xi):  # the kernel's reshape failed on it with a bare ValueError
+            raise XiSizeError("s_xi", "has no points; for no null-space targets pass xi=None "
+                                      "and no s_xi")
         xi = as_float_array("xi", xi, (1, 2))
         if xi.ndim == 1:
             if xi.size != len(s_xi) * D:

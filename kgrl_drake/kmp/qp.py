@@ -323,10 +323,25 @@ class NonNegativeQp:
                               f"{label}: unconfirmed dual-infeasibility claim", -np.inf)
         except NnqpNotConvergedError as err:
             alpha = np.asarray(err.alpha, float)
-            return QpSolution(alpha, False, f"{label}: not converged",
-                              self.verify(Q, q, alpha)[0])
+            return self._diverged(Q, q, alpha, f"{label}: not converged")
         min_res, ok = self.verify(Q, q, alpha)
+        if not ok:
+            return self._diverged(Q, q, alpha, label)
         return QpSolution(alpha, ok, label, min_res)
+
+    @staticmethod
+    def _diverged(Q, q, alpha, label: str) -> QpSolution:
+        """A failed or untrustworthy alpha. Where the multipliers grew without bound (a Q
+        singular only up to its rounding, so the solver saw no exact ray), their direction
+        is itself the candidate certificate: :func:`certify_ray` proves that no
+        trustworthy alpha exists along any direction, so a passing one is a certified
+        infeasibility."""
+        alpha = np.where(np.isfinite(alpha), alpha, 0.0)
+        if alpha.max(initial=0.0) > 0 and alpha.min(initial=0.0) >= 0 and certify_ray(Q, q, alpha):
+            return QpSolution(np.zeros(len(q)), False,
+                              f"DualInfeasible (certified by the direction of diverging "
+                              f"multipliers; {label})", float(q.min()), ray=alpha / alpha.max())
+        return QpSolution(alpha, False, label, NonNegativeQp.verify(Q, q, alpha)[0])
 
     def _attempt(self, name, Q, q, initial_guess, active) -> QpSolution:
         if name == "active-set":

@@ -88,6 +88,10 @@ def test_xi_of_the_wrong_size():
         m.predict(S, xi=np.ones((1, 2)), s_xi=[0.2, 0.5])
     with pytest.raises(XiSizeError, match=r"^s_xi: required when xi is given"):
         m.predict(S, xi=np.ones((1, 2)))
+    for G in (None, [[1.0, 0.0]]):  # the unconstrained and the constrained path
+        model = LcNsKmp(S, MU, SIG, beta=1.0, G=G, c=None if G is None else [-10.0])
+        with pytest.raises(XiSizeError, match=r"^s_xi: has no points; for no null-space targets"):
+            model.predict(S, xi=np.zeros(0), s_xi=np.zeros(0))
     st = RecedingHorizonStepper(S, MU, SIG, horizon=4)
     with pytest.raises(XiSizeError, match=r"^xi: expected 2 values \(one null-space action at "
                                           r"s_n\), got shape \(3,\)"):

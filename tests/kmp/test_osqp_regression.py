@@ -222,3 +222,15 @@ def test_jointly_infeasible_on_the_working_set_is_certified(solver):
                              r".*points \[10, 40\]") as err:
         model.predict(s)
     assert err.value.points == () and err.value.rows == (20, 81)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_multipliers_that_diverge_on_a_rounding_singular_q_are_a_certified_ray(solver):
+    """The working-set Q of the test above, as numpy 2.4 rounds it: rank one up to an
+    eigenvalue ratio of 1.1e-11, just above the active-set solver's singularity test, so
+    it saw no exact ray and its multipliers grew to 4e15. Their direction is the ray."""
+    Q = np.array([[1.4541068302620472e-06, -1.6981164844704685e-06],
+                  [-1.6981164844704685e-06, 1.9830727254362395e-06]])
+    sol = NonNegativeQp(2, solver).solve(Q, np.array([-1.0, -1.0]))
+    assert not sol.success and sol.ray is not None and sol.status.startswith("DualInfeasible")
+    assert qp_module.certify_ray(Q, np.array([-1.0, -1.0]), sol.ray)
