@@ -192,4 +192,19 @@ def check_constraints(G, c, n: int, o: int):
         c = np.broadcast_to(c, (n,) + c.shape)
     check_shape("G", G, (n, None, o))
     check_shape("c", c, (n, G.shape[1]))
-    return np.ascontiguousarray(G), np.ascontiguousarray(c)
+    return unit_rows(G, c)
+
+
+def unit_rows(G: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row g^T eta >= c divided by |g| (zero rows kept): the same constraint, with its
+    value in the output's own units. The acceptance tolerance (``qp.ACCEPT_TOL``) is
+    absolute, so without this rows given as 1e-8 g were held only to 1e-7 / 1e-8 = 10 in
+    the output's units. Rows of unit length (the box rows of the tasks) are unchanged to
+    the bit."""
+    peak = np.abs(G).max(axis=-1, initial=0.0)              # |g| without overflow
+    safe = np.where(peak > 0, peak, 1.0)
+    norm = np.where(peak > 0, safe * np.linalg.norm(G / safe[..., None], axis=-1), 1.0)
+    with np.errstate(over="ignore"):
+        c_unit = c / norm
+    check_finite("c", c_unit)  # c / |g| beyond 1e308: a bound no finite output meets
+    return np.ascontiguousarray(G / norm[..., None]), np.ascontiguousarray(c_unit)

@@ -50,7 +50,7 @@ from kgrl_drake.kmp._linalg import (Gt_apply, SpdFactor, blockdiag, blockdiag_ap
 from kgrl_drake.kmp.errors import (InfeasibleConstraintsError, KmpInputError, NonFiniteError,
                                    QpSolveError, ShapeError, XiSizeError)
 from kgrl_drake.kmp.kernels import SquaredExponential, block_kernel, kernel_values, supports_velocity
-from kgrl_drake.kmp.qp import (ACCEPT_TOL, NonNegativeQp, QpSolution, check_solver,
+from kgrl_drake.kmp.qp import (ACCEPT_TOL, UNCERTIFIED, NonNegativeQp, QpSolution, check_solver,
                                solve_working_set)
 
 # With more dual rows than this, LcNsKmp solves the QP on a working set (see
@@ -95,11 +95,30 @@ class _Fit:
     # Y (p, NF) with Y^T Y ~ Q from a low-rank kernel (LcNsKmp._support_guess); False if
     # not available for this problem, None before the first use.
     guess_Y: np.ndarray | bool | None = None
+    # The explicit forms of H tried so far (make_robust), the current one last.
+    forms: list = field(default_factory=list)
 
-    def make_robust(self, sigma: np.ndarray) -> None:
-        """Switch to the explicit PSD H = Sigma - gamma Sigma A Sigma (drops the caches)."""
-        Z = self.fac.half_solve(blockdiag(sigma))              # L^{-1} Sigma
-        self.H = psd_part(blockdiag(sigma) - self.gamma * (Z.T @ Z))
+    #: The explicit forms of H, in the order they are tried. Each is exact in exact
+    #: arithmetic; they round differently. "product" is K (A Sigma): where Sigma >> K the
+    #: "difference" Sigma - gamma Sigma A Sigma cancels two large terms, and its rounding
+    #: left eigenvalues that psd_part clipped, so the dual solved was another problem
+    #: (measured: Sigma with 1e-12 and 1e6 on one diagonal, l = 30: outputs 24 % of their
+    #: size off the exact optimum; the product 9e-5). The difference is kept for where the
+    #: product's solve fails (a rotated Sigma, indefinite by rounding, l = 0.1).
+    ROBUST_FORMS = ("product", "difference")
+
+    def next_form(self) -> str | None:
+        return next((f for f in self.ROBUST_FORMS if f not in self.forms), None)
+
+    def make_robust(self, sigma: np.ndarray, K: np.ndarray, form: str) -> None:
+        """Switch to an explicit PSD H = K A Sigma of ``form`` (drops the caches)."""
+        if form == "product":
+            H = K @ self.fac.solve(blockdiag(sigma))
+        else:
+            Z = self.fac.half_solve(blockdiag(sigma))          # L^{-1} Sigma
+            H = blockdiag(sigma) - self.gamma * (Z.T @ Z)
+        self.H = psd_part(H)
+        self.forms.append(form)
         self.P_cols, self.Q = {}, None
 
 
@@ -116,13 +135,16 @@ class _DerivativeFit(_Fit):
     m0_dot: np.ndarray | None = None
     H_ext: np.ndarray | None = None
 
-    def make_robust(self, sigma: np.ndarray) -> None:
+    ROBUST_FORMS = ("difference",)   # the extended map, from the factor's own solves
+
+    def make_robust(self, sigma: np.ndarray, K: np.ndarray, form: str) -> None:
         S = blockdiag(sigma)
         Z = self.fac.half_solve(S)                             # L^{-1} Sigma
         Y = self.fac.half_solve(self.Db)                       # L^{-1} Db
         self.H_ext = psd_part(extended_output_map(S, Z, Y, self.Dab, self.gamma))
         nd = len(S)
         self.H = self.H_ext[:nd, :nd]
+        self.forms.append(form)
         self.P_cols, self.Q = {}, None
 
 
@@ -495,7 +517,7 @@ class LcNsKmp:
 
     def dual_qp(self, gamma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The full dual QP (Q (NF, NF), q0 (NF,)) of Eq. (16) for xi = 0 (gamma defaults
-        to lam + beta)."""
+        to lam + beta), of the rows as the model holds them: each divided by its length."""
         gamma = self.lam + self.beta if gamma is None else check_positive("gamma", gamma)
         if not self._has_rows:
             return np.zeros((0, 0)), np.zeros(0)
@@ -761,31 +783,38 @@ class LcNsKmp:
         explicit PSD output map (:meth:`_Fit.make_robust`) and solves again; if the output
         still violates a constraint, :class:`QpSolveError` says by how much."""
         q = self._Gt(m) - self._C
-        worst = np.inf
-        for attempt in ("fast", "robust"):
-            if attempt == "robust":
-                if fit.H is not None:
-                    break
-                fit.make_robust(self.sigma)
+        worst, feasible = np.inf, None
+        while True:
             if self.working_set:
                 sol = self._solve_working_set(fit, q, m)
             else:
                 # An ill-conditioned fit fails the chosen solver and, nearly always, the
                 # fallbacks too (N = 120, D = 3 with speed rows: OSQP and Clarabel took 2.4 s
                 # before the robust map solved it in 0.1 s), so the chain runs on the robust map.
-                sol = self._qp(len(q)).solve(self._full_Q(fit), q,
-                                             first_only=attempt == "fast" and fit.H is None)
-            self.last_status_ = sol.status if attempt == "fast" else \
-                f"{sol.status} (explicit PSD output map)"
-            if not sol.success:
-                # No attempt left: certified infeasible, or the map is already the robust one.
-                if sol.ray is not None or attempt == "robust" or fit.H is not None:
-                    self._raise_unsolved(sol)
-                continue
-            eta, r, ASGa = self._output(fit, m, sol.alpha)
-            if r.min() >= -ACCEPT_TOL:
-                return sol.alpha, eta, ASGa
-            worst = min(worst, float(r.min()))
+                sol = self._qp(len(q)).solve(self._full_Q(fit), q, first_only=fit.H is None)
+            self.last_status_ = sol.status if fit.H is None else \
+                f"{sol.status} (explicit PSD output map, {fit.forms[-1]} form)"
+            if sol.success:
+                eta, r, ASGa = self._output(fit, m, sol.alpha)
+                if r.min() >= -ACCEPT_TOL:
+                    # An explicit form whose optimum no solver certified: the next form
+                    # may certify one; this feasible answer is kept in case none does.
+                    if fit.H is None or not sol.status.startswith(UNCERTIFIED) \
+                            or fit.next_form() is None:
+                        return sol.alpha, eta, ASGa
+                    feasible = feasible or (sol.alpha, eta, ASGa, self.last_status_)
+                else:
+                    worst = min(worst, float(r.min()))
+            form = None if sol.ray is not None else fit.next_form()
+            if form is None:
+                break
+            fit.make_robust(self.sigma, self._K, form)
+        if feasible:
+            self.last_status_ = feasible[3]
+            return feasible[:3]
+        if not sol.success:
+            # Certified infeasible, or no explicit form left to try.
+            self._raise_unsolved(sol)
         raise QpSolveError(
             f"solver: the dual QP was solved ({sol.status}) but the output violates the "
             f"constraints by {-worst:.3g}, also with an explicit PSD output map: "

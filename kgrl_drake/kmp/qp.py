@@ -58,6 +58,8 @@ ACCEPT_TOL = 1e-7
 ENTER_RTOL = 1e-12
 # Statuses that mean "the dual is unbounded", i.e. the constraints are infeasible. A
 # QpSolution status starts with "DualInfeasible" only when ``ray`` certifies it.
+#: Status of a solution that meets every constraint but whose optimality no solver certified.
+UNCERTIFIED = "feasible, optimality not certified"
 INFEASIBLE_STATUSES = ("DualInfeasible", "InfeasibleOrUnbounded", "Unbounded")
 # A solution is trustworthy when max|Q| max|alpha| <= TRUST max(1, max|q|): beyond that the
 # rounding in Q alpha can hide a violated constraint.
@@ -398,6 +400,5 @@ class NonNegativeQp:
         if ok and np.all(best.alpha >= 0):
             # No solver certified optimality, but this alpha >= 0 meets every constraint:
             # the guarantee holds, the optimum is approximate.
-            return QpSolution(best.alpha, True, f"feasible, optimality not certified ({status})",
-                              min_res)
+            return QpSolution(best.alpha, True, f"{UNCERTIFIED} ({status})", min_res)
         return QpSolution(best.alpha, False, status, best.min_residual)

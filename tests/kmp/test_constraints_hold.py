@@ -39,3 +39,20 @@ def test_stepper_commands_hold_constraints_for_random_xi(seed, scale):
         res = STEPPER.step(n, MU[n] + scale * rng.normal(size=O))
         assert res.solved
         assert (G[n] @ res.command - C[n]).min() >= -1e-6
+
+
+def test_rows_hold_in_the_outputs_units_whatever_their_length():
+    """g^T eta >= c and (1e-8 g)^T eta >= 1e-8 c are one constraint: the tolerance is on
+    the row's value per unit |g|, so the tiny copy is not held to a 1e-7 / 1e-8 slack."""
+    for solver in ("osqp", "active-set"):
+        for working_set in (True, False):
+            outputs = []
+            for scale in (1.0, 1e-8, 1e8):
+                model = LcNsKmp(S, MU, SIGMA, lam=1.0, G=scale * G, c=scale * C, solver=solver,
+                                working_set=working_set)
+                eta = model.predict(S)
+                unit = np.linalg.norm(G, axis=2)
+                assert ((np.einsum("nfo,no->nf", G, eta) - C) / unit).min() >= -1e-7
+                outputs.append(eta)
+            np.testing.assert_allclose(outputs[1], outputs[0], atol=1e-9)
+            np.testing.assert_allclose(outputs[2], outputs[0], atol=1e-9)

@@ -69,6 +69,9 @@ def test_dual_qp_with_derivative_rows_is_the_primal_dual():
     gamma = 1.7
     model = LcNsKmp(s, mu, sigma, lam=gamma, G=G, c=c, G_v=Gv, c_v=cv, kernel=kernel)
     Q, q = model.dual_qp(gamma)
+    # The model holds each row divided by its length (the 1e-7 tolerance is then in the
+    # output's units): the dual is that of the unit rows.
+    G, c = G / np.linalg.norm(G), c / np.linalg.norm(G)
     Phi = np.hstack([np.kron(kernel.phi(x).T, np.eye(O)) for x in s])
     dPhi = np.hstack([np.kron(kernel.dphi(x).T, np.eye(O)) for x in s])
     Sinv = np.zeros((N * O, N * O))
@@ -93,7 +96,7 @@ def test_explicit_psd_output_map_with_derivative_rows_matches_the_primal():
     Gv, cv = _speed_rows(O, 0.9)
     G, c = np.array([[-1.0, 0.0]]), np.array([-0.8])
     model = LcNsKmp(s, mu, sigma, lam=0.8, G=G, c=c, G_v=Gv, c_v=cv, kernel=kernel)
-    model._fit(0.8).make_robust(sigma)
+    model._fit(0.8).make_robust(sigma, model._K, "difference")
     eta, eta_dot = model.predict_with_derivative(s)
     assert np.count_nonzero(model.alpha_) >= 2
     want, want_dot = primal_predict(kernel, s, mu, sigma, s, lam=0.8, beta=0.0,
@@ -271,7 +274,7 @@ def test_a_failed_solve_on_an_already_robust_fit_says_no_solution_was_found(monk
     Gv, cv = _speed_rows(mu.shape[1], 0.9)
     model = LcNsKmp(s, mu, sigma, lam=0.8, G=np.array([[-1.0, 0.0]]), c=np.array([-0.8]),
                     G_v=Gv, c_v=cv, kernel=kernel)
-    model._fit(0.8).make_robust(sigma)
+    model._fit(0.8).make_robust(sigma, model._K, "difference")
     monkeypatch.setattr(qp_module.NonNegativeQp, "_attempt",
                         lambda self, name, Q, q, guess, active: qp_module.QpSolution(
                             np.zeros(len(q)), False, f"{name}: not converged", -1.0))
