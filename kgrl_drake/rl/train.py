@@ -274,13 +274,16 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     had_checkpoints = bool(ckpt.list_checkpoints(ckpt_root)) or any(ckpt_root.glob("damaged_*"))
     found = ckpt.newest_intact(ckpt_root, load, log) if saved is not None else None
     if saved is not None and found is None:
-        if had_checkpoints:
-            # Starting over would overwrite the episodes, model and logs the damaged
-            # checkpoints were written with; that is the user's call, not ours.
-            raise RunDirError(f"out: {out_dir} has no intact checkpoint to resume from (the "
-                              "damaged ones are set aside as checkpoints/damaged_*), and a new "
-                              "run would overwrite its episodes.csv, model.zip and tb/; use a "
-                              "new --out, or delete the folder to start over")
+        # Starting over would overwrite the episodes, model and logs of a run that got as
+        # far as a checkpoint or its end (a run killed before both is replayed from its
+        # seed); that is the user's call, not ours.
+        finished = (out_dir / "model.zip").is_file()
+        if had_checkpoints or finished:
+            why = ("the damaged ones are set aside as checkpoints/damaged_*" if had_checkpoints
+                   else "the run finished, and its checkpoints/ are gone")
+            raise RunDirError(f"out: {out_dir} has no intact checkpoint to resume from ({why}), "
+                              "and a new run would overwrite its episodes.csv, model.zip and "
+                              "tb/; use a new --out, or delete the folder to start over")
         log(f"{out_dir} has no intact checkpoint: starting the run over")
     rows: list[dict[str, Any]] = list(found[1][1]["rows"]) if found else []
     # The run has started: config.yaml comes before any other output, so a run killed from

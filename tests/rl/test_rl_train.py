@@ -412,6 +412,21 @@ def test_a_run_whose_checkpoints_are_all_damaged_is_refused_not_restarted(tmp_pa
         _run(out, episodes=3, seed=1, checkpoint_every=1)  # now all set aside as damaged_*
 
 
+@pytest.mark.parametrize("episodes", [2, 3])
+def test_a_finished_run_whose_checkpoints_were_deleted_is_refused_not_restarted(tmp_path, episodes):
+    """Deleting checkpoints/ to free disk after a run must not let a rerun (the same
+    command, or one that extends it) train from episode 0 over its results."""
+    out = _run(tmp_path / "run", episodes=2, seed=1, checkpoint_every=1)
+    shutil.rmtree(out / "checkpoints")
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    tb = sorted(p.name for p in (out / "tb").iterdir())
+    with pytest.raises(RunDirError, match=r"has no intact checkpoint to resume from \(the run "
+                                          r"finished, and its checkpoints/ are gone\)"):
+        _run(out, episodes=episodes, seed=1, checkpoint_every=1, log=lambda _: None)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    assert sorted(p.name for p in (out / "tb").iterdir()) == tb
+
+
 @pytest.mark.parametrize("name, kind", [("checkpoints", "file"), ("tb", "file"),
                                         ("model.zip", "folder"), ("episodes.csv", "folder")])
 def test_a_damaged_run_layout_is_refused_before_training(tmp_path, name, kind):
