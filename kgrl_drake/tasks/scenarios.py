@@ -192,6 +192,19 @@ def check_plant_config(config, name: str = "plant_config") -> None:
                  config.contact_surface_representation, ("triangle", "polygon"))
 
 
+def check_period(name: str, period: float, time_step: float, *, multiple: bool = False) -> None:
+    """An update period of at least one plant step (``multiple``: a whole number of them).
+    A shorter one updates many times per plant step: at 1e-6 s the simulation hung, and a
+    0.001 s policy period on the 0.002 s BNC plant filled 24 GB before the first step. A
+    step longer than the period rounds the ratio to 0, which the multiple test would pass."""
+    if period < time_step:
+        raise ScenarioError(f"{name}: must be >= plant_config.time_step ({time_step}), got {period}")
+    ratio = period / time_step
+    if multiple and abs(ratio - round(ratio)) > 1e-9:
+        raise ScenarioError(f"{name}: must be a multiple of plant_config.time_step ({time_step}), "
+                            f"got {period}")
+
+
 # ---- where a task's KMP constraints come from ----------------------------------------
 @dataclasses.dataclass
 class ConstraintSettings:

@@ -389,6 +389,10 @@ def test_the_recorded_kgrl_mean_at_nominal_locks_under_the_force_threshold():
     (dict(kgrl={"bogus": 1}), r"^bnc\.kgrl\.bogus: unknown field"),
     (dict(kgrl__beta=2.0), r"^bnc\.kgrl__beta: unknown field"),  # the old syntax is refused
     (dict(monitor={"force_threshold": -1.0}), r"^bnc\.monitor\.force_threshold: must be > 0"),
+    # below one plant step: 24 GB before the first step, or a hang
+    (dict(kgrl={"policy_period": 0.001}), r"^bnc\.kgrl\.policy_period: must be >= plant_config\.time_step"),
+    (dict(kgrl={"policy_period": 0.0031}), r"^bnc\.kgrl\.policy_period: must be a multiple of"),
+    (dict(monitor={"period": 1e-6}), r"^bnc\.monitor\.period: must be >= plant_config\.time_step"),
     (dict(jack_error=(0.001, 0.0)), "jack_error"),
     (dict(fixed_error_seed=3, nominal=True), "nominal"),
     (dict(fixed_error_seed=-1), "fixed_error_seed"),

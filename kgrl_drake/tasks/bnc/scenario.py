@@ -32,7 +32,8 @@ from kgrl_drake.tasks.bnc.policies import POSE_NAMES
 from kgrl_drake.tasks.bnc.reward import W_ACTION, W_FORCE
 from kgrl_drake.tasks.scenarios import (MAX_DEMOS, MAX_KMP_WEIGHT, MAX_SAMPLES, ConstraintSettings,
                                         ScenarioError, check_choice, check_directives,
-                                        check_number, check_plant_config, check_vector)
+                                        check_number, check_period, check_plant_config,
+                                        check_vector)
 
 #: Longest episode a scenario may ask for, in simulated seconds.
 MAX_EPISODE_DURATION = 600.0
@@ -321,6 +322,9 @@ class BncScenario:
             if period > self.episode.duration:
                 raise ScenarioError(f"{name}: must be <= episode.duration ({self.episode.duration}), "
                                     f"got {period!r}")
+            # The policy acts on whole plant steps; the lock and the monitor may run slower.
+            check_period(name, period, self.plant_config.time_step,
+                         multiple=name == "kgrl.policy_period")
 
 
 def scenario_yaml(scenario: BncScenario) -> str:

@@ -23,7 +23,7 @@ from kgrl_drake import resources
 from kgrl_drake.tasks import scenarios
 from kgrl_drake.kmp.qp import SOLVERS
 from kgrl_drake.tasks.scenarios import (MAX_DEMOS, MAX_KMP_WEIGHT, MAX_SAMPLES, ConstraintSettings,
-                                        ScenarioError, check_choice, check_number,
+                                        ScenarioError, check_choice, check_number, check_period,
                                         check_plant_config, check_vector)
 
 DEFAULT_SCENARIO = resources.scenario_path("narrow_passage")
@@ -316,16 +316,7 @@ class NarrowPassageScenario:
         check_number("init_noise", self.init_noise, ge=0)
         self.start = check_vector("start", self.start, 2)
         check_plant_config(self.plant_config)
-        time_step = self.plant_config.time_step
-        # At least one plant step per policy step (a step longer than the period rounds
-        # the ratio below to 0, which the multiple test would pass).
-        if self.policy_period < time_step:
-            raise ScenarioError(f"policy_period: must be >= plant_config.time_step ({time_step}), "
-                                f"got {self.policy_period}")
-        ratio = self.policy_period / time_step
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ScenarioError(f"policy_period: must be a multiple of plant_config.time_step "
-                                f"({time_step}), got {self.policy_period}")
+        check_period("policy_period", self.policy_period, self.plant_config.time_step, multiple=True)
         if not self.walls:
             raise ScenarioError("walls: expected a non-empty list of boxes")
         names = [w.name for w in self.walls]
