@@ -326,6 +326,12 @@ def run_sweep(trials: Sequence[Trial], out: str | Path, *, address: str | None =
             handle.write(SWEEP_MARK)
     started = time.monotonic()
     with ray_session(address, num_cpus):
+        # A task runs on one node: wider than every node, Ray waits for it forever.
+        widest = max((float(n["Resources"].get("CPU", 0.0)) for n in ray.nodes() if n.get("Alive")),
+                     default=0.0)
+        if cpus_per_trial > widest:
+            raise SweepError(f"cpus_per_trial (--cpus-per-trial): {cpus_per_trial:g} CPUs per trial, but the widest "
+                             f"node of this Ray has {widest:g}; no trial could start")
         task = ray.remote(run_trial).options(num_cpus=cpus_per_trial, max_retries=max_retries,
                                              retry_exceptions=[TrialKilled])
         pending = {task.remote(t, str(out), env, os.getcwd()): t for t in trials}

@@ -109,6 +109,15 @@ def test_a_trial_whose_worker_or_trainer_is_killed_is_retried_and_resumes(local_
     assert f"worker pid {killed[0]}" in log and "exit code -9" in log
 
 
+def test_a_trial_wider_than_every_node_is_refused_not_left_waiting(local_ray, tmp_path):
+    """The module's Ray has 2 CPUs: a 3-CPU trial could never start, and Ray would wait."""
+    started = time.monotonic()
+    with pytest.raises(SweepError, match=r"^cpus_per_trial \(--cpus-per-trial\): 3 CPUs per "
+                                         r"trial, but the widest node of this Ray has 2"):
+        run_sweep([Trial(TOY_TASK, "kgrl", 0, 1)], tmp_path, cpus_per_trial=3, log=None)
+    assert time.monotonic() - started < 30
+
+
 def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsys):
     with pytest.raises(SweepError, match="episodes"):
         Trial(TOY_TASK, "kgrl", 0, 0)
