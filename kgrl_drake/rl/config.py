@@ -107,11 +107,15 @@ def default_hyperparams_path(task: str) -> Path:
 
 class _UniqueKeyLoader(yaml.SafeLoader):
     """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one
-    without a word, so a repeated n_timesteps silently replaced the first)."""
+    without a word, so a repeated n_timesteps silently replaced the first). Merge keys
+    (``<<: *defaults``, as rl-zoo's files use) still merge, and a key of the mapping
+    itself overrides a merged one, as YAML says."""
 
     def construct_mapping(self, node, deep=False):
         seen = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
             key = self.construct_object(key_node, deep=deep)
             if key in seen:
                 raise yaml.constructor.ConstructorError(

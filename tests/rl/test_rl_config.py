@@ -276,3 +276,17 @@ def test_a_key_given_twice_in_a_hyperparams_file_is_refused(tmp_path):
     with pytest.raises(cfg.ConfigError, match=r"not valid YAML \(the key 'n_timesteps' is given "
                                               r"twice \(line 4\)\)"):
         cfg.load_hyperparams(path, "kgrl/NarrowPassage-KGRL-v0")
+
+
+def test_zoo_merge_keys_merge_and_a_key_of_the_section_overrides_them(tmp_path):
+    """rl-zoo's files share defaults with ``<<: *anchor``; a repeated key is still refused."""
+    path = tmp_path / "merge.yml"
+    path.write_text("defaults: &defaults\n  n_timesteps: 100\n  policy: MlpPolicy\n  gamma: 0.9\n"
+                    "kgrl/NarrowPassage-KGRL-v0:\n  <<: *defaults\n  gamma: 0.95\n")
+    section = cfg.load_hyperparams(path, "kgrl/NarrowPassage-KGRL-v0")
+    assert section["n_timesteps"] == 100 and section["policy"] == "MlpPolicy"
+    assert section["gamma"] == 0.95
+    path.write_text("defaults: &defaults\n  n_timesteps: 100\nkgrl/NarrowPassage-KGRL-v0:\n"
+                    "  <<: *defaults\n  gamma: 0.95\n  gamma: 0.9\n")
+    with pytest.raises(cfg.ConfigError, match=r"the key 'gamma' is given twice"):
+        cfg.load_hyperparams(path, "kgrl/NarrowPassage-KGRL-v0")
