@@ -86,6 +86,15 @@ def test_bad_fields_are_named_in_one_line(override, message):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("c", [0.6, 5.0])
+def test_a_kgrl_constraint_that_excludes_the_start_is_refused(c):
+    """c = 0.6 is the sign error for the paper's x <= 0.6 (c = -0.6): the robot was driven
+    through the boundary wall, with 0 constraint violations counted."""
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.methods\.kgrl\.c: the constraint "
+                                            r"g\^T p >= c .* excludes the start \[0\.15, 0\.1\]"):
+        load_scenario(overrides=[f"methods.kgrl.c={c}"])
+
+
 def test_a_bad_field_in_the_file_is_named(tmp_path):
     text = DEFAULT_SCENARIO.read_text().replace("    tolerance: 0.03", "    tolerance: -0.03")
     text = text.replace("  kmp:\n", "  kmp:\n    lamda: 1.0\n")

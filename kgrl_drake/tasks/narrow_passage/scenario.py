@@ -360,6 +360,13 @@ class NarrowPassageScenario:
             raise ScenarioError(f"walls: the passage gap ({x_hi - x_lo:g}) is narrower than "
                                 f"the robot ({2 * r:g})")
         self.constraints.check_outputs(OUTPUT_NAMES, "the demonstrations' outputs are")
+        # Every demonstration begins at the start: a constraint that excludes it (a sign
+        # error, c = 0.6 for x <= 0.6) drove the robot through the boundary wall.
+        kgrl = self.methods.kgrl
+        if self.constraints.source == "manual" and float(kgrl.g @ self.start) < kgrl.c:
+            raise ScenarioError(f"methods.kgrl.c: the constraint g^T p >= c (g = {kgrl.g.tolist()}, "
+                                f"c = {kgrl.c:g}) excludes the start {self.start.tolist()} "
+                                f"(g^T start = {float(kgrl.g @ self.start):g})")
         if self.episode_steps > self.demonstrations.n_samples:
             raise ScenarioError(f"episode_steps: {self.episode_steps} exceeds "
                                 f"demonstrations.n_samples ({self.demonstrations.n_samples})")
