@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -155,6 +156,15 @@ def _check_run_layout(out_dir: Path) -> None:
     for name in _RUN_FILES:
         if (out_dir / name).is_dir():
             raise RunDirError(f"out: {out_dir / name} is a folder, expected a file")
+    # A resumed run writes in each of these (its files are replaced atomically, inside
+    # their folder). Tried with a real file, not os.access: root passes os.access on a
+    # read-only mount or an immutable folder, and the run then failed after an episode.
+    for folder in (out_dir, *(out_dir / name for name in _RUN_FOLDERS)):
+        if folder.is_dir():
+            try:
+                tempfile.TemporaryFile(dir=folder).close()
+            except OSError as err:
+                raise RunDirError(f"out: cannot write in {folder} ({err.strerror})") from None
 
 
 def _lock_run_dir(out_dir: Path):

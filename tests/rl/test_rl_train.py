@@ -470,3 +470,27 @@ def test_keep_checkpoints_is_checked_before_training(tmp_path, keep):
     with pytest.raises(ValueError, match=r"^keep_checkpoints: must be an integer >= 1"):
         _run(tmp_path / "r", episodes=1, keep_checkpoints=keep)
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("folder", [".", "tb", "checkpoints"])
+def test_a_resume_that_cannot_write_its_folders_is_refused_before_training(tmp_path, folder):
+    """A read-only tb/ or checkpoints/ failed only after an episode was trained (the
+    writer thread's traceback, or "Operation not permitted" naming no option)."""
+    from rl_helpers import as_unprivileged_user, kgrl_cmd, world_readable_dir
+
+    out = _run(tmp_path / "run", episodes=1, seed=1, checkpoint_every=1)
+    root = world_readable_dir()
+    run = root / "run"
+    shutil.copytree(out, run)
+    for path in [run, *run.rglob("*")]:
+        path.chmod(0o777 if path.is_dir() else 0o666)
+    (run / folder).chmod(0o555)
+    before = (run / "episodes.csv").read_bytes()
+    proc = as_unprivileged_user(kgrl_cmd("train", "--task", TOY_TASK, "--method", "kgrl",
+                                         "--episodes", "2", "--seed", "1", "--checkpoint-every",
+                                         "1", "--hyperparams", str(TOY_YAML), "--out", str(run)),
+                                home=root)
+    target = run if folder == "." else run / folder
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == f"kgrl train: error: out: cannot write in {target} (Permission denied)"
+    assert (run / "episodes.csv").read_bytes() == before
