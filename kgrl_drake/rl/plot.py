@@ -58,9 +58,15 @@ def load_runs(dirs: Iterable[str | Path]) -> tuple[dict[str, list[dict[str, np.n
     runs: dict[str, list[dict[str, np.ndarray]]] = {}
     reductions: dict[str, str] = {}
     seen: dict[Any, Path] = {}
+    first: tuple[str, Path] | None = None   # (task, folder) of the first run
     for d in dirs:
         d = Path(d)
         config = load_config(d / "config.yaml")
+        # One figure is one task: the tasks' episode columns differ (a KeyError before).
+        first = first or (str(config["task"]), d)
+        if str(config["task"]) != first[0]:
+            raise PlotError(f"run_dirs: {d} is a {config['task']} run and {first[1]} a {first[0]} "
+                            f"run; plot one task at a time")
         # The env's settings are part of the run: two runs of one seed on two different
         # fixed jack errors (bench bnc-kgrl) are two runs, the same folder twice is not.
         env_kwargs = repr(sorted((config.get("hyperparams") or {}).get("env_kwargs", {}).items()))

@@ -50,6 +50,20 @@ def test_one_run_given_twice_is_not_two_seeds(runs, tmp_path):
         load_runs([runs[0], copy])
 
 
+def test_runs_of_two_tasks_are_refused_naming_both(runs, tmp_path):
+    import yaml
+
+    other = tmp_path / "other"
+    shutil.copytree(runs[1], other)
+    data = yaml.safe_load((other / "config.yaml").read_text())
+    data["toy_env:other_task"] = data.pop(data["run"]["task"])   # the section is keyed by task
+    data["run"]["task"] = "toy_env:other_task"
+    (other / "config.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(PlotError, match=rf"^run_dirs: {other} is a toy_env:other_task run and "
+                                        rf"{runs[0]} a {TOY_TASK} run; plot one task at a time$"):
+        load_runs([runs[0], other])
+
+
 def test_a_one_episode_run_is_drawn_as_points(runs):
     grouped, reductions = load_runs([runs[3]])
     fig = figure(grouped, panels(reductions)[0], "t")
