@@ -52,7 +52,27 @@ def _policy_kwargs_error(value: Any) -> str | None:
                     f"{{pi: [...], qf: [...]}}), got {arch!r}")
     if "log_std_init" in value and not _number(value["log_std_init"]):
         return f"policy_kwargs.log_std_init: must be a finite number, got {value['log_std_init']!r}"
+    for key, (test, expected) in POLICY_KWARGS_RULES.items():
+        if key in value and not test(value[key]):
+            return f"policy_kwargs.{key}: must be {expected}, got {value[key]!r}"
     return None
+
+
+#: Fields of policy_kwargs that torch or SB3 would take unchecked (a float size, a string
+#: read as True) or fail on with a message that names no field (n_critics 0: "optimizer
+#: got an empty parameter list"; activation_fn relu: "'str' object is not callable").
+_CLASS_FROM_YAML = "a Python class, which a YAML file cannot hold (leave it out for the default)"
+POLICY_KWARGS_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "n_quantiles": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "n_critics": (lambda v: _integer(v, 1), "an integer >= 1"),
+    **{flag: (_flag, "true or false") for flag in (
+        "use_expln", "share_features_extractor", "squash_output", "normalize_images", "full_std",
+        "use_sde")},
+    **{name: (callable, _CLASS_FROM_YAML) for name in (
+        "activation_fn", "optimizer_class", "features_extractor_class")},
+    **{name: (lambda v: isinstance(v, Mapping), "a mapping") for name in (
+        "optimizer_kwargs", "features_extractor_kwargs")},
+}
 
 
 def _train_freq(value: Any) -> bool:

@@ -254,12 +254,20 @@ def test_a_buffer_beyond_memory_is_named_when_built_and_a_batch_larger_than_it_i
     ({"net_arch": {"pi": [8], "qf": [2.5]}}, r"policy_kwargs\.net_arch: must list layer sizes >= 1"),
     ({"log_std_init": float("nan")}, r"policy_kwargs\.log_std_init: must be a finite number"),
     ("abc", r"policy_kwargs: must be a mapping"),
+    ({"n_quantiles": 2.5}, r"policy_kwargs\.n_quantiles: must be an integer >= 1, got 2\.5"),
+    ({"n_quantiles": 0}, r"policy_kwargs\.n_quantiles: must be an integer >= 1"),
+    ({"n_critics": 0}, r"policy_kwargs\.n_critics: must be an integer >= 1"),
+    ({"use_expln": "maybe"}, r"policy_kwargs\.use_expln: must be true or false"),
+    ({"share_features_extractor": 7}, r"policy_kwargs\.share_features_extractor: must be true or false"),
+    ({"activation_fn": "relu"}, r"policy_kwargs\.activation_fn: must be a Python class"),
+    ({"optimizer_kwargs": 3}, r"policy_kwargs\.optimizer_kwargs: must be a mapping"),
 ])
 def test_policy_kwargs_torch_would_warn_on_or_fail_late_are_named(policy_kwargs, match):
     with pytest.raises(AlgoError, match=rf"^x: {match}"):
         check_kwargs(algo_class("tqc"), {"policy_kwargs": policy_kwargs}, "x")
     check_kwargs(algo_class("tqc"), {"policy_kwargs": {"net_arch": {"pi": [8], "qf": [8, 8]},
-                                                       "log_std_init": -1.0}}, "x")
+                                                       "log_std_init": -1.0, "n_quantiles": 25,
+                                                       "n_critics": 2, "use_expln": False}}, "x")
 
 
 def test_a_value_torch_refuses_at_construction_is_named():
