@@ -89,12 +89,19 @@ def _check_seed(name: str, seed) -> None:
         raise ConfigError(str(err)) from None
 
 
+MAX_LISTED_DIFFERENCES = 5
+
+
 class ConfigMismatchError(ValueError):
     """Resuming a run with a config that differs from the saved one."""
 
     def __init__(self, run_dir: Path, differences: list[tuple[str, Any, Any]]):
         self.differences = differences
-        fields = "; ".join(f"{field}: saved {saved!r}, now {now!r}" for field, saved, now in differences)
+        # A damaged config.yaml differs in every field: the first few say enough.
+        fields = "; ".join(f"{field}: saved {saved!r}, now {now!r}"
+                           for field, saved, now in differences[:MAX_LISTED_DIFFERENCES])
+        if len(differences) > MAX_LISTED_DIFFERENCES:
+            fields += f"; and {len(differences) - MAX_LISTED_DIFFERENCES} more"
         super().__init__(
             f"cannot resume {run_dir}: the config differs from {run_dir / 'config.yaml'} in "
             f"{fields}. Use the saved settings to resume, or a new --out for a new run.")
@@ -298,13 +305,22 @@ def config_differences(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list
     """
     a = _flatten({k: v for k, v in saved.items() if k not in RESUMABLE_FIELDS})
     b = _flatten({k: v for k, v in now.items() if k not in RESUMABLE_FIELDS})
-    missing = object()
     diffs = []
     for field in sorted(set(a) | set(b)):
-        x, y = a.get(field, missing), b.get(field, missing)
+        x, y = a.get(field, MISSING), b.get(field, MISSING)
         if x != y:
-            diffs.append((field, None if x is missing else x, None if y is missing else y))
+            diffs.append((field, x, y))
     return diffs
+
+
+class _Missing:
+    """A field one of two configs lacks (None is a value a field can hold)."""
+
+    def __repr__(self) -> str:
+        return "missing"
+
+
+MISSING = _Missing()
 
 
 def added_scenario_fields(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:

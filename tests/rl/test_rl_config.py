@@ -176,6 +176,12 @@ def test_config_differences_name_fields_and_ignore_resumable_ones():
     assert cfg.config_differences(a, dict(a, episodes=99, versions={"torch": "x"})) == []
     with pytest.raises(cfg.ConfigMismatchError, match="hyperparams.tau: saved 0.02, now 0.05"):
         cfg.check_resume_config(a, b, "somewhere")
+    # A field one side lacks is "missing" (not None, a value a field can hold), and a
+    # damaged config.yaml, which differs everywhere, lists its first five differences.
+    lacking = {k: v for k, v in a.items() if k != "algo"}
+    assert cfg.config_differences(a, lacking) == [("algo", a["algo"], cfg.MISSING)]
+    err = cfg.ConfigMismatchError(cfg.Path("run"), [(f"f{i}", i, cfg.MISSING) for i in range(12)])
+    assert "f0: saved 0, now missing" in str(err) and "f5" not in str(err) and "and 7 more" in str(err)
 
 
 def test_scenario_fields_added_since_a_run_was_saved_resume_with_a_note():
