@@ -138,7 +138,11 @@ def _read_yaml(path: Path, what: str) -> Any:
     if not path.is_file():
         raise FileNotFoundError(f"{what} {path} does not exist")
     try:
-        return yaml.load(path.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
+        text = path.read_bytes()
+    except OSError as err:  # unreadable: named here, not as a bare "Permission denied"
+        raise ConfigError(f"{what} {path}: cannot read ({err.strerror})") from None
+    try:
+        return yaml.load(text.decode(), Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ConfigError(f"{what} {path} is not valid YAML ({first})") from None
