@@ -79,7 +79,8 @@ def error_message(err: BaseException) -> tuple[str, int]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     # --debug anywhere (no command or benchmark takes an option of that name).
-    debug = "--debug" in argv or os.environ.get("KGRL_DEBUG", "").strip().lower() not in ("", "0", "false", "no", "off")
+    debug = "--debug" in argv or os.environ.get("KGRL_DEBUG", "").strip().lower() not in (
+        "", "0", "false", "no", "off")
     argv = [a for a in argv if a != "--debug"]
     # `bench` forwards everything after its name to the benchmark script untouched.
     command = argv[0] if argv else None
