@@ -10,10 +10,13 @@ from __future__ import annotations
 from kgrl_drake.commands.args import path_arg, seed_arg
 from kgrl_drake.commands.progress import add_quiet_argument, progress_bar
 from kgrl_drake.commands.paths import writable_file
+from kgrl_drake.tasks.scenarios import MAX_DEMOS, MAX_SAMPLES
 
 DEFAULT_N = {"bnc": 5, "narrow-passage": 9}
 #: The narrow passage's demonstrator spreads its paths between two extremes.
 MIN_N = {"bnc": 1, "narrow-passage": 2}
+#: Fewest samples per demonstration each generator takes (the narrow passage's GMR needs 10).
+MIN_SAMPLES = {"bnc": 2, "narrow-passage": 10}
 
 
 def add_arguments(parser) -> None:
@@ -31,10 +34,12 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     out = writable_file(args.out, "--out", (".npz", ".csv"))
     n = DEFAULT_N[args.task] if args.n is None else args.n
-    if n < MIN_N[args.task]:
-        raise ValueError(f"--n: {args.task} needs at least {MIN_N[args.task]}, got {n}")
-    if args.samples < 2:
-        raise ValueError(f"--samples: must be >= 2, got {args.samples}")
+    # Upper bounds as the scenarios': 10^8 demonstrations was a MemoryError of 596 GiB.
+    if not MIN_N[args.task] <= n <= MAX_DEMOS:
+        raise ValueError(f"--n: {args.task} takes {MIN_N[args.task]} to {MAX_DEMOS}, got {n}")
+    if not MIN_SAMPLES[args.task] <= args.samples <= MAX_SAMPLES:
+        raise ValueError(f"--samples: {args.task} takes {MIN_SAMPLES[args.task]} to {MAX_SAMPLES}, "
+                         f"got {args.samples}")
     if args.task == "bnc":
         from kgrl_drake.tasks.bnc import generate_demonstrations, load_scenario
 

@@ -245,7 +245,7 @@ def test_a_missing_hyperparameter_file_is_bad_input(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_demonstrations_of_another_task_are_named_by_option(tmp_path):
+def test_demonstrations_of_another_task_are_named_by_option(tmp_path, capsys):
     demos = tmp_path / "np.npz"
     assert run_kgrl("demos", "--task", "narrow-passage", "--n", "2", "--samples", "20",
                     "--out", str(demos)).returncode == 0
@@ -254,4 +254,10 @@ def test_demonstrations_of_another_task_are_named_by_option(tmp_path):
         proc = run_kgrl(*argv, "--demos", str(demos))
         assert_one_line_error(proc, command, "--demos: expected 6 outputs [x y z a_z a_y a_x], got 2")
     proc = run_kgrl("demos", "--task", "narrow-passage", "--n", "1", "--out", str(tmp_path / "d.npz"))
-    assert_one_line_error(proc, "demos", "--n: narrow-passage needs at least 2, got 1")
+    assert_one_line_error(proc, "demos", "--n: narrow-passage takes 2 to 1000, got 1")
+    # the bounds the generators and the scenarios hold, named as the options
+    for argv, message in ((["--n", "100000000"], "--n: narrow-passage takes 2 to 1000"),
+                          (["--samples", "2"], "--samples: narrow-passage takes 10 to 100000, got 2")):
+        status, err = _in_process(capsys, "demos", "--task", "narrow-passage", *argv,
+                                  "--out", str(tmp_path / "d.npz"))
+        assert status == 2 and err.startswith(f"kgrl demos: error: {message}"), err
