@@ -17,12 +17,13 @@ def as_float_array(name: str, value, ndim: int | tuple[int, ...]) -> np.ndarray:
     # part with only numpy's warning.
     if value is None:
         raise ShapeError(name, "expected an array, got None")
-    if np.iscomplexobj(value):
-        raise ShapeError(name, "expected real numbers, got complex values")
     try:
-        arr = np.asarray(value, dtype=float)
+        complex_values = np.iscomplexobj(value)  # converts: a ragged list raises here
+        arr = None if complex_values else np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
         raise ShapeError(name, f"cannot be converted to a float array ({err})") from None
+    if complex_values:
+        raise ShapeError(name, "expected real numbers, got complex values")
     dims = (ndim,) if isinstance(ndim, int) else ndim
     if arr.ndim not in dims:
         want = " or ".join(f"{d}-D" for d in dims)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-from kgrl_drake.kmp._checks import as_float_array, check_reference, check_seed, check_shape, is_whole
+from kgrl_drake.kmp._checks import (as_float_array, check_inputs, check_reference, check_seed,
+                                   check_shape, is_whole)
 from kgrl_drake.kmp.errors import ShapeError
 
 
@@ -165,7 +166,7 @@ class ReferenceTrajectory:
     def from_gmm(cls, gmm: GMM, s_query) -> "ReferenceTrajectory":
         """GMR of ``gmm`` at ``s_query``: (N,) for a scalar input (kept 1-D), (N, I) for a
         vector input."""
-        s_query = as_float_array("s_query", s_query, (1, 2))
+        s_query = check_inputs("s_query", s_query)  # increasing (or distinct), named as given
         mu, sigma = gmr(gmm, s_query)
         return cls(s_query, mu, sigma)
 

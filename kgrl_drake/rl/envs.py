@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from kgrl_drake import envs as registry
+from kgrl_drake.kmp._checks import check_seed
 
 EnvFactory = Callable[..., gym.Env]
 _TASKS: dict[str, EnvFactory] = {}
@@ -101,6 +102,7 @@ def make_task_env(task: str, method: str | None, *, seed: int | None = None,
     config.yaml): a value the env refuses is then reported as ``<source>: env_kwargs: ...``,
     so the user knows which file to fix."""
     ref = resolve_env(task, method)
+    check_seed("seed", seed, allow_none=True)  # the run's, not one of env_kwargs
     kwargs = dict(env_kwargs or {})
     prefix = f"{source}: " if source else ""
     for key in ("seed", "method"):  # the run's own settings, not env keywords

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from kgrl_drake.fileio import atomic_write_text
+from kgrl_drake.kmp._checks import check_seed
 from kgrl_drake.rl import checkpoint as ckpt
 from kgrl_drake.rl.algos import algo_class
 from kgrl_drake.rl.config import load_config
@@ -46,8 +47,11 @@ def evaluate(run_dir: str | Path, episodes: int = 10, deterministic: bool = Fals
     """
     import torch
 
-    if episodes < 1:
-        raise ValueError(f"episodes: must be >= 1, got {episodes}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
+    if not isinstance(deterministic, bool):  # "no" would be taken as true
+        raise ValueError(f"deterministic: must be true or false, got {deterministic!r}")
+    check_seed("seed", seed, allow_none=True)
     run_dir = Path(run_dir)
     config_path = run_dir / "config.yaml"
     config = load_config(config_path)

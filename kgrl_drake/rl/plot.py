@@ -21,6 +21,7 @@ reached it.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -195,8 +196,10 @@ def plot_runs(dirs: Iterable[str | Path], out: str | Path, smooth: int = 1) -> l
     Returns the written paths (Fig. 6 only if the runs have counted columns, Fig. 7 only
     if they declare ``mean_force``).
     """
-    if smooth < 1:
-        raise PlotError(f"smooth: must be >= 1, got {smooth}")
+    if isinstance(dirs, (str, os.PathLike)):  # a string would be read letter by letter
+        raise PlotError(f"run_dirs: expected a list of run folders, got the single path {dirs!r}")
+    if isinstance(smooth, bool) or not isinstance(smooth, int) or smooth < 1:
+        raise PlotError(f"smooth: must be an integer >= 1, got {smooth!r}")
     out = Path(out)
     png = out.suffix.lower() == ".png"
     if not png and out.exists() and not out.is_dir():

@@ -90,6 +90,8 @@ def train(task: str, method: str | None, episodes: int | None, seed: int, out_di
         RunDirError, RunDirInUseError: ``out_dir`` cannot be used.
     """
     log = log or _stderr
+    if not isinstance(out_dir, (str, os.PathLike)) or not str(out_dir):
+        raise RunDirError(f"out: expected a folder path, got {out_dir!r}")
     out_dir = Path(out_dir)
     every = DEFAULT_CHECKPOINT_EVERY if checkpoint_every is None else checkpoint_every
     if isinstance(keep_checkpoints, bool) or not isinstance(keep_checkpoints, int) or keep_checkpoints < 1:
