@@ -78,6 +78,8 @@ def parse_overrides(items: Iterable[str] | Mapping[str, Any] | None) -> dict[str
                                     "already set to a value")
         if isinstance(node.get(parts[-1]), dict):
             raise OverrideError(f"override {key}: already set through its sub-keys")
+        if parts[-1] in node:  # the last one silently won, as a repeated YAML key did
+            raise OverrideError(f"override {key}: given twice ({node[parts[-1]]!r} and {value!r})")
         node[parts[-1]] = coerce_numbers(value)
     return nested
 

@@ -55,3 +55,11 @@ def test_numeric_strings_become_numbers_and_whole_ones_ints():
                            "x": "1.0"}) == {"batch_size": 256, "lr": 1e-3, "n": -3,
                                             "name": "abc", "x": 1.0}
     assert isinstance(coerce_numbers("256"), int) and isinstance(coerce_numbers("1.0"), float)
+
+
+def test_a_key_given_twice_is_refused():
+    """The last one silently won; a repeated key in a YAML file is refused too."""
+    with pytest.raises(OverrideError, match=r"^override batch_size: given twice \(128 and 64\)"):
+        parse_overrides(["batch_size=128", "batch_size=64"])
+    with pytest.raises(OverrideError, match=r"^override a\.b: given twice"):
+        parse_overrides(["a.b=1", "a.c=2", "a.b=3"])

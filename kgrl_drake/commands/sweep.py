@@ -43,7 +43,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seeds", required=True, help="comma-separated seeds, e.g. 0,1,2")
     parser.add_argument("--episodes", type=int, required=True, help="training episodes per run")
     parser.add_argument("--out", type=path_arg, required=True, help="sweep folder (one run folder per trial)")
-    parser.add_argument("--address", default=None,
+    parser.add_argument("--address", default=None, type=name_arg,
                         help="Ray cluster to join: auto, HOST:PORT or ray://host:10001 (default: "
                              "RAY_ADDRESS if set, else a local Ray)")
     parser.add_argument("--cpus-per-trial", type=positive_number, default=1.0, metavar="C",

@@ -315,17 +315,17 @@ def run_sweep(trials: Sequence[Trial], out: str | Path, *, address: str | None =
     if max_retries < 0:
         raise SweepError(f"max_retries must be >= 0, got {max_retries}")
     out = Path(out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
     threads = str(max(1, int(cpus_per_trial)))
     env = {"OMP_NUM_THREADS": threads, "OPENBLAS_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
     if os.environ.get("PYTHONPATH"):
         env["PYTHONPATH"] = os.environ["PYTHONPATH"]
-    (out / "logs").mkdir(exist_ok=True)
-    for trial in trials:  # attempts are counted from this mark
-        with _log_path(out, trial).open("a") as handle:
-            handle.write(SWEEP_MARK)
     started = time.monotonic()
     with ray_session(address, num_cpus):
+        # Written once Ray is there: a bad address leaves no folder behind.
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        for trial in trials:  # attempts are counted from this mark
+            with _log_path(out, trial).open("a") as handle:
+                handle.write(SWEEP_MARK)
         # A task runs on one node: wider than every node, Ray waits for it forever.
         widest = max((float(n["Resources"].get("CPU", 0.0)) for n in ray.nodes() if n.get("Alive")),
                      default=0.0)

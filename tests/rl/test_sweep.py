@@ -128,6 +128,7 @@ def test_bad_sweep_settings_are_one_line_errors_naming_the_field(tmp_path, capsy
     for argv, field in ((["--seeds", "0,x"], "--seeds"), (["--methods", "kgrl,fancy"], "--methods"),
                         (["--episodes", "0"], "--episodes"), (["--cpus-per-trial", "0"], "--cpus-per-trial"),
                         (["--cpus-per-trial", "inf"], "--cpus-per-trial"),
+                        (["--address", ""], "--address: must not be empty"),
                         # checked before Ray starts, as every trial's kgrl train would
                         (["--set", "foo=1"], "foo: not a TQC argument"),
                         (["--checkpoint-every", "0"], "checkpoint_every"),
@@ -216,7 +217,7 @@ def test_an_address_where_nothing_listens_is_refused_at_once_without_ray(tmp_pat
         err = capsys.readouterr().err.strip()
         assert code == 2 and f"address {address!r}: {why}" in err and len(err.splitlines()) == 1, err
         assert time.monotonic() - t0 < 30.0
-    assert not (tmp_path / "out" / "kgrl_seed0").exists()
+    assert not (tmp_path / "out").exists()  # nothing written for an address it cannot join
     # ray.init reads RAY_ADDRESS when given none; the sweep checks that address alike.
     monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
     code = cli.main(["sweep", "--task", TOY_TASK, "--hyperparams", str(TOY_YAML), "--methods", "kgrl",

@@ -86,6 +86,12 @@ def test_bad_fields_are_named_in_one_line(override, message):
     assert "\n" not in str(err.value)
 
 
+def test_a_goal_inside_the_restricted_zone_is_refused():
+    with pytest.raises(ScenarioError, match=r"^narrow_passage\.goal\.position: inside the "
+                                            r"restricted zone x >= 0\.6"):
+        load_scenario(overrides=["goal.position=[0.8, 0.9]"])
+
+
 @pytest.mark.parametrize("c", [0.6, 5.0])
 def test_a_kgrl_constraint_that_excludes_the_start_is_refused(c):
     """c = 0.6 is the sign error for the paper's x <= 0.6 (c = -0.6): the robot was driven

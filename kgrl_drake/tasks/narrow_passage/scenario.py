@@ -349,9 +349,10 @@ class NarrowPassageScenario:
                                 f"(start {self.start.tolist()}, within {reach + self.init_noise:g})")
         if np.linalg.norm(self.goal.position - self.obstacle.center) < reach:
             raise ScenarioError("obstacle.center: the goal lies inside the obstacle")
-        if self.start[0] + r >= self.restricted_zone.x_min:
-            raise ScenarioError(f"start: inside the restricted zone x >= "
-                                f"{self.restricted_zone.x_min}")
+        for name, point in (("start", self.start), ("goal.position", self.goal.position)):
+            if point[0] + r >= self.restricted_zone.x_min:
+                raise ScenarioError(f"{name}: inside the restricted zone x >= "
+                                    f"{self.restricted_zone.x_min}")
         left, right = sorted(self.passage_walls, key=lambda w: w.center[0])
         if not np.allclose([left.lo[1], left.hi[1]], [right.lo[1], right.hi[1]]):
             raise ScenarioError("walls: the two passage walls must span the same y range")
