@@ -118,7 +118,11 @@ def verify(checkpoint: Path) -> str | None:
         size = path.stat().st_size
         if size != expected.get("bytes"):
             return f"{name} has {size} bytes, {expected.get('bytes')} were written"
-        if _digest(path) != expected.get("sha256"):
+        try:
+            digest = _digest(path)
+        except OSError as err:  # unreadable: as unusable as a damaged one (was a stop, exit 1)
+            return f"{name} is unreadable ({err.strerror})"
+        if digest != expected.get("sha256"):
             return f"{name} does not match its SHA-256"
     return None
 

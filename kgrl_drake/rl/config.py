@@ -135,8 +135,10 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 def _read_yaml(path: Path, what: str) -> Any:
     if path.is_dir():
         raise ConfigError(f"{what} {path} is a folder, not a YAML file")
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} is not a regular file")
     try:
         text = path.read_bytes()
     except OSError as err:  # unreadable: named here, not as a bare "Permission denied"

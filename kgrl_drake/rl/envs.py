@@ -108,12 +108,13 @@ def make_task_env(task: str, method: str | None, *, seed: int | None = None,
     for key in ("seed", "method"):  # the run's own settings, not env keywords
         if key in kwargs:
             raise ValueError(f"{prefix}env_kwargs.{key}: set by the run (--{key}), not an env keyword")
+    factory = None if ref.env_id is not None else resolve_factory(ref.task)  # its own errors
     try:
-        if ref.env_id is not None:
+        if factory is None:
             env = registry.make_env(ref.task, ref.method, seed=seed, **kwargs)
         else:
             try:
-                env = resolve_factory(ref.task)(ref.method, seed=seed, **kwargs)
+                env = factory(ref.method, seed=seed, **kwargs)
             except TypeError as err:  # most often a callable that is not an env factory
                 raise ValueError(f"task {task!r}: the factory failed on (method, seed=..., "
                                  f"**env_kwargs): {err}; an env factory takes (method, *, "

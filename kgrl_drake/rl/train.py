@@ -176,7 +176,7 @@ def _lock_run_dir(out_dir: Path):
     try:
         handle = (out_dir / ".lock").open("w")
     except OSError as err:
-        raise RunDirError(f"out: cannot write in {out_dir} ({err.strerror})") from None
+        raise RunDirError(f"out: cannot write {out_dir / '.lock'} ({err.strerror})") from None
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -358,6 +358,14 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     except MemoryError as err:  # SB3 draws each batch whole at the first gradient step
         raise AlgoError(f"{source}: batch_size: {model.batch_size!r} transitions do not fit "
                         f"in memory ({err})") from None
+    except KeyError as err:
+        # SB3's Monitor reads these from the info of an episode's last step; a custom
+        # task's env that leaves one out failed there with a bare KeyError.
+        if err.args and err.args[0] in _monitor_keys(columns):
+            raise ValueError(f"task {config['task']!r}: the env's info at the end of an episode "
+                             f"has no {err.args[0]!r} (SB3's success flag and the env's "
+                             f"declared episode columns go there)") from None
+        raise
     finally:
         bar.close()
         with contextlib.suppress(Exception):

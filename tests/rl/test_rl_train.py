@@ -494,3 +494,12 @@ def test_a_resume_that_cannot_write_its_folders_is_refused_before_training(tmp_p
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == f"kgrl train: error: out: cannot write in {target} (Permission denied)"
     assert (run / "episodes.csv").read_bytes() == before
+
+
+def test_a_custom_env_without_is_success_in_its_info_is_named(tmp_path):
+    """SB3's Monitor reads it at an episode's end; it failed there with a bare KeyError."""
+    task = "toy_env:make_toy_env_without_success"
+    with pytest.raises(ValueError, match=rf"^task '{task}': the env's info at the end of an "
+                                         r"episode has no 'is_success'"):
+        train(task, "kgrl", 1, 0, tmp_path / "run", **FAST)
+    assert not (tmp_path / "run").exists()

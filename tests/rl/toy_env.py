@@ -111,3 +111,15 @@ class ToyPassageEnv(gym.Env):
 def make_toy_env(method: str, *, seed: int | None = None, **kwargs) -> gym.Env:
     """Factory with the ``kgrl_drake.envs.make_env`` signature, minus the task."""
     return ToyPassageEnv(method, **kwargs)
+
+
+class _WithoutSuccess(gym.Wrapper):
+    """The toy env with ``is_success`` left out of its info (a custom env that forgot it)."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {k: v for k, v in info.items() if k != "is_success"}
+
+
+def make_toy_env_without_success(method: str, *, seed: int | None = None, **kwargs) -> gym.Env:
+    return _WithoutSuccess(ToyPassageEnv(method, **kwargs))
