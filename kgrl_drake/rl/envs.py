@@ -107,7 +107,8 @@ def make_task_env(task: str, method: str | None, *, seed: int | None = None,
     prefix = f"{source}: " if source else ""
     for key in ("seed", "method"):  # the run's own settings, not env keywords
         if key in kwargs:
-            raise ValueError(f"{prefix}env_kwargs.{key}: set by the run (--{key}), not an env keyword")
+            raise ValueError(f"{prefix}env_kwargs.{key}: set by the run (--{key}), "
+                             "not an env keyword")
     factory = None if ref.env_id is not None else resolve_factory(ref.task)  # its own errors
     try:
         if factory is None:

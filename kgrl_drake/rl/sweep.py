@@ -330,8 +330,9 @@ def run_sweep(trials: Sequence[Trial], out: str | Path, *, address: str | None =
         widest = max((float(n["Resources"].get("CPU", 0.0)) for n in ray.nodes() if n.get("Alive")),
                      default=0.0)
         if cpus_per_trial > widest:
-            raise SweepError(f"cpus_per_trial (--cpus-per-trial): {cpus_per_trial:g} CPUs per trial, but the widest "
-                             f"node of this Ray has {widest:g}; no trial could start")
+            raise SweepError(f"cpus_per_trial (--cpus-per-trial): {cpus_per_trial:g} CPUs per "
+                             f"trial, but the widest node of this Ray has {widest:g}; no trial "
+                             f"could start")
         task = ray.remote(run_trial).options(num_cpus=cpus_per_trial, max_retries=max_retries,
                                              retry_exceptions=[TrialKilled])
         pending = {task.remote(t, str(out), env, os.getcwd()): t for t in trials}

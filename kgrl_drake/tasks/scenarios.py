@@ -198,7 +198,8 @@ def check_period(name: str, period: float, time_step: float, *, multiple: bool =
     0.001 s policy period on the 0.002 s BNC plant filled 24 GB before the first step. A
     step longer than the period rounds the ratio to 0, which the multiple test would pass."""
     if period < time_step:
-        raise ScenarioError(f"{name}: must be >= plant_config.time_step ({time_step}), got {period}")
+        raise ScenarioError(f"{name}: must be >= plant_config.time_step ({time_step}), "
+                            f"got {period}")
     ratio = period / time_step
     if multiple and abs(ratio - round(ratio)) > 1e-9:
         raise ScenarioError(f"{name}: must be a multiple of plant_config.time_step ({time_step}), "

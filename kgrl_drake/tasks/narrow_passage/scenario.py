@@ -316,7 +316,8 @@ class NarrowPassageScenario:
         check_number("init_noise", self.init_noise, ge=0)
         self.start = check_vector("start", self.start, 2)
         check_plant_config(self.plant_config)
-        check_period("policy_period", self.policy_period, self.plant_config.time_step, multiple=True)
+        check_period("policy_period", self.policy_period, self.plant_config.time_step,
+                     multiple=True)
         if not self.walls:
             raise ScenarioError("walls: expected a non-empty list of boxes")
         names = [w.name for w in self.walls]
@@ -365,8 +366,9 @@ class NarrowPassageScenario:
         # error, c = 0.6 for x <= 0.6) drove the robot through the boundary wall.
         kgrl = self.methods.kgrl
         if self.constraints.source == "manual" and float(kgrl.g @ self.start) < kgrl.c:
-            raise ScenarioError(f"methods.kgrl.c: the constraint g^T p >= c (g = {kgrl.g.tolist()}, "
-                                f"c = {kgrl.c:g}) excludes the start {self.start.tolist()} "
+            raise ScenarioError(f"methods.kgrl.c: the constraint g^T p >= c "
+                                f"(g = {kgrl.g.tolist()}, c = {kgrl.c:g}) excludes the start "
+                                f"{self.start.tolist()} "
                                 f"(g^T start = {float(kgrl.g @ self.start):g})")
         if self.episode_steps > self.demonstrations.n_samples:
             raise ScenarioError(f"episode_steps: {self.episode_steps} exceeds "
