@@ -335,9 +335,8 @@ class NonNegativeQp:
     def _diverged(Q, q, alpha, label: str) -> QpSolution:
         """A failed or untrustworthy alpha. Where the multipliers grew without bound (a Q
         singular only up to its rounding, so the solver saw no exact ray), their direction
-        is itself the candidate certificate: :func:`certify_ray` proves that no
-        trustworthy alpha exists along any direction, so a passing one is a certified
-        infeasibility."""
+        is itself a candidate certificate: any d >= 0 that passes :func:`certify_ray` proves
+        that no trustworthy alpha exists, whichever way it was found."""
         alpha = np.where(np.isfinite(alpha), alpha, 0.0)
         if alpha.max(initial=0.0) > 0 and alpha.min(initial=0.0) >= 0 and certify_ray(Q, q, alpha):
             return QpSolution(np.zeros(len(q)), False,

@@ -40,11 +40,11 @@ import yaml
 
 from kgrl_drake import resources
 from kgrl_drake.fileio import atomic_write_text
+from kgrl_drake.kmp._checks import check_seed
+from kgrl_drake.overrides import coerce_numbers, merge, parse_overrides
 from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError
 from kgrl_drake.rl.envs import EnvRef, resolve_env
 from kgrl_drake.rl.episodes import check_columns
-from kgrl_drake.kmp._checks import check_seed
-from kgrl_drake.overrides import coerce_numbers, merge, parse_overrides
 
 #: The narrow-passage TQC settings of paper §IV-A ("learning rate = 0.001, soft update
 #: coefficient = 0.02, discount factor = 0.99, training frequency = 8, gradient steps = 8,
