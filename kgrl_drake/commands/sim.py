@@ -42,8 +42,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--driver", choices=("arm", "gantry"),
                         help="override the scenario's driver (arm: iiwa14; gantry: 6-DoF)")
     parser.add_argument("--duration", type=positive_number, help="simulated seconds (default: scenario)")
-    parser.add_argument("--camera", choices=("arm", "close"), default="arm",
-                        help="the recording's initial view: the whole arm, or close on the jack")
+    parser.add_argument("--camera", choices=("arm", "close"), default=None,
+                        help="the recording's initial view: the whole arm (default), or close on "
+                             "the jack")
     add_quiet_argument(parser)
 
 
@@ -71,6 +72,9 @@ def main(args) -> int:
         record.parent.mkdir(parents=True, exist_ok=True)
     if args.demos is not None and args.policy != "replay":
         raise ValueError("--demos: only used with --policy replay")
+    if args.camera is not None and args.record is None:
+        raise ValueError("--camera: only used with --record")
+    camera = args.camera or "arm"
     overrides = {"driver": args.driver} if args.driver else {}
     if args.scenario is not None:
         readable_file(args.scenario, "--scenario")
@@ -89,7 +93,7 @@ def main(args) -> int:
         with progress_bar(duration, "simulating", quiet=args.quiet, unit="s") as bar:
             return run_episode(scenario, policy=args.policy, seed=args.seed, nominal=args.nominal,
                                demos=demos, duration=args.duration, record_html=record_html,
-                               camera=args.camera, progress=lambda t: bar.update(t - bar.n))
+                               camera=camera, progress=lambda t: bar.update(t - bar.n))
 
     if record is None:
         result = simulate()

@@ -164,7 +164,8 @@ def check_seed(name: str, seed, *, allow_none: bool = False) -> int | None:
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)):  # float(True) is 1.0: a flag is not a weight
+    # float(True) is 1.0 and float("2") is 2.0: neither a flag nor a string is a weight.
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise ShapeError(name, f"expected a number, got {value!r}")
     try:
         v = float(value)

@@ -243,7 +243,8 @@ class Demonstrations:
     @staticmethod
     def _read_csv(path: Path):
         try:
-            with open(path, newline="", encoding="utf-8") as f:
+            # utf-8-sig: a CSV saved by Excel starts with a byte-order mark
+            with open(path, newline="", encoding="utf-8-sig") as f:
                 rows = list(csv.reader(f))
         except (UnicodeDecodeError, csv.Error) as err:
             raise DemonstrationsFileError(

@@ -261,3 +261,10 @@ def test_demonstrations_of_another_task_are_named_by_option(tmp_path, capsys):
         status, err = _in_process(capsys, "demos", "--task", "narrow-passage", *argv,
                                   "--out", str(tmp_path / "d.npz"))
         assert status == 2 and err.startswith(f"kgrl demos: error: {message}"), err
+
+
+def test_sim_options_that_only_a_recording_or_a_replay_uses_are_refused_alone(capsys):
+    for argv, message in ((["--camera", "close"], "--camera: only used with --record"),
+                          (["--demos", "d.npz"], "--demos: only used with --policy replay")):
+        status, err = _in_process(capsys, "sim", "--task", "bnc", *argv)
+        assert (status, err) == (2, f"kgrl sim: error: {message}")

@@ -25,6 +25,14 @@ def test_round_trip_is_exact(tmp_path, suffix):
     assert e.names == ("p0", "p1") and e.input_name == "t"
 
 
+def test_a_csv_with_a_byte_order_mark_loads(tmp_path):
+    """Excel writes UTF-8 CSVs with a BOM; the header check read it as part of "demo"."""
+    d = _demos(M=2, N=3, O=1)
+    path = d.save(tmp_path / "d.csv")
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    np.testing.assert_array_equal(Demonstrations.load(path).eta, d.eta)
+
+
 def test_csv_layout_and_accessors(tmp_path):
     d = _demos(M=2, N=3, O=1)
     text = d.save(tmp_path / "d.csv").read_text().splitlines()

@@ -206,6 +206,10 @@ def test_none_complex_and_flags_are_named_not_turned_into_numbers():
         lcns_kmp_predict(S, MU, SIG + 0j, S)
     with pytest.raises(ShapeError, match=r"^lam: expected a number, got True$"):
         lcns_kmp_predict(S, MU, SIG, S, lam=True)
+    with pytest.raises(ShapeError, match=r"^l: expected a number, got '2'$"):
+        lcns_kmp_predict(S, MU, SIG, S, l="2")
+    with pytest.raises(ShapeError, match=r"^mu: cannot be converted to a float array"):
+        lcns_kmp_predict(S, [[1.0, 2.0]] * (len(S) - 1) + [[3.0]], SIG, S)
     stepper = RecedingHorizonStepper(S, MU, SIG, horizon=4)
     with pytest.raises(ShapeError, match=r"^xi: expected an array, got None$"):
         stepper.step(0, None)
