@@ -20,9 +20,15 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    from kgrl_drake.commands.paths import writable_dir, writable_file
     from kgrl_drake.rl.plot import plot_runs
 
     out = args.out if args.out is not None else args.run_dirs[0].parent / "plots"
+    # Checked before the runs are read: a folder, or a .png prefix in a writable folder.
+    if out.suffix.lower() == ".png":
+        writable_file(out, "--out", (".png",))
+    else:
+        writable_dir(out, "--out")
     try:
         paths = plot_runs(args.run_dirs, out, smooth=args.smooth)
     except OSError as err:

@@ -172,9 +172,8 @@ def test_plot_into_a_read_only_folder_is_one_line_for_a_non_root_user(runs):
     (root / "ro").mkdir()
     (root / "ro").chmod(0o555)
     proc = as_unprivileged_user(kgrl_cmd("plot", str(run), "--out", str(root / "ro")), home=root)
-    assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.startswith("kgrl plot: error: cannot write") and "Permission denied" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == f"kgrl plot: error: --out: cannot write in {root / 'ro'} (permission denied)"
 
 
 def test_eval_writes_a_summary_of_fresh_episodes(runs, capsys):
