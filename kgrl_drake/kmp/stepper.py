@@ -602,8 +602,7 @@ class RecedingHorizonStepper:
             if isinstance(warm_start, StepResult):
                 warm_start = warm_start.alpha
             # A hint of any length (its support is shifted onto this window), but numbers.
-            prev_alpha = as_float_array("warm_start", np.ravel(warm_start) if np.ndim(warm_start)
-                                        else [warm_start], 1)[F:]
+            prev_alpha = as_float_array("warm_start", np.ravel(warm_start), 1)[F:]
             active = np.zeros(size, dtype=bool)
             active[:min(len(prev_alpha), size)] = prev_alpha[:size] > 0
         if prev is None:
