@@ -27,7 +27,8 @@ class AlgoError(ValueError):
     """An unknown algorithm name, or hyperparameters its constructor does not take."""
 
 
-def _integer(value: Any, least: int) -> bool:
+def is_integer(value: Any, least: int) -> bool:
+    """An int (not a bool, which is one to Python) of at least ``least``."""
     return isinstance(value, int) and not isinstance(value, bool) and value >= least
 
 
@@ -47,7 +48,7 @@ def _policy_kwargs_error(value: Any) -> str | None:
         return f"policy_kwargs: must be a mapping, got {value!r}"
     arch = value.get("net_arch", [])
     for layers in (arch.values() if isinstance(arch, Mapping) else [arch]):
-        if not (isinstance(layers, (list, tuple)) and all(_integer(x, 1) for x in layers)):
+        if not (isinstance(layers, (list, tuple)) and all(is_integer(x, 1) for x in layers)):
             return (f"policy_kwargs.net_arch: must list layer sizes >= 1 (or give "
                     f"{{pi: [...], qf: [...]}}), got {arch!r}")
     if "log_std_init" in value and not _number(value["log_std_init"]):
@@ -63,8 +64,8 @@ def _policy_kwargs_error(value: Any) -> str | None:
 #: got an empty parameter list"; activation_fn relu: "'str' object is not callable").
 _CLASS_FROM_YAML = "a Python class, which a YAML file cannot hold (leave it out for the default)"
 POLICY_KWARGS_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "n_quantiles": (lambda v: _integer(v, 1), "an integer >= 1"),
-    "n_critics": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "n_quantiles": (lambda v: is_integer(v, 1), "an integer >= 1"),
+    "n_critics": (lambda v: is_integer(v, 1), "an integer >= 1"),
     **{flag: (_flag, "true or false") for flag in (
         "use_expln", "share_features_extractor", "squash_output", "normalize_images", "full_std",
         "use_sde")},
@@ -77,22 +78,22 @@ POLICY_KWARGS_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
 
 def _train_freq(value: Any) -> bool:
     if isinstance(value, (list, tuple)):
-        return len(value) == 2 and _integer(value[0], 1) and str(value[1]) in ("step", "episode")
-    return _integer(value, 1)
+        return len(value) == 2 and is_integer(value[0], 1) and str(value[1]) in ("step", "episode")
+    return is_integer(value, 1)
 
 
 #: Values SB3's off-policy constructors take unchecked and then fail on many steps later,
 #: or silently run with (tau 1.5, gamma -0.1): key -> (test, what the value must be).
 VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "batch_size": (lambda v: _integer(v, 1), "an integer >= 1"),
-    "buffer_size": (lambda v: _integer(v, 1), "an integer >= 1"),
-    "learning_starts": (lambda v: _integer(v, 0), "an integer >= 0"),
-    "gradient_steps": (lambda v: _integer(v, 1) or v == -1,
+    "batch_size": (lambda v: is_integer(v, 1), "an integer >= 1"),
+    "buffer_size": (lambda v: is_integer(v, 1), "an integer >= 1"),
+    "learning_starts": (lambda v: is_integer(v, 0), "an integer >= 0"),
+    "gradient_steps": (lambda v: is_integer(v, 1) or v == -1,
                        "an integer >= 1, or -1 (as many as the steps collected)"),
     "train_freq": (_train_freq, "an integer >= 1 or [n >= 1, step | episode]"),
-    "target_update_interval": (lambda v: _integer(v, 1), "an integer >= 1"),
-    "n_steps": (lambda v: _integer(v, 1), "an integer >= 1"),
-    "top_quantiles_to_drop_per_net": (lambda v: _integer(v, 0), "an integer >= 0"),
+    "target_update_interval": (lambda v: is_integer(v, 1), "an integer >= 1"),
+    "n_steps": (lambda v: is_integer(v, 1), "an integer >= 1"),
+    "top_quantiles_to_drop_per_net": (lambda v: is_integer(v, 0), "an integer >= 0"),
     "tau": (lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]"),
     "gamma": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
     # 'auto' and 'auto_<initial value>' the algorithm checks itself.
@@ -105,7 +106,7 @@ VALUE_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "use_sde": (_flag, "true or false"),
     "use_sde_at_warmup": (_flag, "true or false"),
     "optimize_memory_usage": (_flag, "true or false"),
-    "stats_window_size": (lambda v: _integer(v, 1), "an integer >= 1"),
+    "stats_window_size": (lambda v: is_integer(v, 1), "an integer >= 1"),
     # SB3 wants an ActionNoise object, which a YAML file cannot hold ('abc' failed in learn).
     "action_noise": (lambda v: v is None, "null (an ActionNoise object cannot come from YAML)"),
     "replay_buffer_kwargs": (lambda v: v is None or isinstance(v, Mapping), "a mapping"),

@@ -17,7 +17,7 @@ import numpy as np
 from kgrl_drake.fileio import atomic_write_text
 from kgrl_drake.kmp._checks import check_seed
 from kgrl_drake.rl import checkpoint as ckpt
-from kgrl_drake.rl.algos import algo_class
+from kgrl_drake.rl.algos import algo_class, is_integer
 from kgrl_drake.rl.config import load_config
 from kgrl_drake.rl.envs import make_task_env
 from kgrl_drake.rl.episodes import (EpisodeAccumulator, column_names, episode_columns, summarize,
@@ -47,7 +47,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, deterministic: bool = Fals
     """
     import torch
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+    if not is_integer(episodes, 1):
         raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
     if not isinstance(deterministic, bool):  # "no" would be taken as true
         raise ValueError(f"deterministic: must be true or false, got {deterministic!r}")

@@ -29,6 +29,7 @@ import numpy as np
 
 from kgrl_drake.envs import ENV_IDS
 from kgrl_drake.fileio import atomic_path
+from kgrl_drake.rl.algos import is_integer
 from kgrl_drake.rl.config import load_config
 from kgrl_drake.rl.episodes import BASE_COLUMNS, read_episodes
 
@@ -198,7 +199,7 @@ def plot_runs(dirs: Iterable[str | Path], out: str | Path, smooth: int = 1) -> l
     """
     if isinstance(dirs, (str, os.PathLike)):  # a string would be read letter by letter
         raise PlotError(f"run_dirs: expected a list of run folders, got the single path {dirs!r}")
-    if isinstance(smooth, bool) or not isinstance(smooth, int) or smooth < 1:
+    if not is_integer(smooth, 1):
         raise PlotError(f"smooth: must be an integer >= 1, got {smooth!r}")
     out = Path(out)
     png = out.suffix.lower() == ".png"
