@@ -387,9 +387,14 @@ class FastTQC(TQC):
 
             if log_ent is not None:
                 ent_coef = th.exp(log_ent.detach())
-                ent_coef_loss = -(log_ent * (log_prob + self.target_entropy).detach()).mean()
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
+                entropy_gap = (log_prob + self.target_entropy).detach()
+                ent_coef_loss = -(log_ent.detach() * entropy_gap).mean()
+                # The loss is linear in log α, so its gradient is written out rather than
+                # run through autograd (a graph and a backward for one scalar). These are
+                # the operations autograd runs for -(log α · gap).mean(): the mean's
+                # backward spreads -1/B, the product's multiplies by gap, and the broadcast
+                # reduces over the batch (sum_to_size), so the gradient is the same bit for bit.
+                log_ent.grad = (entropy_gap * (-1.0 / entropy_gap.numel())).sum(0, keepdim=True).view_as(log_ent)
                 self.ent_coef_optimizer.step()
             else:
                 ent_coef = self.ent_coef_tensor
