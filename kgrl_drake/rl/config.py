@@ -42,7 +42,7 @@ from kgrl_drake import resources
 from kgrl_drake.fileio import atomic_write_text
 from kgrl_drake.kmp._checks import check_seed
 from kgrl_drake.overrides import coerce_numbers, merge, parse_overrides
-from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError
+from kgrl_drake.rl.algos import ALGOS, DEFAULT_ALGO, AlgoError, is_integer
 from kgrl_drake.rl.envs import EnvRef, resolve_env
 from kgrl_drake.rl.episodes import check_columns
 
@@ -83,6 +83,7 @@ class ConfigError(ValueError):
 
 
 def _check_seed(name: str, seed) -> None:
+    """The package's seed check, raising this module's ConfigError (a ValueError)."""
     try:
         check_seed(name, seed)
     except ValueError as err:
@@ -209,10 +210,6 @@ def algo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def resolve_config(task: str, method: str | None, seed: int, *, episodes: int | None = None,
                    hyperparams: str | Path | Mapping[str, Any] | None = None,
                    overrides: list[str] | Mapping[str, Any] | None = None,
@@ -228,9 +225,9 @@ def resolve_config(task: str, method: str | None, seed: int, *, episodes: int | 
     if algo not in ALGOS:
         raise AlgoError(f"algo: unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")
     _check_seed("seed", seed)
-    if episodes is not None and not (_is_int(episodes) and episodes > 0):
+    if episodes is not None and not is_integer(episodes, 1):
         raise ConfigError(f"episodes: must be a positive integer, got {episodes!r}")
-    if checkpoint_every is not None and not (_is_int(checkpoint_every) and checkpoint_every > 0):
+    if checkpoint_every is not None and not is_integer(checkpoint_every, 1):
         raise ConfigError(f"checkpoint_every: must be a positive integer, got {checkpoint_every!r}")
     section, source = _section(ref, hyperparams)
     parsed = parse_overrides(overrides)

@@ -42,6 +42,7 @@ from typing import Callable, Iterator, Sequence
 
 from kgrl_drake.fileio import atomic_write_text
 from kgrl_drake.kmp._checks import check_seed
+from kgrl_drake.rl.algos import is_integer
 from kgrl_drake.rl.episodes import read_episodes
 
 #: The object store holds only the trials' small results.
@@ -75,11 +76,11 @@ class Trial:
     name: str = ""
 
     def __post_init__(self):
-        if not isinstance(self.episodes, int) or self.episodes < 1:
+        if not is_integer(self.episodes, 1):
             raise SweepError(f"episodes must be an integer >= 1, got {self.episodes!r}")
         try:
             check_seed("seed", self.seed)
-        except ValueError as err:
+        except ValueError as err:  # a Trial's errors are SweepErrors
             raise SweepError(str(err)) from None
         if not self.name:
             object.__setattr__(self, "name", f"{self.method}_seed{self.seed}")

@@ -20,7 +20,9 @@ done, ``model.zip``.
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
+import math
 import os
 import shutil
 import sys
@@ -241,11 +243,40 @@ def _monitor_keys(columns: Mapping[str, tuple[str, str]]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(keys))
 
 
-def _truncate_monitor(path: Path, episodes: int) -> None:
-    """Keep Monitor's two header lines and the first ``episodes`` rows."""
-    if path.is_file():
-        lines = path.read_text().splitlines(keepends=True)
-        atomic_write_text(path, "".join(lines[:2 + episodes]))
+def _resume_monitor(path: Path, episodes: int, keys: tuple[str, ...], log: Callable[[str], None]) -> bool:
+    """Cut ``monitor.csv`` back to Monitor's two header lines and the first ``episodes``
+    rows, and say whether Monitor may append to it. A file that is not Monitor's (another
+    header, a row that does not parse) is set aside as ``monitor.damaged-N.csv`` rather than
+    appended to, and a missing one is started afresh: SB3's Monitor writes its header only
+    when it starts a file."""
+    if not path.is_file():
+        return False
+    lines = path.read_text(errors="replace").splitlines(keepends=True)
+    kept = lines[:2 + episodes]
+    if _is_monitor_log(kept, ("r", "l", "t", *keys), episodes):
+        atomic_write_text(path, "".join(kept))
+        return True
+    n = 1
+    while (aside := path.with_name(f"monitor.damaged-{n}.csv")).exists():
+        n += 1
+    path.rename(aside)
+    log(f"{path} is not the log SB3's Monitor wrote for these {episodes} episodes: "
+        f"set aside as {aside.name}, and a new one is started")
+    return False
+
+
+def _is_monitor_log(lines: list[str], fields: tuple[str, ...], episodes: int) -> bool:
+    """Monitor's JSON comment line, its CSV header ``fields``, then ``episodes`` rows
+    whose return, length and time parse."""
+    if len(lines) != 2 + episodes or not lines[0].startswith("#"):
+        return False
+    try:
+        json.loads(lines[0][1:])
+        header, *rows = csv.reader(lines[1:])
+        return tuple(header) == fields and all(
+            len(row) == len(fields) and all(math.isfinite(float(v)) for v in row[:3]) for row in rows)
+    except ValueError:  # the JSON, or a number that does not parse (csv.Error is one too)
+        return False
 
 
 def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir: Path,
@@ -303,13 +334,12 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     save_config(config, out_dir / "config.yaml")
     monitor_path = out_dir / "monitor.csv"
     tb_dir = out_dir / "tb"
-    if found:
-        _truncate_monitor(monitor_path, len(rows))
-    else:
+    append = found is not None and _resume_monitor(monitor_path, len(rows), _monitor_keys(columns), log)
+    if found is None:
         shutil.rmtree(tb_dir, ignore_errors=True)
     venv = DummyVecEnv([lambda: Monitor(resets, filename=str(monitor_path),
                                         info_keywords=_monitor_keys(columns),
-                                        override_existing=found is None)])
+                                        override_existing=not append)])
     step = None
     if found is None:
         model = build_model(cls, hp["policy"], venv, seed, kwargs, source)

@@ -215,6 +215,30 @@ def test_stale_rows_after_the_checkpoint_are_dropped(tmp_path):
     assert len((out / "monitor.csv").read_text().splitlines()) == 2 + 4  # header + 4 episodes
 
 
+@pytest.mark.parametrize("damage", ["replace", "delete", "row"])
+def test_a_resume_never_appends_to_a_monitor_csv_that_is_not_monitors(tmp_path, damage):
+    """Resuming over a garbage, missing or torn monitor.csv leaves a valid Monitor log (its
+    header, then one row per episode of this run) and keeps the damaged file aside."""
+    out = _run(tmp_path / "run", episodes=2, seed=3, checkpoint_every=2)
+    monitor = out / "monitor.csv"
+    lines = monitor.read_text().splitlines(keepends=True)
+    if damage == "replace":
+        monitor.write_text("garbage\n")
+    elif damage == "delete":
+        monitor.unlink()
+    else:
+        monitor.write_text("".join(lines[:2]) + "1.5,not a length\n" + "".join(lines[3:]))
+    _run(out, episodes=4, seed=3, checkpoint_every=2)
+    with monitor.open() as f:
+        assert f.readline().startswith("#")
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["r", "l", "t", "is_success", "collisions", "constraint_violations"]
+    assert all(float(r["l"]) > 0 for r in rows)
+    assert len(rows) == 2  # episodes 3 and 4: those before are in episodes.csv and set aside
+    aside = sorted(p.name for p in out.glob("monitor.damaged-*.csv"))
+    assert aside == ([] if damage == "delete" else ["monitor.damaged-1.csv"])
+
+
 def test_nothing_to_train_on_a_broken_episodes_csv_is_one_error_not_a_no_op_then_an_error(
         tmp_path, capsys):
     run = _run(tmp_path / "r", episodes=2)

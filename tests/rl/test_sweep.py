@@ -88,7 +88,7 @@ def test_a_trial_whose_worker_or_trainer_is_killed_is_retried_and_resumes(local_
         return False
 
     def killer():
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + 600  # a loaded machine starves Ray's niced workers for minutes
         if not kill_when(lambda: bool(checkpoints()), 0, deadline):  # the Ray worker
             return
         seen = checkpoints()
