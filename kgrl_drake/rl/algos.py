@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
+import os
 from numbers import Real
 from typing import Any, Callable, Mapping
 
@@ -154,9 +155,43 @@ def check_kwargs(cls: type, kwargs: Mapping[str, Any], source: str) -> None:
             raise AlgoError(f"{source}: {error}")
 
 
+def network_bytes(policy_kwargs: Mapping[str, Any], obs_size: int, action_size: int) -> int:
+    """About how much memory an actor-critic's networks take to train: the actor's
+    parameters with their gradients and Adam's two moments (4 copies), the critics' with
+    their target networks too (5), in float32. Critics output ``n_quantiles`` values
+    (TQC's default 25; SAC's one output makes this an overestimate by a layer)."""
+    arch = policy_kwargs.get("net_arch", [256, 256])
+    pi, qf = (arch.get("pi", []), arch.get("qf", [])) if isinstance(arch, Mapping) else (arch, arch)
+
+    def mlp(sizes) -> int:
+        return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+    actor = mlp([obs_size, *pi, 2 * action_size])  # the mean and the log std heads
+    critic = mlp([obs_size + action_size, *qf, int(policy_kwargs.get("n_quantiles", 25))])
+    return 4 * (4 * actor + 5 * int(policy_kwargs.get("n_critics", 2)) * critic)
+
+
+def _memory_bytes() -> int | None:
+    """The machine's physical memory (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
 def build_model(cls: type, policy: str, env, seed: int, kwargs: dict[str, Any], source: str):
     """The algorithm, built by its own constructor, which checks the values; when it
     refuses them, the key whose removal lets it build is named."""
+    # torch fills a layer's weights as it allocates them, so networks larger than the
+    # machine page for minutes before anything fails: refuse them before building.
+    spaces = (env.observation_space, env.action_space)
+    if all(getattr(space, "shape", None) is not None for space in spaces):
+        need, have = network_bytes(kwargs.get("policy_kwargs") or {},
+                                   *(math.prod(space.shape) for space in spaces)), _memory_bytes()
+        if have is not None and need > have // 2:
+            raise AlgoError(f"{source}: policy_kwargs.net_arch: these networks need about "
+                            f"{need / 2**30:.1f} GiB to train, more than half of this machine's "
+                            f"{have / 2**30:.1f} GiB")
     # What the constructors raise for a bad value (torch: RuntimeError for device=bogus).
     rejected = (TypeError, ValueError, AssertionError, KeyError, RuntimeError, AttributeError)
     try:

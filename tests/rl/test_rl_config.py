@@ -276,6 +276,26 @@ def test_policy_kwargs_torch_would_warn_on_or_fail_late_are_named(policy_kwargs,
                                                        "n_critics": 2, "use_expln": False}}, "x")
 
 
+def test_networks_larger_than_the_machine_are_refused_before_torch_fills_them():
+    """net_arch [100000000] had torch allocate and initialise for minutes."""
+    import time
+
+    from kgrl_drake.rl.algos import network_bytes
+
+    env = ToyPassageEnv()
+    policy_kwargs = {"net_arch": {"pi": [8, 4], "qf": [6]}, "n_quantiles": 5, "n_critics": 3}
+    model = build_model(algo_class("tqc"), "MlpPolicy", env, 0, {"policy_kwargs": policy_kwargs}, "x")
+    actor, critic = (sum(p.numel() for p in net.parameters()) for net in (model.actor, model.critic))
+    assert network_bytes(policy_kwargs, *env.observation_space.shape, *env.action_space.shape) \
+        == 4 * (4 * actor + 5 * critic)  # the estimate counts the very networks SB3 builds
+    started = time.monotonic()
+    with pytest.raises(AlgoError, match=r"^x: policy_kwargs\.net_arch: these networks need about "
+                                        r"[0-9.]+ GiB to train, more than half of this machine's"):
+        build_model(algo_class("tqc"), "MlpPolicy", env, 0,
+                    {"policy_kwargs": {"net_arch": [100_000_000]}}, "x")
+    assert time.monotonic() - started < 5
+
+
 def test_a_value_torch_refuses_at_construction_is_named():
     with pytest.raises(AlgoError, match=r"^x: device: TQC rejects 'bogus'"):
         build_model(algo_class("tqc"), "MlpPolicy", ToyPassageEnv(), 0,
