@@ -292,7 +292,7 @@ def test_networks_larger_than_the_machine_are_refused_before_torch_fills_them():
     with pytest.raises(AlgoError, match=r"^x: policy_kwargs\.net_arch: these networks need about "
                                         r"[0-9.]+ GiB to train, more than half of this machine's"):
         build_model(algo_class("tqc"), "MlpPolicy", env, 0,
-                    {"policy_kwargs": {"net_arch": [100_000_000]}}, "x")
+                    {"policy_kwargs": {"net_arch": [1_000_000_000]}}, "x")  # about 1.3 TiB
     assert time.monotonic() - started < 5
 
 
