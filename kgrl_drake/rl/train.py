@@ -334,12 +334,14 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     save_config(config, out_dir / "config.yaml")
     monitor_path = out_dir / "monitor.csv"
     tb_dir = out_dir / "tb"
-    append = found is not None and _resume_monitor(monitor_path, len(rows), _monitor_keys(columns), log)
+    monitor_keys = _monitor_keys(columns)
     if found is None:
         shutil.rmtree(tb_dir, ignore_errors=True)
+        append = False
+    else:
+        append = _resume_monitor(monitor_path, len(rows), monitor_keys, log)
     venv = DummyVecEnv([lambda: Monitor(resets, filename=str(monitor_path),
-                                        info_keywords=_monitor_keys(columns),
-                                        override_existing=not append)])
+                                        info_keywords=monitor_keys, override_existing=not append)])
     step = None
     if found is None:
         model = build_model(cls, hp["policy"], venv, seed, kwargs, source)
@@ -391,7 +393,7 @@ def _train_locked(config: dict[str, Any], saved: dict[str, Any] | None, out_dir:
     except KeyError as err:
         # SB3's Monitor reads these from the info of an episode's last step; a custom
         # task's env that leaves one out failed there with a bare KeyError.
-        if err.args and err.args[0] in _monitor_keys(columns):
+        if err.args and err.args[0] in monitor_keys:
             raise ValueError(f"task {config['task']!r}: the env's info at the end of an episode "
                              f"has no {err.args[0]!r} (SB3's success flag and the env's "
                              f"declared episode columns go there)") from None
